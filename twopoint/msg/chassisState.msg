@@ -1,0 +1,10 @@
+Header header
+bool throttleRelayEnabled
+bool autonomousEnabled
+bool runstopMotionEnabled
+string steeringCommander
+float64 steering
+string throttleCommander
+float64 throttle
+string frontBrakeCommander
+float64 frontBrake
