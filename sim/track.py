@@ -67,16 +67,16 @@ class Track:
                 f"{where}: track is open: last point is {gap:.2f} m from the first "
                 f"(median spacing {typical:.2f} m); list a closed loop"
             )
-        area = _signed_area(xy)
-        if abs(area) < 1.0:
-            raise TwopointError(f"{where}: degenerate track: encloses {abs(area):.3f} m^2")
-        if area < 0:  # make CCW
-            xy, width = xy[::-1].copy(), width[::-1].copy()
         crossing = _first_self_intersection(xy)
         if crossing is not None:
             raise TwopointError(
                 f"{where}: track is self-intersecting near x={crossing[0]:.2f} m, y={crossing[1]:.2f} m"
             )
+        area = _signed_area(xy)
+        if abs(area) < 1.0:
+            raise TwopointError(f"{where}: degenerate track: encloses {abs(area):.3f} m^2")
+        if area < 0:  # make CCW
+            xy, width = xy[::-1].copy(), width[::-1].copy()
         self.name = name
         self.xy_m, self.width_m, self.length_m = _resample_closed(xy, width, spacing_m)
         self.spacing_m = self.length_m / len(self.xy_m)
@@ -111,7 +111,9 @@ class Track:
                 if not row or all(not c.strip() for c in row):
                     continue
                 if len(row) != len(cols):
-                    raise TwopointError(f"{p}:{lineno}: expected {len(cols)} fields, got {len(row)}")
+                    raise TwopointError(
+                        f"{p}:{lineno}: expected {len(cols)} fields, got {len(row)}"
+                    )
                 try:
                     rows.append([float(c) for c in row])
                 except ValueError:

@@ -54,7 +54,11 @@ def msg(msgtype: str, **fields: Any) -> Any:
 
 def time_msg(t_ns: int) -> Any:
     """builtin_interfaces/Time from integer nanoseconds."""
-    return msg("builtin_interfaces/msg/Time", sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
+    return msg(
+        "builtin_interfaces/msg/Time",
+        sec=int(t_ns // 1_000_000_000),
+        nanosec=int(t_ns % 1_000_000_000),
+    )
 
 
 def header(t_ns: int, frame_id: str, seq: int = 0) -> Any:
@@ -99,9 +103,13 @@ class AtomicBagWriter:
         assert self._writer is not None, "use AtomicBagWriter as a context manager"
         if topic in self._connections:
             if self._types[topic] != msgtype:
-                raise TwopointError(f"{topic}: declared as {self._types[topic]}, written as {msgtype}")
+                raise TwopointError(
+                    f"{topic}: declared as {self._types[topic]}, written as {msgtype}"
+                )
             return
-        self._connections[topic] = self._writer.add_connection(topic, msgtype, typestore=typestore())
+        self._connections[topic] = self._writer.add_connection(
+            topic, msgtype, typestore=typestore()
+        )
         self._types[topic] = msgtype
 
     def write(self, topic: str, t_ns: int, message: Any) -> None:

@@ -19,7 +19,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 def _usage() -> str:
     width = max(len(c) for c in COMMANDS)
-    lines = ["usage: twopoint <command> [hydra overrides]  (twopoint <command> --help for its config)", ""]
+    lines = [
+        "usage: twopoint <command> [hydra overrides]  (twopoint <command> --help for its config)",
+        "",
+    ]
     lines += [f"  {c:<{width}}  {h}" for c, (_, h) in COMMANDS.items()]
     return "\n".join(lines)
 
