@@ -1,0 +1,105 @@
+"""Camera render speed on one core: frames per second at 160x128, 320x256, 640x512 (and 1280x1024).
+
+    taskset -c 1 python benchmarks/bench_render.py [--frames 400] [--full]
+
+A follow scene on the paper oval (ego at 4 m/s, the lead 2.5 m ahead, 40 Hz poses). Render time and
+JPEG encode time (quality 90, into a sensor_msgs/CompressedImage) are measured separately. OpenCV
+runs single-threaded. The sim needs render + encode >= 200 frames/s at 640x512 for 5x real time
+at 40 Hz. Prints a table and writes benchmarks/results/render.json (atomically).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from twopoint.sim.camera import CameraModel, CameraRenderer, encode_compressed
+from twopoint.sim.lighting import Lighting
+from twopoint.sim.track import load_track
+
+RESULTS = Path(__file__).resolve().parent / "results" / "render.json"
+
+
+def _pose(track, s_m: float) -> np.ndarray:
+    p, h = track.position(s_m), float(track.heading(s_m))
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(h), -np.sin(h)], [np.sin(h), np.cos(h)]]
+    T[:2, 3] = p
+    T[2, 3] = 0.095
+    return T
+
+
+def bench(width: int, height: int, frames: int, quality: int) -> dict[str, float]:
+    """Timings of one resolution: build s, render ms and fps, JPEG ms, combined fps, JPEG kB."""
+    track = load_track("paper_oval")
+    t = time.perf_counter()
+    renderer = CameraRenderer(track, CameraModel.autorally(width, height), Lighting(), seed=0)
+    build_s = time.perf_counter() - t
+    rng = np.random.default_rng(0)
+    s = 4.0 * np.arange(frames + 20) / 40.0
+    poses = [(_pose(track, si), _pose(track, si + 2.5)) for si in s]
+    for ego, lead in poses[:20]:  # warm-up
+        renderer.render(ego, [lead], rng)
+    imgs = []
+    t = time.perf_counter()
+    for ego, lead in poses[20:]:
+        imgs.append(renderer.render(ego, [lead], rng))
+    render_s = (time.perf_counter() - t) / frames
+    t = time.perf_counter()
+    sizes = [len(encode_compressed(img, 0, quality).data) for img in imgs]
+    jpeg_s = (time.perf_counter() - t) / frames
+    return {
+        "width": width,
+        "height": height,
+        "build_s": build_s,
+        "render_ms": 1e3 * render_s,
+        "render_fps": 1.0 / render_s,
+        "jpeg_ms": 1e3 * jpeg_s,
+        "render_jpeg_fps": 1.0 / (render_s + jpeg_s),
+        "jpeg_kb": float(np.mean(sizes)) / 1024.0,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=400)
+    ap.add_argument("--quality", type=int, default=90)
+    ap.add_argument("--full", action="store_true", help="also 1280x1024")
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    sizes = [(160, 128), (320, 256), (640, 512)] + ([(1280, 1024)] if args.full else [])
+    rows = [bench(w, h, args.frames, args.quality) for w, h in sizes]
+    print(f"{'size':>10} {'render ms':>10} {'render fps':>11} {'jpeg ms':>8} {'render+jpeg fps':>16} {'jpeg kB':>8} {'build s':>8}")
+    for r in rows:
+        print(
+            f"{r['width']:>5}x{r['height']:<4} {r['render_ms']:>10.2f} {r['render_fps']:>11.0f} "
+            f"{r['jpeg_ms']:>8.2f} {r['render_jpeg_fps']:>16.0f} {r['jpeg_kb']:>8.1f} {r['build_s']:>8.2f}"
+        )
+    result = {
+        "benchmark": "render",
+        "scene": "paper_oval follow, lead 2.5 m ahead, 4 m/s, 40 Hz poses",
+        "frames": args.frames,
+        "jpeg_quality": args.quality,
+        "cpu_affinity": sorted(os.sched_getaffinity(0)),
+        "opencv_threads": cv2.getNumThreads(),
+        "opencv": cv2.__version__,
+        "numpy": np.__version__,
+        "machine": platform.processor() or platform.machine(),
+        "results": rows,
+    }
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    tmp = RESULTS.with_name(f".{RESULTS.name}.partial")
+    tmp.write_text(json.dumps(result, indent=2) + "\n")
+    os.replace(tmp, RESULTS)
+    print(f"wrote {RESULTS}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,306 @@
+"""The closed loop: the simulated car, its sensors, the localizer and a controller at 40 Hz.
+
+Each control tick at time t (a multiple of 1/rate_hz from the rig's t0):
+
+1. the pose is the localizer's latest estimate (``OnlineEstimator.latest()``: the last optimised
+   state predicted with the IMU up to the last IMU message received, i.e. <= t); before it is
+   initialised the car stays braked at rest, then rolls straight; ``pose_source=ground_truth``
+   uses the rig's true pose at t instead (debugging only);
+2. theta_near / theta_far from that pose and the SURVEYED centerline (never the true track);
+   optional sensing noise and frame drops (a dropped or invalid frame holds the last valid angle);
+3. the controller (TPVDCM, pure pursuit or Stanley) gives a wheel angle, the steering map a
+   command; the speed PID gives the throttle from the last /wheelSpeeds message;
+4. the command reaches the chassis ``actuation_delay_s`` after t (compute + serial link; the
+   previous command holds until then) and is applied until the next tick.
+
+The true track only scores the run (:mod:`twopoint.control.metrics`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from twopoint.control.features import CenterlineFeatureConfig, centerline_features
+from twopoint.control.pursuit import PurePursuitConfig, pursuit_steer_rad
+from twopoint.control.speed import SpeedPid, SpeedPidConfig
+from twopoint.control.stanley import StanleyConfig, stanley_steer_rad
+from twopoint.control.steering import SteeringMap, SteeringMapConfig, steering_gain_rad
+from twopoint.control.tpvdcm import Tpvdcm, TpvdcmParams
+from twopoint.errors import TwopointError
+from twopoint.sim.rig import CarRig, InitialState
+from twopoint.sim.sensors import SensorConfig
+from twopoint.sim.track import Track
+from twopoint.sim.vehicle import ChassisCommand, VehicleParams
+
+CONTROLLERS = ("tpvdcm", "pure_pursuit", "stanley")
+TOPIC_POSE_ESTIMATE = "/pose_estimate"
+
+
+@dataclass
+class PerturbConfig:
+    """Sensing imperfections added to the angles (for robustness runs)."""
+
+    noise_deg: float = 0.0  # sigma of white noise added to theta_near and theta_far
+    drop_fraction: float = 0.0  # fraction of control frames whose features are lost
+
+
+@dataclass
+class LoopConfig:
+    """Everything the closed loop needs beyond the two tracks."""
+
+    controller: str = "tpvdcm"
+    laps: int = 5
+    speed_mps: float = 4.0
+    duration_s: float = 0.0  # > 0: stop after this much sim time instead of after ``laps``
+    rate_hz: float = 40.0
+    pose_source: str = "online"  # online | ground_truth (debugging only)
+    actuation_delay_s: float = 0.005
+    rest_s: float = 1.5  # braked at rest first, as the simulated drivers (the localizer inits)
+    start_s_m: float = -1.0  # arc length of the start on the true track; < 0: straightest part
+    max_time_factor: float = 2.0  # give up after factor * laps * length / speed (+ 20 s)
+    discretization: str = "zoh"
+    tpvdcm: TpvdcmParams = field(default_factory=TpvdcmParams)
+    features: CenterlineFeatureConfig = field(default_factory=CenterlineFeatureConfig)
+    steering: SteeringMapConfig = field(default_factory=SteeringMapConfig)
+    speed: SpeedPidConfig = field(default_factory=SpeedPidConfig)
+    stanley: StanleyConfig = field(default_factory=StanleyConfig)
+    pure_pursuit: PurePursuitConfig = field(default_factory=PurePursuitConfig)
+    perturb: PerturbConfig = field(default_factory=PerturbConfig)
+    progress: bool = True
+
+
+@dataclass
+class Trace:
+    """Per-tick log of a run (arrays of equal length; SI units, angles in rad)."""
+
+    columns: tuple[str, ...] = (
+        "t_s", "x_m", "y_m", "yaw_rad", "vx_mps", "est_x_m", "est_y_m", "est_yaw_rad",
+        "theta_near_rad", "theta_far_rad", "near_valid", "far_valid", "torque", "delta_rad",
+        "steering", "throttle", "wheel_speed_mps", "pose_age_s", "driving",
+    )  # fmt: skip
+    rows: list[tuple[float, ...]] = field(default_factory=list)
+
+    def array(self, name: str) -> np.ndarray:
+        i = self.columns.index(name)
+        return np.array([r[i] for r in self.rows], dtype=float)
+
+
+@dataclass
+class LoopResult:
+    trace: Trace
+    gain_rad_per_torque: float
+    estimator_init_s: float  # sim time at which the pose first became available (nan: never)
+    laps_done: int
+    wall_s: float = 0.0
+    stats: dict[str, Any] = field(default_factory=dict)
+
+
+def straightest_s(track: Track) -> float:
+    """Arc length of the straightest point (smallest |curvature|, averaged over 3 m)."""
+    k = np.abs(track.curvature(track.s_m))
+    n = max(1, round(3.0 / track.spacing_m))
+    smooth = np.convolve(np.r_[k[-n:], k, k[:n]], np.ones(n) / n, mode="same")[n:-n]
+    return float(track.s_m[int(np.argmin(smooth))])
+
+
+def _planar(world_T_base: np.ndarray) -> tuple[float, float, float]:
+    T = np.asarray(world_T_base)
+    return float(T[0, 3]), float(T[1, 3]), math.atan2(float(T[1, 0]), float(T[0, 0]))
+
+
+class PoseSource:
+    """The pose the controller sees: the online localizer's latest estimate, or ground truth."""
+
+    def __init__(self, kind: str, rig: CarRig, estimator: Any | None) -> None:
+        if kind not in ("online", "ground_truth"):
+            raise TwopointError(f"pose_source={kind}: expected online or ground_truth")
+        if kind == "online" and estimator is None:
+            raise TwopointError("pose_source=online needs an OnlineEstimator")
+        self.kind, self.rig, self.est = kind, rig, estimator
+
+    def feed(self, messages: list[tuple[str, int, Any]]) -> None:
+        if self.est is not None:
+            for topic, t_ns, m in messages:
+                self.est.add(topic, t_ns, m)
+
+    def latest(self) -> tuple[int, float, float, float] | None:
+        """(t_ns of the estimate, x_m, y_m, yaw_rad) or None before initialisation."""
+        if self.kind == "ground_truth":
+            x, y, yaw = self.rig.vehicle.s[0], self.rig.vehicle.s[1], self.rig.vehicle.s[2]
+            return self.rig.t_ns, x, y, yaw
+        p = self.est.latest()
+        if p is None:
+            return None
+        x, y, yaw = _planar(p.world_T_base)
+        return int(p.t_ns), x, y, yaw
+
+
+def run_loop(
+    true_track: Track,
+    centerline: Track,
+    cfg: LoopConfig,
+    seed: int,
+    vehicle: VehicleParams | None = None,
+    sensors: SensorConfig | None = None,
+    estimator_factory: Callable[[], Any] | None = None,
+    sink: Callable[[str, int, Any], None] | None = None,
+) -> LoopResult:
+    """Drive ``cfg.laps`` laps (or ``cfg.duration_s``); every message goes to ``sink`` if given."""
+    import time
+
+    if cfg.controller not in CONTROLLERS:
+        raise TwopointError(f"controller={cfg.controller}: expected one of {', '.join(CONTROLLERS)}")
+    if cfg.rate_hz <= 0:
+        raise TwopointError(f"rate_hz={cfg.rate_hz}: must be positive")
+    vehicle = vehicle or VehicleParams()
+    sensors = sensors or SensorConfig()
+    dt = 1.0 / cfg.rate_hz
+    if not 0.0 <= cfg.actuation_delay_s < dt:
+        raise TwopointError(f"actuation_delay_s={cfg.actuation_delay_s}: must be in [0, {dt})")
+    root = np.random.default_rng(seed)
+    g_sim, g_noise = root.spawn(2)
+    s0 = straightest_s(true_track) if cfg.start_s_m < 0 else float(cfg.start_s_m)
+    rig = CarRig(true_track, vehicle, sensors, g_sim, InitialState.on_track(true_track, s0))
+    est = estimator_factory() if (cfg.pose_source == "online" and estimator_factory) else None
+    pose_src = PoseSource(cfg.pose_source, rig, est)
+
+    model = Tpvdcm(cfg.tpvdcm, dt, cfg.discretization)
+    fc = cfg.features
+    gain = cfg.steering.gain_rad_per_torque or cfg.steering.gain_scale * steering_gain_rad(
+        vehicle.wheelbase_m, fc.near_m, fc.far_m, cfg.tpvdcm.K_a, cfg.tpvdcm.K_c,
+        cfg.steering.gain_radius_m,
+    )  # fmt: skip
+    steer_map = SteeringMap(cfg.steering, gain, dt)
+    pid = SpeedPid(cfg.speed)
+    sender = cfg.controller
+    noise = math.radians(cfg.perturb.noise_deg)
+
+    L = true_track.length_m
+    t_max = cfg.duration_s if cfg.duration_s > 0 else (
+        cfg.rest_s + 20.0 + cfg.max_time_factor * cfg.laps * L / max(cfg.speed_mps, 0.1)
+    )  # fmt: skip
+    n_ticks = int(math.ceil(t_max / dt))
+    trace = Trace()
+    prog, s_prev, was_driving = 0.0, s0, False
+    hold_near = hold_far = 0.0
+    wheel_speed = float("nan")
+    prev_cmd = ChassisCommand(sender=sender, front_brake=1.0)
+    init_s = float("nan")
+    laps_done = 0
+    pose_ages: list[float] = []
+    wall0 = time.perf_counter()
+    bar = tqdm(total=n_ticks, desc=f"drive {sender}", unit="tick", disable=not cfg.progress)
+    for _ in range(n_ticks):
+        t_ns = rig.t_ns
+        t_s = rig.step_i * rig.dt_ns * 1e-9
+        st = rig.vehicle.s
+        pose = pose_src.latest()
+        resting = t_s < cfg.rest_s
+        driving = pose is not None and not resting
+        if pose is not None and math.isnan(init_s):
+            init_s = t_s
+        near = far = float("nan")
+        near_ok = far_ok = False
+        torque = delta = 0.0
+        if driving:
+            _, ex, ey, eyaw = pose
+            pose_ages.append((t_ns - pose[0]) * 1e-9)
+            fn, ff = centerline_features(centerline, ex, ey, eyaw, fc)
+            near, far, near_ok, far_ok = fn.theta_rad, ff.theta_rad, fn.valid, ff.valid
+            dropped = cfg.perturb.drop_fraction > 0 and g_noise.random() < cfg.perturb.drop_fraction
+            if noise > 0:
+                near += noise * float(g_noise.standard_normal())
+                far += noise * float(g_noise.standard_normal())
+            if near_ok and not dropped:
+                hold_near = near
+            if far_ok and not dropped:
+                hold_far = far
+            v = wheel_speed if math.isfinite(wheel_speed) else 0.0
+            if cfg.controller == "tpvdcm":
+                torque = model.step(hold_near, hold_far)
+                delta = gain * torque
+            elif cfg.controller == "pure_pursuit":
+                delta = pursuit_steer_rad(centerline, ex, ey, eyaw, v, cfg.pure_pursuit)
+            else:
+                delta = stanley_steer_rad(centerline, ex, ey, eyaw, v, cfg.stanley)
+            steering = steer_map.angle_to_command(delta)
+            throttle = pid.step(wheel_speed, dt, cfg.speed_mps)
+            cmd = ChassisCommand(steering=steering, throttle=throttle, sender=sender)
+        elif resting or pose is None and t_s < cfg.rest_s + 0.5:
+            cmd = ChassisCommand(sender=sender, front_brake=1.0)
+        else:  # rolling straight and slowly until the localizer has a heading
+            throttle = pid.step(wheel_speed, dt, min(1.5, cfg.speed_mps))
+            cmd = ChassisCommand(steering=0.0, throttle=throttle, sender=sender)
+        msgs: list[tuple[str, int, Any]] = []
+        if cfg.actuation_delay_s > 0:
+            early = rig.step(prev_cmd, cfg.actuation_delay_s)
+            msgs.extend(m for m in early if not m[0].endswith("/chassisCommand"))
+            msgs.extend(rig.step(cmd, dt - cfg.actuation_delay_s))
+        else:
+            msgs.extend(rig.step(cmd, dt))
+        prev_cmd = cmd
+        for topic, _, m in msgs:
+            if topic == "/wheelSpeeds":
+                wheel_speed = 0.25 * (m.lfSpeed + m.rfSpeed + m.lbSpeed + m.rbSpeed)
+        pose_src.feed(msgs)
+        if sink is not None:
+            for topic, tm, m in msgs:
+                sink(topic, tm, m)
+            if pose is not None and cfg.pose_source == "online":
+                sink(TOPIC_POSE_ESTIMATE, t_ns, _pose_msg(pose))
+        ex_, ey_, eyaw_ = (pose[1], pose[2], pose[3]) if pose is not None else (np.nan,) * 3
+        trace.rows.append((
+            t_s, st[0], st[1], st[2], st[3], ex_, ey_, eyaw_, near, far, float(near_ok),
+            float(far_ok), torque, delta, cmd.steering, cmd.throttle, wheel_speed,
+            (t_ns - pose[0]) * 1e-9 if pose is not None else np.nan, float(driving),
+        ))  # fmt: skip
+        # progress along the TRUE track since the controller took over (stop condition only)
+        s_now = float(true_track.project(np.array([[st[0], st[1]]])).s_m[0])
+        if driving and was_driving:
+            prog += (s_now - s_prev + L / 2.0) % L - L / 2.0
+        s_prev, was_driving = s_now, driving
+        laps_done = int(prog // L)
+        bar.update(1)
+        if cfg.duration_s <= 0 and laps_done >= cfg.laps:
+            break
+    bar.close()
+    if cfg.duration_s <= 0 and laps_done < cfg.laps:
+        raise TwopointError(
+            f"drive: only {laps_done} of {cfg.laps} laps in {t_max:.0f} s of sim time "
+            f"(controller={cfg.controller}); the car is stuck or off the track"
+        )
+    ages = np.array(pose_ages) if pose_ages else np.array([np.nan])
+    return LoopResult(
+        trace=trace,
+        gain_rad_per_torque=gain,
+        estimator_init_s=init_s,
+        laps_done=laps_done,
+        wall_s=time.perf_counter() - wall0,
+        stats={"pose_age_mean_s": float(np.mean(ages)), "pose_age_max_s": float(np.max(ages))},
+    )
+
+
+def _pose_msg(pose: tuple[int, float, float, float]) -> Any:
+    """nav_msgs/Odometry of the estimate the controller used (/pose_estimate)."""
+    from twopoint.bags import header, msg
+
+    t_ns, x, y, yaw = pose
+    q = msg("geometry_msgs/msg/Quaternion", x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+    p = msg("geometry_msgs/msg/Pose", position=msg("geometry_msgs/msg/Point", x=x, y=y, z=0.095),
+            orientation=q)  # fmt: skip
+    zero = msg("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.0)
+    return msg(
+        "nav_msgs/msg/Odometry",
+        header=header(t_ns, "odom"),
+        child_frame_id="base_link",
+        pose=msg("geometry_msgs/msg/PoseWithCovariance", pose=p, covariance=np.zeros(36)),
+        twist=msg("geometry_msgs/msg/TwistWithCovariance",
+                  twist=msg("geometry_msgs/msg/Twist", linear=zero, angular=zero),
+                  covariance=np.zeros(36)),
+    )  # fmt: skip

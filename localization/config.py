@@ -1,0 +1,136 @@
+"""Dataclass schemas of the localization commands (Hydra validates every override against them).
+
+Frames: base_link x forward, y left, z up; world is local ENU. Extrinsics are base_link -> sensor:
+``base_p_*_m`` translations in base_link (m), ``base_rpy_imu_rad`` fixed-axis roll, pitch, yaw (rad)
+of the IMU axes in base_link (``R = Rz(yaw) Ry(pitch) Rx(roll)``, as tf2's yaw pitch roll).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+CCRF_ORIGIN_LLA = (33.9111190465, -84.529998023, 297.544)
+
+
+@dataclass
+class TopicsConfig:
+    """Topic names and the wheel-speed message kind."""
+
+    imu: str = "/imu/imu"
+    gps: str = "/gpsRoverStatus"
+    wheel: str = "/wheelSpeeds"
+    wheel_kind: str = "wheelSpeeds"  # "wheelSpeeds" (autorally_msgs) | "odometry" (nav_msgs twist)
+    ground_truth: str = "/ground_truth/state"
+
+
+@dataclass
+class ImuConfig:
+    """IMU extrinsic and continuous-time noise densities (sigma per sqrt(Hz))."""
+
+    base_p_imu_m: list[float] = field(default_factory=lambda: [-0.039, 0.0, 0.086])
+    base_rpy_imu_rad: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    gravity_mps2: float = 9.80665
+    accel_sigma: float = 0.02  # m/s^2/sqrt(Hz)
+    gyro_sigma: float = 0.002  # rad/s/sqrt(Hz)
+    accel_bias_rw: float = 0.002  # m/s^3/sqrt(Hz)
+    gyro_bias_rw: float = 0.0002  # rad/s^2/sqrt(Hz)
+    integration_sigma: float = 1e-4
+    accel_bias_prior_sigma: float = 0.1  # m/s^2
+    gyro_bias_prior_sigma: float = 0.01  # rad/s
+
+
+@dataclass
+class GpsConfig:
+    """GPS antenna lever arm, noise, robustness and gating."""
+
+    base_p_antenna_m: list[float] = field(default_factory=lambda: [-0.36, 0.0, 0.136])
+    sigma_m: float = 0.02  # horizontal, per axis
+    vertical_sigma_m: float = 0.04
+    use_covariance: bool = False  # take sigma from NavSatFix position_covariance when it has one
+    huber_k: float = 3.0  # robust kernel threshold in sigmas (0 = plain Gaussian)
+    gate_m: float = 0.5  # reject a fix this far (horizontal) from the prediction ...
+    gate_sigmas: float = 6.0  # ... or this many of its sigmas, whichever is larger
+    gate_growth_mps: float = 0.1  # the gate widens by this per second since the last accepted fix
+    outage_s: float = 1.0  # a gap between used fixes longer than this is reported as an outage
+
+
+@dataclass
+class WheelConfig:
+    """Wheel speeds as a body-frame velocity measurement of base_link."""
+
+    wheels: list[str] = field(default_factory=lambda: ["lbSpeed", "rbSpeed"])  # wheelSpeeds fields
+    contact_p_m: list[float] = field(default_factory=lambda: [-0.23, 0.0, 0.0])  # no-side-slip point
+    scale: float = 1.0
+    sigma_forward_mps: float = 0.05
+    sigma_lateral_mps: float = 0.05
+    sigma_vertical_mps: float = 0.05
+    max_gap_s: float = 0.3  # no factor for a state farther than this from any wheel sample
+
+
+@dataclass
+class SensorsConfig:
+    """Everything that differs between robots (a file of the ``localize`` config group)."""
+
+    name: str = "autorally"
+    topics: TopicsConfig = field(default_factory=TopicsConfig)
+    imu: ImuConfig = field(default_factory=ImuConfig)
+    gps: GpsConfig = field(default_factory=GpsConfig)
+    wheel: WheelConfig = field(default_factory=WheelConfig)
+    enu_origin: str = "ccrf"  # "ccrf" | "first_fix" | "lla" (then enu_origin_lla)
+    enu_origin_lla: list[float] = field(default_factory=lambda: list(CCRF_ORIGIN_LLA))
+
+
+@dataclass
+class EstimatorConfig:
+    """Graph layout and solver settings shared by batch and online."""
+
+    rate_hz: float = 10.0
+    init_distance_m: float = 1.0  # travel before the heading is fixed from GPS (online)
+    init_yaw_sigma_rad: float = 0.1
+    init_velocity_sigma_mps: float = 0.5
+    init_attitude_sigma_rad: float = 0.05
+    lm_max_iterations: int = 50
+    isam_relinearize_threshold: float = 0.01
+    isam_relinearize_skip: int = 1
+    progress: bool = True
+
+
+@dataclass
+class LocalizeConfig:
+    """``twopoint localize bag=<in.bag> out=<stem> mode=<batch|online>``."""
+
+    bag: str = "???"
+    out: str = "???"
+    mode: str = "batch"
+    withhold_gps_after_s: float = -1.0  # >= 0: drop fixes later than this (s from bag start)
+    overwrite: bool = True
+    sensors: SensorsConfig = field(default_factory=SensorsConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+
+
+@dataclass
+class EvaluateConfig:
+    """``twopoint localize evaluate est=<stem>.tum gt=<bag or tum>``."""
+
+    est: str = "???"
+    gt: str = "???"
+    gt_topic: str = "/ground_truth/state"
+    max_diff_s: float = 0.01
+    align: bool = False  # SE(3) Umeyama alignment before the errors (evo -a); off: same ENU frame
+    json_out: str = ""  # default <est stem>_eval.json
+    t_from_s: float = -1.0  # evaluate only stamps in [t_from, t_to] (s since the first gt stamp)
+    t_to_s: float = -1.0
+
+
+@dataclass
+class SurveyConfig:
+    """``twopoint survey bag=<survey.bag> out=<centerline.csv>``."""
+
+    bag: str = "???"
+    out: str = "???"
+    track_from: str = "base_link"  # "base_link" | "antenna"
+    width_m: float = 3.0
+    spacing_m: float = 0.1
+    smooth_window_m: float = 1.0
+    sensors: SensorsConfig = field(default_factory=SensorsConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)

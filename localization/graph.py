@@ -1,0 +1,88 @@
+"""Shared pieces of the factor graph: keys, IMU preintegration, GPS and wheel-speed factors.
+
+States at fixed times ``t_k = k * period`` (absolute ns grid): X(k) Pose3 world_T_base (ENU),
+V(k) world velocity of base_link (m/s), B(k) IMU bias (accelerometer m/s^2, gyro rad/s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import B, V, X
+
+from twopoint.localization.config import EstimatorConfig, SensorsConfig
+from twopoint.localization.factors import body_velocity_factor
+from twopoint.localization.measurements import rot_from_rpy
+
+__all__ = ["B", "V", "X", "GraphModel"]
+
+
+@dataclass
+class GraphModel:
+    """Constants derived once from the sensor and estimator configs."""
+
+    sensors: SensorsConfig
+    estimator: EstimatorConfig
+
+    def __post_init__(self) -> None:
+        imu = self.sensors.imu
+        if self.estimator.rate_hz <= 0:
+            raise ValueError("estimator.rate_hz must be positive")
+        self.period_ns = round(1e9 / self.estimator.rate_hz)
+        self.base_R_imu = rot_from_rpy(imu.base_rpy_imu_rad)
+        self.base_p_imu = np.asarray(imu.base_p_imu_m, dtype=float)
+        self.lever = np.asarray(self.sensors.gps.base_p_antenna_m, dtype=float)
+        self.contact = np.asarray(self.sensors.wheel.contact_p_m, dtype=float)
+        w = self.sensors.wheel
+        self.wheel_sigmas = np.array(
+            [w.sigma_forward_mps, w.sigma_lateral_mps, w.sigma_vertical_mps], dtype=float
+        )
+        p = gtsam.PreintegrationCombinedParams.MakeSharedU(imu.gravity_mps2)
+        i3 = np.eye(3)
+        p.setAccelerometerCovariance(i3 * imu.accel_sigma**2)
+        p.setGyroscopeCovariance(i3 * imu.gyro_sigma**2)
+        p.setIntegrationCovariance(i3 * imu.integration_sigma**2)
+        p.setBiasAccCovariance(i3 * imu.accel_bias_rw**2)
+        p.setBiasOmegaCovariance(i3 * imu.gyro_bias_rw**2)
+        p.setBodyPSensor(gtsam.Pose3(gtsam.Rot3(self.base_R_imu), self.base_p_imu))
+        self.pim_params = p
+
+    # ----- grid -----------------------------------------------------------------------------
+    def state_index(self, t_ns: int) -> int:
+        """Index of the grid state nearest ``t_ns`` (ties go to the later state)."""
+        return (int(t_ns) + self.period_ns // 2) // self.period_ns
+
+    def state_time(self, k: int) -> int:
+        return int(k) * self.period_ns
+
+    # ----- measurements ---------------------------------------------------------------------
+    def base_gyro(self, gyro_imu: np.ndarray) -> np.ndarray:
+        """Angular velocity in base_link (rad/s) from an IMU-frame gyro reading."""
+        return self.base_R_imu @ gyro_imu
+
+    def wheel_measurement(self, speed_mps: float, omega_base: np.ndarray) -> np.ndarray:
+        """Body-frame velocity of base_link implied by the contact point's forward speed."""
+        return np.array([speed_mps, 0.0, 0.0]) - np.cross(omega_base, self.contact)
+
+    def antenna_velocity(self, rot: np.ndarray, vel: np.ndarray, omega_base: np.ndarray) -> np.ndarray:
+        """World velocity of the antenna (m/s)."""
+        return vel + rot @ np.cross(omega_base, self.lever)
+
+    # ----- factors --------------------------------------------------------------------------
+    def wheel_factor(self, k: int, measured: np.ndarray) -> gtsam.CustomFactor:
+        return body_velocity_factor(X(k), V(k), measured, self.wheel_sigmas)
+
+    def gps_factor(self, k: int, antenna_enu: np.ndarray, sigma: np.ndarray) -> gtsam.NonlinearFactor:
+        noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(sigma, dtype=float))
+        k_huber = self.sensors.gps.huber_k
+        if k_huber > 0:
+            noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(k_huber), noise)
+        return gtsam.GPSFactorArm(X(k), np.asarray(antenna_enu, dtype=float), self.lever, noise)
+
+    def gate_m(self, sigma: np.ndarray, since_accepted_s: float) -> float:
+        """Horizontal gate radius (m) for a fix of per-axis ``sigma``."""
+        g = self.sensors.gps
+        base = max(g.gate_m, g.gate_sigmas * float(np.hypot(sigma[0], sigma[1])))
+        return base + g.gate_growth_mps * max(0.0, since_accepted_s)

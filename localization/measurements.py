@@ -1,0 +1,155 @@
+"""Bag messages -> typed sensor samples (IMU, GPS in ENU, wheel speed), with input bookkeeping.
+
+The same parser serves the batch reader and :class:`twopoint.localization.online.OnlineEstimator`,
+so both see identical measurements. Times are header stamps in integer ns.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pymap3d
+
+from twopoint.bags import stamp_ns
+from twopoint.errors import TwopointError
+from twopoint.localization.config import CCRF_ORIGIN_LLA, SensorsConfig
+
+
+@dataclass(frozen=True)
+class ImuSample:
+    """Gyro (rad/s) and specific force (m/s^2, gravity included) in the IMU frame."""
+
+    t_ns: int
+    gyro: np.ndarray
+    accel: np.ndarray
+
+
+@dataclass(frozen=True)
+class GpsSample:
+    """Antenna position in ENU (m) and its per-axis sigma (m)."""
+
+    t_ns: int
+    enu: np.ndarray
+    sigma: np.ndarray
+
+
+@dataclass(frozen=True)
+class WheelSample:
+    """Forward speed of the no-side-slip contact point (m/s, base_link x)."""
+
+    t_ns: int
+    speed_mps: float
+
+
+@dataclass
+class InputStats:
+    """Counts of what the parser saw and dropped."""
+
+    imu: int = 0
+    gps: int = 0
+    wheel: int = 0
+    gps_no_fix: int = 0
+    out_of_order: dict[str, int] = field(default_factory=dict)
+
+
+Sample = ImuSample | GpsSample | WheelSample
+
+
+class MessageParser:
+    """Turns (topic, t_ns, msg) into samples; resolves the ENU origin; counts bad input."""
+
+    def __init__(self, sensors: SensorsConfig) -> None:
+        self.sensors = sensors
+        self.stats = InputStats()
+        self._last: dict[str, int] = {}
+        self.origin_lla: tuple[float, float, float] | None = None
+        kind = sensors.enu_origin
+        if kind == "ccrf":
+            self.origin_lla = CCRF_ORIGIN_LLA
+        elif kind == "lla":
+            if len(sensors.enu_origin_lla) != 3:
+                raise TwopointError("sensors.enu_origin_lla: needs [lat_deg, lon_deg, alt_m]")
+            self.origin_lla = tuple(float(v) for v in sensors.enu_origin_lla)  # type: ignore[assignment]
+        elif kind != "first_fix":
+            raise TwopointError(
+                f"sensors.enu_origin={kind}: expected ccrf, first_fix or lla (with enu_origin_lla)"
+            )
+        if sensors.topics.wheel_kind not in ("wheelSpeeds", "odometry"):
+            raise TwopointError(
+                f"sensors.topics.wheel_kind={sensors.topics.wheel_kind}: expected wheelSpeeds or odometry"
+            )
+        self.topics = {
+            sensors.topics.imu: "imu",
+            sensors.topics.gps: "gps",
+            sensors.topics.wheel: "wheel",
+        }
+
+    def _in_order(self, topic: str, t_ns: int) -> bool:
+        last = self._last.get(topic)
+        if last is not None and t_ns <= last:
+            self.stats.out_of_order[topic] = self.stats.out_of_order.get(topic, 0) + 1
+            return False
+        self._last[topic] = t_ns
+        return True
+
+    def parse(self, topic: str, t_ns: int, msg: Any) -> Sample | None:
+        """A sample for a message on one of the configured topics, else None."""
+        kind = self.topics.get(topic)
+        if kind is None:
+            return None
+        hdr = getattr(msg, "header", None)
+        t = stamp_ns(hdr) if hdr is not None and (hdr.stamp.sec or hdr.stamp.nanosec) else int(t_ns)
+        if kind == "imu":
+            if not self._in_order(topic, t):
+                return None
+            self.stats.imu += 1
+            w, a = msg.angular_velocity, msg.linear_acceleration
+            return ImuSample(t, np.array([w.x, w.y, w.z]), np.array([a.x, a.y, a.z]))
+        if kind == "wheel":
+            if not self._in_order(topic, t):
+                return None
+            self.stats.wheel += 1
+            return WheelSample(t, self._wheel_speed(msg))
+        return self._gps(topic, t, msg)
+
+    def _wheel_speed(self, msg: Any) -> float:
+        w = self.sensors.wheel
+        if self.sensors.topics.wheel_kind == "odometry":
+            v = float(msg.twist.twist.linear.x)
+        else:
+            try:
+                v = float(np.mean([getattr(msg, name) for name in w.wheels]))
+            except AttributeError as exc:
+                raise TwopointError(f"sensors.wheel.wheels: {exc}") from None
+        return w.scale * v
+
+    def _gps(self, topic: str, t: int, msg: Any) -> GpsSample | None:
+        lat, lon, alt = float(msg.latitude), float(msg.longitude), float(msg.altitude)
+        if int(msg.status.status) < 0 or not all(map(math.isfinite, (lat, lon, alt))):
+            self.stats.gps_no_fix += 1
+            return None
+        if not self._in_order(topic, t):
+            return None
+        if self.origin_lla is None:
+            self.origin_lla = (lat, lon, alt)
+        self.stats.gps += 1
+        enu = np.array(pymap3d.geodetic2enu(lat, lon, alt, *self.origin_lla))
+        g = self.sensors.gps
+        sigma = np.array([g.sigma_m, g.sigma_m, g.vertical_sigma_m])
+        cov = np.asarray(msg.position_covariance, dtype=float)
+        if g.use_covariance and int(msg.position_covariance_type) > 0 and np.all(cov[[0, 4, 8]] > 0):
+            sigma = np.sqrt(cov[[0, 4, 8]])
+        return GpsSample(t, enu, sigma)
+
+
+def rot_from_rpy(rpy: list[float] | np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) from [roll, pitch, yaw] (rad)."""
+    r, p, y = (float(v) for v in rpy)
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    return rz @ ry @ rx

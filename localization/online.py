@@ -1,0 +1,433 @@
+"""Online estimator: iSAM2 with one update per state, IMU-rate prediction as /pose_estimate.
+
+Feed it the messages of a bag (or of the simulated car) in time order with :meth:`add`; read the
+current pose with :meth:`latest`. Before the car has moved ``estimator.init_distance_m`` the estimator
+buffers: it then takes roll and pitch from gravity (mean specific force), yaw and position from a 2D
+fit of the wheel/gyro dead-reckoned path to the first GPS fixes, and replays the buffer.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from twopoint.localization.config import EstimatorConfig, LocalizeConfig, SensorsConfig
+from twopoint.localization.graph import B, GraphModel, V, X
+from twopoint.localization.measurements import (
+    GpsSample,
+    ImuSample,
+    MessageParser,
+    Sample,
+    WheelSample,
+)
+
+NS = 1e-9
+
+
+@dataclass(frozen=True)
+class EstimatedPose:
+    """A pose estimate: time (ns), world_T_base 4x4 (ENU), world velocity of base_link (m/s)."""
+
+    t_ns: int
+    world_T_base: np.ndarray
+    velocity_world: np.ndarray
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.velocity_world
+
+
+@dataclass
+class GpsRecord:
+    """One valid fix and what the estimator did with it."""
+
+    t_ns: int
+    enu: np.ndarray
+    sigma: np.ndarray
+    k: int  # state it is attached to
+    accepted: bool
+    innovation_m: float = float("nan")
+
+
+@dataclass
+class StateRecord:
+    """Per-state bookkeeping kept for the batch smoother and the outputs."""
+
+    k: int
+    t_ns: int
+    omega_base: np.ndarray  # mean base_link angular velocity over the interval before t (rad/s)
+    wheel: np.ndarray | None = None  # body-frame velocity measurement (m/s)
+    wheel_done: bool = False
+
+
+@dataclass
+class OnlineLog:
+    """What the estimator built, for the batch smoother and the reports."""
+
+    states: list[StateRecord] = field(default_factory=list)
+    imu_factors: list[gtsam.NonlinearFactor] = field(default_factory=list)
+    priors: list[gtsam.NonlinearFactor] = field(default_factory=list)
+    gps: list[GpsRecord] = field(default_factory=list)
+    update_s: list[float] = field(default_factory=list)
+
+
+def _sensors_and_estimator(
+    cfg: LocalizeConfig | SensorsConfig | Any, estimator: EstimatorConfig | None
+) -> tuple[SensorsConfig, EstimatorConfig]:
+    if isinstance(cfg, SensorsConfig):
+        return cfg, estimator or EstimatorConfig()
+    return cfg.sensors, estimator or cfg.estimator
+
+
+class OnlineEstimator:
+    """Incremental GPS + IMU + wheel-speed fusion (iSAM2), states at ``estimator.rate_hz``."""
+
+    def __init__(
+        self,
+        cfg: LocalizeConfig | SensorsConfig | Any = None,
+        estimator: EstimatorConfig | None = None,
+        record_predictions: bool = False,
+        timing: bool = False,
+    ) -> None:
+        sensors, est = _sensors_and_estimator(cfg if cfg is not None else LocalizeConfig(), estimator)
+        self.model = GraphModel(sensors, est)
+        self.parser = MessageParser(sensors)
+        self.log = OnlineLog()
+        self.predictions: list[tuple[int, np.ndarray, np.ndarray]] = []  # (t_ns, 4x4, v_world)
+        self._record = record_predictions
+        self._timing = timing
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(est.isam_relinearize_threshold)
+        params.relinearizeSkip = est.isam_relinearize_skip
+        self.isam = gtsam.ISAM2(params)
+        self.initialised = False
+        self._buffer: list[Sample] = []
+        self._wheels: deque[WheelSample] = deque()
+        self._pending_gps: list[GpsRecord] = []
+        self._pending_factors = gtsam.NonlinearFactorGraph()
+        self._last_imu: ImuSample | None = None
+        self._omega_sum = np.zeros(3)
+        self._omega_dt = 0.0
+        self._last_accepted_ns: int | None = None
+        self._latest: EstimatedPose | None = None
+        # current state (newest optimised) and its estimates
+        self.k = -1
+        self._nav: gtsam.NavState | None = None
+        self._bias = gtsam.imuBias.ConstantBias()
+        self._est: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # k -> (R, v) for GPS shifts
+        self.pim: gtsam.PreintegratedCombinedMeasurements | None = None
+
+    # ----- public API -------------------------------------------------------------------------
+    def add(self, topic: str, t_ns: int, msg: Any) -> None:
+        """Feed one message (ignored unless on a configured topic)."""
+        sample = self.parser.parse(topic, t_ns, msg)
+        if sample is not None:
+            self.add_sample(sample)
+
+    def add_sample(self, s: Sample) -> None:
+        """Feed one parsed sample (time order)."""
+        if not self.initialised:
+            self._buffer.append(s)
+            if isinstance(s, GpsSample):
+                self._try_initialise()
+            return
+        if isinstance(s, ImuSample):
+            self._on_imu(s)
+        elif isinstance(s, WheelSample):
+            self._wheels.append(s)
+            self._finish_wheels(s.t_ns)
+        else:
+            self._on_gps(s)
+
+    def latest(self) -> EstimatedPose | None:
+        """IMU-rate prediction from the last optimised state, or None before initialisation."""
+        return self._latest
+
+    @property
+    def origin_lla(self) -> tuple[float, float, float] | None:
+        return self.parser.origin_lla
+
+    def estimate(self) -> gtsam.Values:
+        """Current full iSAM2 estimate of every state."""
+        return self.isam.calculateEstimate()
+
+    # ----- initialisation ---------------------------------------------------------------------
+    def _try_initialise(self) -> None:
+        fixes = [s for s in self._buffer if isinstance(s, GpsSample)]
+        if len(fixes) < 3:
+            return
+        d = np.hypot(*(fixes[-1].enu[:2] - fixes[0].enu[:2]))
+        if d < self.model.estimator.init_distance_m:
+            return
+        imus = [s for s in self._buffer if isinstance(s, ImuSample)]
+        wheels = [s for s in self._buffer if isinstance(s, WheelSample)]
+        if len(imus) < 2:
+            return
+        self._initialise(fixes, imus, wheels)
+
+    def _initialise(self, fixes: list[GpsSample], imus: list[ImuSample], wheels: list[WheelSample]) -> None:
+        m = self.model
+        t_first = fixes[0].t_ns
+        # roll, pitch from gravity: mean specific force over the first second
+        acc = np.array([s.accel for s in imus if s.t_ns <= imus[0].t_ns + 1_000_000_000])
+        u = m.base_R_imu @ acc.mean(axis=0)
+        roll = math.atan2(u[1], u[2])
+        pitch = math.atan2(-u[0], math.hypot(u[1], u[2]))
+        # 2D dead reckoning (yaw 0 at the first IMU sample) on the IMU time grid
+        t_imu = np.array([s.t_ns for s in imus], dtype=np.int64)
+        wz = np.array([(m.base_R_imu @ s.gyro)[2] for s in imus])
+        if wheels:
+            tw = np.array([w.t_ns for w in wheels], dtype=float)
+            vw = np.array([w.speed_mps for w in wheels])
+            speed = np.interp(t_imu.astype(float), tw, vw)
+        else:
+            speed = np.zeros(len(t_imu))
+        dt = np.diff(t_imu) * NS
+        yaw = np.r_[0.0, np.cumsum(0.5 * (wz[1:] + wz[:-1]) * dt)]
+        vel = np.c_[speed * np.cos(yaw), speed * np.sin(yaw)]
+        pos = np.vstack([np.zeros(2), np.cumsum(0.5 * (vel[1:] + vel[:-1]) * dt[:, None], axis=0)])
+        lever = m.lever[:2]
+
+        def dr_at(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            tf = t.astype(float)
+            yw = np.interp(tf, t_imu.astype(float), yaw)
+            p = np.c_[np.interp(tf, t_imu.astype(float), pos[:, 0]), np.interp(tf, t_imu.astype(float), pos[:, 1])]
+            return p, yw
+
+        tg = np.array([f.t_ns for f in fixes], dtype=np.int64)
+        g = np.array([f.enu for f in fixes])
+        p_dr, yaw_dr = dr_at(tg)
+        c, s_ = np.cos(yaw_dr), np.sin(yaw_dr)
+        ant = p_dr + np.c_[c * lever[0] - s_ * lever[1], s_ * lever[0] + c * lever[1]]
+        a0 = ant - ant.mean(axis=0)
+        g0 = g[:, :2] - g[:, :2].mean(axis=0)
+        psi = math.atan2(float(np.sum(a0[:, 0] * g0[:, 1] - a0[:, 1] * g0[:, 0])), float(np.sum(a0 * g0)))
+        rz = np.array([[math.cos(psi), -math.sin(psi)], [math.sin(psi), math.cos(psi)]])
+        trans = g[:, :2].mean(axis=0) - rz @ ant.mean(axis=0)
+        # first state: the first grid time at or after the first fix
+        k0 = -(-t_first // m.period_ns)
+        t0 = m.state_time(k0)
+        p_s, yaw_s = dr_at(np.array([t0]))
+        yaw0 = psi + float(yaw_s[0])
+        rot = gtsam.Rot3.Ypr(yaw0, pitch, roll)
+        xy = rz @ p_s[0] + trans
+        z = float(np.mean(g[:, 2])) - float((rot.matrix() @ m.lever)[2])
+        pose = gtsam.Pose3(rot, np.array([xy[0], xy[1], z]))
+        v0 = float(np.interp(float(t0), tw, vw)) if wheels else 0.0
+        omega0 = m.base_gyro(imus[-1].gyro)
+        vel0 = rot.matrix() @ m.wheel_measurement(v0, omega0)
+        est = m.estimator
+        # the position comes from a fit to all the buffered fixes: sigma / sqrt(n), doubled
+        shrink = 2.0 / math.sqrt(len(fixes))
+        sig = np.maximum(np.mean([f.sigma for f in fixes], axis=0) * shrink, 0.01)
+        pose_sigmas = np.r_[
+            [est.init_attitude_sigma_rad, est.init_attitude_sigma_rad, est.init_yaw_sigma_rad], sig
+        ]
+        imu = m.sensors.imu
+        priors = [
+            gtsam.PriorFactorPose3(X(k0), pose, gtsam.noiseModel.Diagonal.Sigmas(pose_sigmas)),
+            gtsam.PriorFactorVector(
+                V(k0), vel0, gtsam.noiseModel.Isotropic.Sigma(3, est.init_velocity_sigma_mps)
+            ),
+            gtsam.PriorFactorConstantBias(
+                B(k0),
+                gtsam.imuBias.ConstantBias(),
+                gtsam.noiseModel.Diagonal.Sigmas(
+                    np.r_[[imu.accel_bias_prior_sigma] * 3, [imu.gyro_bias_prior_sigma] * 3]
+                ),
+            ),
+        ]
+        self.log.priors = priors
+        graph = gtsam.NonlinearFactorGraph()
+        for f in priors:
+            graph.add(f)
+        values = gtsam.Values()
+        values.insert(X(k0), pose)
+        values.insert(V(k0), vel0)
+        values.insert(B(k0), self._bias)
+        self.isam.update(graph, values)
+        self.k = k0
+        self._nav = gtsam.NavState(pose, vel0)
+        self._est[k0] = (rot.matrix(), vel0)
+        self.log.states.append(StateRecord(k0, t0, omega0))
+        self.pim = gtsam.PreintegratedCombinedMeasurements(m.pim_params, self._bias)
+        self.initialised = True
+        # replay the buffer from the first state on
+        buffered, self._buffer = self._buffer, []
+        before = [s for s in buffered if isinstance(s, ImuSample) and s.t_ns <= t0]
+        self._last_imu = ImuSample(t0, before[-1].gyro, before[-1].accel) if before else None
+        self._publish(t0)
+        for s in buffered:
+            if isinstance(s, WheelSample):
+                self._wheels.append(s)
+            elif isinstance(s, ImuSample):
+                if s.t_ns > t0:
+                    self._on_imu(s)
+            elif m.state_index(s.t_ns) >= k0:
+                self._on_gps(s)
+        self._finish_wheels(self._wheels[-1].t_ns if self._wheels else t0)
+
+    # ----- IMU: integrate, close intervals, update --------------------------------------------
+    def _on_imu(self, s: ImuSample) -> None:
+        if self._last_imu is None:
+            self._last_imu = s
+            return
+        prev = self._last_imu
+        gyro = 0.5 * (prev.gyro + s.gyro)
+        acc = 0.5 * (prev.accel + s.accel)
+        t = prev.t_ns
+        while True:
+            t_next = self.model.state_time(self.k + 1)
+            end = min(s.t_ns, t_next)
+            if end > t:
+                dt = (end - t) * NS
+                self.pim.integrateMeasurement(acc, gyro, dt)
+                self._omega_sum += self.model.base_gyro(gyro) * dt
+                self._omega_dt += dt
+            t = end
+            if t < t_next:
+                break
+            self._close_state()
+        self._last_imu = s
+        self._publish(s.t_ns)
+
+    def _publish(self, t_ns: int) -> None:
+        nav = self.pim.predict(self._nav, self._bias) if self.pim.deltaTij() > 0 else self._nav
+        pose = nav.pose()
+        self._latest = EstimatedPose(int(t_ns), pose.matrix(), np.asarray(nav.velocity()))
+        if self._record:
+            self.predictions.append((int(t_ns), self._latest.world_T_base, self._latest.velocity_world))
+
+    def _close_state(self) -> None:
+        """The IMU reached the next grid time: add the state, its IMU factor, and update iSAM2."""
+        import time
+
+        m = self.model
+        k0, k1 = self.k, self.k + 1
+        if self.pim.deltaTij() <= 0:
+            raise RuntimeError("empty IMU interval")
+        nav1 = self.pim.predict(self._nav, self._bias)
+        factor = gtsam.CombinedImuFactor(X(k0), V(k0), X(k1), V(k1), B(k0), B(k1), self.pim)
+        self.log.imu_factors.append(factor)
+        omega = self._omega_sum / max(self._omega_dt, 1e-9)
+        self._omega_sum, self._omega_dt = np.zeros(3), 0.0
+        self.log.states.append(StateRecord(k1, m.state_time(k1), omega))
+        self.k = k1
+        self._est[k1] = (nav1.pose().rotation().matrix(), np.asarray(nav1.velocity()))
+        graph = self._pending_factors
+        self._pending_factors = gtsam.NonlinearFactorGraph()
+        graph.add(factor)
+        self._flush_gps(graph)
+        values = gtsam.Values()
+        values.insert(X(k1), nav1.pose())
+        values.insert(V(k1), nav1.velocity())
+        values.insert(B(k1), self._bias)
+        t_start = time.perf_counter()
+        self.isam.update(graph, values)
+        pose = self.isam.calculateEstimatePose3(X(k1))
+        vel = self.isam.calculateEstimateVector(V(k1))
+        self._bias = self.isam.calculateEstimateConstantBias(B(k1))
+        if self._timing:
+            self.log.update_s.append(time.perf_counter() - t_start)
+        self._nav = gtsam.NavState(pose, vel)
+        self._est[k1] = (pose.rotation().matrix(), np.asarray(vel))
+        self._est.pop(k1 - 50, None)
+        self.pim = gtsam.PreintegratedCombinedMeasurements(m.pim_params, self._bias)
+        self._finish_wheels(self._wheels[-1].t_ns if self._wheels else m.state_time(k1))
+
+    # ----- wheel speeds -----------------------------------------------------------------------
+    def _finish_wheels(self, t_now_ns: int) -> None:
+        """Turn the wheel samples around each state into its body-velocity factor when complete."""
+        m = self.model
+        half = m.period_ns // 2
+        max_gap = int(m.sensors.wheel.max_gap_s * 1e9)
+        t_imu = self._last_imu.t_ns if self._last_imu is not None else t_now_ns
+        horizon = max(t_now_ns, t_imu - max_gap)
+        todo = [r for r in self.log.states[-60:] if not r.wheel_done]
+        for r in todo:
+            if r.t_ns + half > horizon:
+                break
+            r.wheel_done = True
+            ws = [w for w in self._wheels if r.t_ns - half <= w.t_ns < r.t_ns + half]
+            if len(ws) >= 2:
+                speed = float(np.mean([w.speed_mps for w in ws]))
+            else:
+                before = [w for w in self._wheels if w.t_ns <= r.t_ns]
+                after = [w for w in self._wheels if w.t_ns > r.t_ns]
+                if before and after and after[0].t_ns - before[-1].t_ns <= 2 * max_gap:
+                    a, b = before[-1], after[0]
+                    f = (r.t_ns - a.t_ns) / (b.t_ns - a.t_ns)
+                    speed = a.speed_mps + f * (b.speed_mps - a.speed_mps)
+                elif ws:
+                    speed = ws[0].speed_mps
+                else:
+                    continue
+            r.wheel = m.wheel_measurement(speed, r.omega_base)
+            self._pending_factors.add(m.wheel_factor(r.k, r.wheel))
+        # drop wheel samples no state needs any more
+        keep_from = self.log.states[-1].t_ns - 2 * max_gap - m.period_ns
+        while len(self._wheels) > 2 and self._wheels[1].t_ns < keep_from:
+            self._wheels.popleft()
+
+    # ----- GPS ----------------------------------------------------------------------------------
+    def _on_gps(self, s: GpsSample) -> None:
+        m = self.model
+        k = m.state_index(s.t_ns)
+        pred = self._latest
+        innov = float("nan")
+        accepted = True
+        if pred is not None:
+            rot = pred.world_T_base[:3, :3]
+            ant = pred.world_T_base[:3, 3] + rot @ m.lever
+            ant = ant + pred.velocity_world * (s.t_ns - pred.t_ns) * NS
+            innov = float(np.hypot(*(s.enu[:2] - ant[:2])))
+            since = (s.t_ns - self._last_accepted_ns) * NS if self._last_accepted_ns else 0.0
+            accepted = innov <= m.gate_m(s.sigma, since)
+        rec = GpsRecord(s.t_ns, s.enu, s.sigma, k, accepted, innov)
+        self.log.gps.append(rec)
+        if accepted:
+            self._last_accepted_ns = s.t_ns
+            self._pending_gps.append(rec)
+
+    def _flush_gps(self, graph: gtsam.NonlinearFactorGraph) -> None:
+        keep = []
+        for rec in self._pending_gps:
+            if rec.k > self.k:
+                keep.append(rec)
+                continue
+            est = self._est.get(rec.k)
+            if est is None:
+                continue
+            graph.add(self.model.gps_factor(rec.k, self.shifted_fix(rec, *est), rec.sigma))
+        self._pending_gps = keep
+
+    def shifted_fix(self, rec: GpsRecord, rot: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """The fix moved from its own time to its state's time with the estimated antenna velocity."""
+        m = self.model
+        omega = self._omega_at(rec.k)
+        dt = (rec.t_ns - m.state_time(rec.k)) * NS
+        return rec.enu - m.antenna_velocity(rot, vel, omega) * dt
+
+    def _omega_at(self, k: int) -> np.ndarray:
+        first = self.log.states[0].k
+        i = k - first
+        if 0 <= i < len(self.log.states):
+            return self.log.states[i].omega_base
+        return np.zeros(3)
+
+    # ----- end of input -------------------------------------------------------------------------
+    def finish(self) -> None:
+        """Flush the wheel and GPS factors still waiting (end of a bag)."""
+        if not self.initialised:
+            return
+        self._finish_wheels(2**62)
+        graph = self._pending_factors
+        self._pending_factors = gtsam.NonlinearFactorGraph()
+        self._flush_gps(graph)
+        if graph.size():
+            self.isam.update(graph, gtsam.Values())

@@ -1,0 +1,114 @@
+"""Scenarios: which cars, which drivers, and the shared 40 Hz command loop.
+
+- ``survey``: one car, SurveyDriver (centerline, 2.5 m/s).
+- ``solo``: one car, HumanDriver.
+- ``follow``: a leading car (HumanDriver, starts ``follow_start_gap_m`` ahead) and the recorded
+  trailing car (FollowDriver) whose camera sees the lead. Car 0 is always the recorded ("ego") car.
+
+Every car is a :class:`CarRig`; each command period the lead steps first, then the trailing car,
+so the trailing camera can look the lead's pose up at its frame times.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from twopoint.errors import TwopointError
+from twopoint.sim.drivers import DriverConfig, FollowDriver, HumanDriver, PathDriver, SurveyDriver
+from twopoint.sim.rig import CarRig, InitialState, Message
+from twopoint.sim.sensors import CameraConfig, CameraSensor, SensorConfig
+from twopoint.sim.track import Track
+from twopoint.sim.vehicle import VehicleParams
+
+SCENARIOS = ("survey", "solo", "follow")
+
+
+@dataclass
+class Car:
+    name: str
+    rig: CarRig
+    driver: PathDriver
+    others: list[CarRig] = field(default_factory=list)
+
+
+def build_cars(
+    scenario: str,
+    track: Track,
+    vehicle: VehicleParams,
+    sensors: SensorConfig,
+    driver: DriverConfig,
+    camera: CameraConfig,
+    seed: int,
+    start_s_m: float = 0.0,
+    follow_start_gap_m: float = 3.5,
+) -> list[Car]:
+    """Cars of ``scenario`` in stepping order (a leading car before the car that follows it)."""
+    if scenario not in SCENARIOS:
+        raise TwopointError(f"scenario={scenario}: unknown; choose one of {', '.join(SCENARIOS)}")
+    root = np.random.default_rng(seed)
+    g_ego, g_lead = root.spawn(2)
+    ego_rig_rng, ego_drv_rng, ego_cam_rng = g_ego.spawn(3)
+
+    def make_camera(rng: np.random.Generator) -> CameraSensor | None:
+        if not camera.enabled:
+            return None
+        try:
+            return CameraSensor(track, camera, rng)
+        except ImportError as exc:
+            raise TwopointError(f"camera.enabled=true but the camera renderer is unavailable: {exc}") from None
+
+    sensors.camera_hz = camera.rate_hz
+    if scenario in ("survey", "solo"):
+        rig = CarRig(track, vehicle, sensors, ego_rig_rng, InitialState.on_track(track, start_s_m), make_camera(ego_cam_rng))
+        drv: PathDriver
+        if scenario == "survey":
+            drv = SurveyDriver(track, vehicle, driver)
+        else:
+            drv = HumanDriver(track, vehicle, driver, ego_drv_rng)
+        return [Car(scenario, rig, drv)]
+
+    lead_rig_rng, lead_drv_rng = g_lead.spawn(2)
+    lead_rig = CarRig(track, vehicle, sensors, lead_rig_rng, InitialState.on_track(track, start_s_m + follow_start_gap_m))
+    lead_drv = HumanDriver(track, vehicle, driver, lead_drv_rng)
+    ego_rig = CarRig(track, vehicle, sensors, ego_rig_rng, InitialState.on_track(track, start_s_m), make_camera(ego_cam_rng))
+    ego_drv = FollowDriver(
+        track, vehicle, driver, ego_drv_rng, lead=lambda: (lead_drv.s_m, lead_rig.vehicle.s[3])
+    )
+    return [Car("follow_lead", lead_rig, lead_drv), Car("follow", ego_rig, ego_drv, [lead_rig])]
+
+
+def run(
+    cars: list[Car], track: Track, period_s: float, duration_s: float | None, laps: float
+) -> Iterator[tuple[float, list[tuple[Car, list[Message]]]]]:
+    """Step all cars every ``period_s`` until ``duration_s`` or until the last car has driven
+    ``laps`` laps; yields (progress in the unit of the stop criterion, messages per car)."""
+    ego = cars[-1]
+    travelled = 0.0
+    last_s: float | None = None
+    goal_m = laps * track.length_m
+    # a car that cannot make progress must not run forever
+    max_t = duration_s if duration_s is not None else ego.driver.cfg.rest_s + goal_m / 0.5 + 10.0
+    t = 0.0
+    while True:
+        if duration_s is not None and t >= duration_s - 1e-9:
+            return
+        if duration_s is None and travelled >= goal_m:
+            return
+        if t > max_t:
+            raise TwopointError(f"the car made no progress: {travelled:.1f} m of {goal_m:.1f} m in {t:.0f} s")
+        batch = []
+        for car in cars:
+            cmd = car.driver.command(car.rig.state, period_s)
+            batch.append((car, car.rig.step(cmd, period_s, car.others)))
+        t += period_s
+        s = ego.driver.s_m
+        if last_s is not None:
+            ds = (s - last_s) % track.length_m
+            if ds > 0.5 * track.length_m:
+                ds -= track.length_m
+            travelled += ds
+        last_s = s
+        yield (t if duration_s is not None else travelled / track.length_m), batch

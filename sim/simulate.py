@@ -1,0 +1,145 @@
+"""``twopoint simulate``: record a simulated AutoRally run as ROS1 bags.
+
+``twopoint simulate scenario=solo laps=2 seed=0 track=paper_oval out=runs/`` writes
+``runs/solo.bag``; ``scenario=follow`` writes ``follow.bag`` (trailing car, its camera sees the
+lead) and ``follow_lead.bag`` (the leading car's sensors and ground truth, same clock). Both bags
+appear only when both are complete. ``duration_s=20`` overrides ``laps`` for short runs.
+"""
+
+from __future__ import annotations
+
+import os
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from twopoint.app import hydra_command
+from twopoint.bags import AtomicBagWriter
+from twopoint.errors import TwopointError
+from twopoint.sim import scenario as sc
+from twopoint.sim.drivers import DriverConfig
+from twopoint.sim.sensors import CameraConfig, GpsConfig, ImuConfig, SensorConfig, WheelConfig
+from twopoint.sim.track import load_track
+from twopoint.sim.vehicle import VehicleParams
+
+
+@dataclass
+class RatesConfig:
+    chassis_state_hz: float = 50.0
+    ground_truth_hz: float = 200.0
+
+
+@dataclass
+class SimulateConfig:
+    scenario: str = "solo"  # survey | solo | follow
+    laps: float = 2.0
+    duration_s: float | None = None  # overrides laps when set
+    seed: int = 0
+    track: str = "paper_oval"  # built-in name or path.csv
+    out: str = "sim_out"  # output directory
+    start_s_m: float = 0.0  # start arc length of the (trailing) car
+    follow_start_gap_m: float = 3.5
+    command_period_s: float = 0.025  # 40 Hz chassis commands
+    progress: bool = True
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    imu: ImuConfig = field(default_factory=ImuConfig)
+    gps: GpsConfig = field(default_factory=GpsConfig)
+    wheels: WheelConfig = field(default_factory=WheelConfig)
+    rates: RatesConfig = field(default_factory=RatesConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    driver: DriverConfig = field(default_factory=DriverConfig)
+
+
+def sensor_config(cfg: SimulateConfig) -> SensorConfig:
+    return SensorConfig(
+        imu=cfg.imu,
+        gps=cfg.gps,
+        wheels=cfg.wheels,
+        chassis_state_hz=cfg.rates.chassis_state_hz,
+        ground_truth_hz=cfg.rates.ground_truth_hz,
+        camera_hz=cfg.camera.rate_hz,
+    )
+
+
+def output_paths(cfg: SimulateConfig) -> list[Path]:
+    """Bags the scenario writes, the recorded (ego) car last."""
+    out = Path(cfg.out)
+    if cfg.scenario == "follow":
+        return [out / "follow_lead.bag", out / "follow.bag"]
+    return [out / f"{cfg.scenario}.bag"]
+
+
+def _check(cfg: SimulateConfig) -> None:
+    if cfg.scenario not in sc.SCENARIOS:
+        raise TwopointError(f"scenario={cfg.scenario}: unknown; choose one of {', '.join(sc.SCENARIOS)}")
+    if cfg.duration_s is None and not cfg.laps > 0:
+        raise TwopointError(f"laps={cfg.laps}: must be positive (or set duration_s)")
+    if cfg.duration_s is not None and not cfg.duration_s > 0:
+        raise TwopointError(f"duration_s={cfg.duration_s}: must be positive")
+    if not cfg.command_period_s > 0:
+        raise TwopointError(f"command_period_s={cfg.command_period_s}: must be positive")
+    out = Path(cfg.out)
+    if out.exists() and not out.is_dir():
+        raise TwopointError(f"out={out}: exists and is not a directory")
+    for p in output_paths(cfg):
+        if p.exists():
+            raise TwopointError(f"{p}: output exists; remove it or choose another out=")
+    for iv in cfg.gps.outages:
+        if len(iv) != 2 or not iv[0] < iv[1]:
+            raise TwopointError(f"gps.outages: interval {list(iv)} is not [start_s, end_s]")
+
+
+def simulate(cfg: SimulateConfig) -> list[Path]:
+    """Run the scenario and write its bag(s); returns their paths (ego car last)."""
+    _check(cfg)
+    track = load_track(cfg.track)
+    cars = sc.build_cars(
+        cfg.scenario,
+        track,
+        cfg.vehicle,
+        sensor_config(cfg),
+        cfg.driver,
+        cfg.camera,
+        cfg.seed,
+        cfg.start_s_m,
+        cfg.follow_start_gap_m,
+    )
+    paths = output_paths(cfg)  # _check made sure that none of them exists
+    try:
+        with ExitStack() as stack:
+            writers = {}
+            for car, path in zip(cars, paths, strict=True):
+                writers[car.name] = stack.enter_context(AtomicBagWriter(path))
+            total = cfg.duration_s if cfg.duration_s is not None else cfg.laps
+            unit = "s" if cfg.duration_s is not None else "lap"
+            with tqdm(total=total, unit=unit, desc=f"simulate {cfg.scenario}", disable=not cfg.progress) as bar:
+                shown = 0.0
+                for progress, batch in sc.run(cars, track, cfg.command_period_s, cfg.duration_s, cfg.laps):
+                    for car, msgs in batch:
+                        w = writers[car.name]
+                        for topic, t_ns, m in msgs:
+                            w.write(topic, t_ns, m)
+                    if progress - shown >= 0.01 * total:
+                        bar.update(progress - shown)
+                        shown = progress
+                bar.update(max(total - shown, 0.0))
+    except BaseException:
+        # ExitStack renames the bags one after the other: if a later one failed, none may stay
+        for p in paths:
+            if p.exists():
+                os.remove(p)
+        raise
+    return paths
+
+
+@hydra_command("simulate", SimulateConfig)
+def main(cfg: SimulateConfig) -> None:
+    paths = simulate(cfg)
+    for p in paths:
+        print(p)
+
+
+if __name__ == "__main__":
+    main()

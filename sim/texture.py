@@ -1,0 +1,223 @@
+"""Procedural textures of the simulated world: the top-down ground map and the sky panorama.
+
+Ground: a BGR image of the world plane over the track's bounding box plus a grass margin, at
+``ppm`` pixels per metre, with texel (u, v) centred at world x = x0_m + u / ppm, y = y1_m - v / ppm
+(ENU, rows grow southwards). Dirt on the 3 m driving surface (fractal colour noise, pebbles, faint
+tyre tracks), grass outside with its own noise and a ragged dirt edge, and the black boundary pipes
+(0.1 m bands just outside each edge, with a grey highlight along the top). A Gaussian pyramid of it
+lets the camera sample far ground without aliasing.
+
+Sky: a cylindrical panorama (column = world azimuth, row = elevation) with a colour gradient,
+clouds and a tree line on the horizon, so the view turns with the car.
+
+The run's :class:`~twopoint.sim.lighting.Lighting` is baked into both.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from twopoint.sim.lighting import Lighting
+from twopoint.sim.track import Track
+
+PIPE_WIDTH_M = 0.10
+DIRT_BGR = np.array([72.0, 104.0, 142.0], dtype=np.float32)
+GRASS_BGR = np.array([46.0, 118.0, 78.0], dtype=np.float32)
+DRY_GRASS_BGR = np.array([70.0, 140.0, 138.0], dtype=np.float32)
+PIPE_BGR = (22, 22, 24)
+PIPE_HIGHLIGHT_BGR = (72, 72, 78)
+TREE_BGR = np.array([38.0, 62.0, 40.0], dtype=np.float32)
+
+
+def fractal_noise(
+    rng: np.random.Generator, shape: tuple[int, int], cell_px: float, octaves: int = 4
+) -> np.ndarray:
+    """Zero-mean, roughly unit float32 value noise of ``shape`` with features ~``cell_px`` pixels.
+
+    The octaves (cell sizes cell_px, cell_px / 2, ...) are summed on the finest octave's grid and
+    the sum is upsampled once (bicubic), which keeps large textures cheap.
+    """
+    h, w = shape
+    fine = max(float(cell_px) / 2.0 ** (octaves - 1), 1.0)
+    gh, gw = int(np.ceil(h / fine)) + 1, int(np.ceil(w / fine)) + 1
+    acc = np.zeros((gh, gw), np.float32)
+    total = 0.0
+    for k in range(octaves):
+        cell = max(float(cell_px) / 2.0**k, 1.0)
+        amp = 0.5**k
+        grid = rng.standard_normal(
+            (max(2, int(np.ceil(h / cell)) + 1), max(2, int(np.ceil(w / cell)) + 1)),
+            dtype=np.float32,
+        )
+        acc += amp * cv2.resize(grid, (gw, gh), interpolation=cv2.INTER_CUBIC)
+        total += amp
+    acc *= 1.0 / total
+    return cv2.resize(acc, (w, h), interpolation=cv2.INTER_CUBIC)
+
+
+def fractal_noise_wrap_x(
+    rng: np.random.Generator, shape: tuple[int, int], cell_px: float, octaves: int = 4
+) -> np.ndarray:
+    """:func:`fractal_noise` made periodic in x (columns): the first columns cross-fade into the
+    continuation past the last one, so column 0 follows column w - 1 without a seam."""
+    h, w = shape
+    overlap = int(min(w // 3, max(4.0, 2.0 * cell_px)))
+    n = fractal_noise(rng, (h, w + overlap), cell_px, octaves)
+    t = (np.arange(overlap, dtype=np.float32) / overlap)[None, :]
+    out = n[:, :w].copy()
+    out[:, :overlap] = t * n[:, :overlap] + (1.0 - t) * n[:, w : w + overlap]
+    return out
+
+
+@dataclass(frozen=True)
+class GroundTexture:
+    """Top-down ground texture pyramid; level L has ppm / 2**L pixels per metre."""
+
+    levels: list[np.ndarray]  # BGR uint8, level 0 first
+    x0_m: float  # world x of texel column 0 (level 0)
+    y1_m: float  # world y of texel row 0 (level 0)
+    ppm: float  # level-0 pixels per metre
+    far_bgr: tuple[float, float, float]  # colour of the ground beyond the texture (grass mean)
+
+    def texture_T_world(self, level: int = 0) -> np.ndarray:
+        """3x3 homogeneous map from world (x_m, y_m, 1) to texel (u, v, 1) of ``level``."""
+        s = self.ppm / 2.0**level
+        return np.array([[s, 0.0, -s * self.x0_m], [0.0, -s, s * self.y1_m], [0.0, 0.0, 1.0]])
+
+
+def build_ground_texture(
+    track: Track,
+    lighting: Lighting,
+    seed: int,
+    ppm: float = 50.0,
+    margin_m: float = 12.0,
+    max_levels: int = 8,
+) -> GroundTexture:
+    """Render the ground of ``track`` (dirt, grass, pipes) under ``lighting``; deterministic in seed."""
+    rng = np.random.default_rng(seed)
+    inner, outer = track.boundaries()
+    lo = outer.min(axis=0) - margin_m
+    hi = outer.max(axis=0) + margin_m
+    w = int(np.ceil((hi[0] - lo[0]) * ppm)) + 1
+    h = int(np.ceil((hi[1] - lo[1]) * ppm)) + 1
+    x0, y1 = float(lo[0]), float(hi[1])
+
+    def to_px(xy: np.ndarray) -> np.ndarray:
+        """World (N, 2) -> texel coordinates with 4 fractional bits for cv2 drawing."""
+        uv = np.c_[(xy[:, 0] - x0) * ppm, (y1 - xy[:, 1]) * ppm]
+        return np.round(uv * 16.0).astype(np.int32)
+
+    # driving surface mask: inside the outer boundary and outside the inner one (CCW track)
+    surface = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(surface, [to_px(outer)], 255, lineType=cv2.LINE_8, shift=4)
+    cv2.fillPoly(surface, [to_px(inner)], 0, lineType=cv2.LINE_8, shift=4)
+    dist_out_m = cv2.distanceTransform(255 - surface, cv2.DIST_L2, 5) / ppm
+
+    # per-texel fields (2-D float32; colours are composed channel by channel, which is fast)
+    blotch = fractal_noise(rng, (h, w), 2.5 * ppm, 3)
+    mottle = fractal_noise(rng, (h, w), 0.25 * ppm, 3)
+    grain = rng.standard_normal((h, w), dtype=np.float32)
+    shade = 1.0 + 0.10 * blotch + 0.06 * mottle + 0.035 * grain
+    pebbles = rng.random((h, w), dtype=np.float32) < 0.012
+    shade[pebbles] *= rng.uniform(0.65, 1.35, int(pebbles.sum())).astype(np.float32)
+    patch = np.clip(0.5 + 0.9 * fractal_noise(rng, (h, w), 3.0 * ppm, 3), 0.0, 1.0)
+    tuft = 1.0 + 0.14 * fractal_noise(rng, (h, w), 0.08 * ppm, 2) + 0.06 * grain
+    # ragged dirt edge outside the pipes: grass starts 0.1-0.6 m beyond the surface edge
+    edge = 0.1 + np.clip(0.25 * (1.0 + fractal_noise(rng, (h, w), 0.4 * ppm, 2)), 0.0, 0.5)
+    alpha = np.clip((dist_out_m - edge) / 0.12, 0.0, 1.0)
+    channels = []
+    for c, redder in enumerate((-6.0, 0.0, 6.0)):
+        dirt = DIRT_BGR[c] * shade + redder * blotch  # clay: redder or greyer blotches
+        grass = (GRASS_BGR[c] + patch * (DRY_GRASS_BGR[c] - GRASS_BGR[c])) * tuft
+        ground = dirt + alpha * (grass - dirt)
+        channels.append(np.clip(ground, 0.0, 255.0).astype(np.uint8))
+    ground_u8 = cv2.merge(channels)
+
+    # faint tyre tracks along the surface: a few wandering lines
+    s = np.arange(0.0, track.length_m, 0.1)
+    tracks = ground_u8.copy()
+    for _ in range(4):
+        base = rng.uniform(-0.6, 0.6)
+        wander = 0.25 * fractal_noise(rng, (1, len(s)), 80.0, 2)[0]
+        xy = track.offset_point(s, base + wander)
+        cv2.polylines(
+            tracks, [to_px(xy)], True, (40, 58, 80), max(1, round(0.1 * ppm)), cv2.LINE_AA, 4
+        )
+    ground_u8 = cv2.addWeighted(ground_u8, 0.8, tracks, 0.2, 0.0)
+
+    # boundary pipes: centred PIPE_WIDTH_M / 2 outside each edge
+    thick = max(1, round(PIPE_WIDTH_M * ppm))
+    half_w = track.width_m / 2.0 + PIPE_WIDTH_M / 2.0
+    for sign in (1.0, -1.0):
+        xy = track.offset_point(track.s_m, sign * half_w)
+        cv2.polylines(ground_u8, [to_px(xy)], True, PIPE_BGR, thick, cv2.LINE_AA, 4)
+        cv2.polylines(ground_u8, [to_px(xy)], True, PIPE_HIGHLIGHT_BGR, 1, cv2.LINE_AA, 4)
+
+    level0 = cv2.multiply(
+        ground_u8, tuple(float(g) for g in lighting.channel_gain) + (0.0,), dtype=cv2.CV_8U
+    )
+    levels = [level0]
+    while len(levels) < max_levels and min(levels[-1].shape[:2]) >= 32:
+        levels.append(cv2.pyrDown(levels[-1]))
+    margin_px = max(1, int(0.5 * margin_m * ppm))
+    far = np.concatenate(
+        [level0[:margin_px].reshape(-1, 3), level0[-margin_px:].reshape(-1, 3)], axis=0
+    ).mean(axis=0)
+    return GroundTexture(levels, x0, y1, float(ppm), tuple(float(c) for c in far))
+
+
+@dataclass(frozen=True)
+class SkyPanorama:
+    """Cylindrical sky: column c at azimuth (c - pad) / px_per_rad, row r at elevation
+    elev_top_rad - r / px_per_rad; ``pad`` columns of wrap-around on both sides."""
+
+    image: np.ndarray  # BGR uint8
+    px_per_rad: float
+    elev_top_rad: float
+    pad: int
+
+
+def build_sky_panorama(
+    lighting: Lighting,
+    seed: int,
+    px_per_rad: float,
+    elev_top_rad: float,
+    elev_bottom_rad: float,
+    pad_rad: float,
+) -> SkyPanorama:
+    """Sky gradient, clouds and a tree line under ``lighting``, covering the given elevations."""
+    rng = np.random.default_rng(seed + 7919)
+    width = int(np.ceil(2.0 * np.pi * px_per_rad))
+    height = int(np.ceil((elev_top_rad - elev_bottom_rad) * px_per_rad)) + 2
+    elev = elev_top_rad - np.arange(height, dtype=np.float32) / px_per_rad
+    t = np.clip(elev / np.deg2rad(35.0), 0.0, 1.0) ** 0.6  # 0 at the horizon, 1 high up
+    zen = np.asarray(lighting.sky_zenith_bgr, np.float32)
+    hor = np.asarray(lighting.sky_horizon_bgr, np.float32)
+    column = (1.0 - t)[:, None] * hor + t[:, None] * zen  # (height, 3)
+    sky = np.repeat(column[:, None, :], width, axis=1)
+
+    # clouds: thresholded fractal noise, whiter and flatter towards the horizon
+    n = fractal_noise_wrap_x(rng, (height, width), 0.12 * px_per_rad, 4)
+    thresh = 1.0 - 2.0 * lighting.cloud_cover
+    cov = np.clip((n - thresh * 0.6) / 0.5, 0.0, 1.0)[..., None]
+    cloud = np.full(3, 236.0, np.float32) - 25.0 * np.clip(n, 0.0, 2.0)[..., None]
+    sky = (1.0 - 0.85 * cov) * sky + 0.85 * cov * cloud
+
+    # tree line: height profile over azimuth, dark mottled green below it
+    prof = (
+        np.deg2rad(2.2) + np.deg2rad(1.8) * fractal_noise_wrap_x(rng, (1, width), 0.05 * px_per_rad, 4)[0]
+    )
+    prof += np.deg2rad(0.6) * fractal_noise_wrap_x(rng, (1, width), 0.006 * px_per_rad, 2)[0]
+    prof = np.maximum(prof, np.deg2rad(0.3))
+    leaf = fractal_noise_wrap_x(rng, (height, width), 0.01 * px_per_rad, 3)
+    trees = TREE_BGR * (1.0 + 0.25 * leaf)[..., None]
+    inside = np.clip((prof[None, :] - elev[:, None]) * px_per_rad + 0.5, 0.0, 1.0)[..., None]
+    sky = (1.0 - inside) * sky + inside * trees
+    gain = lighting.channel_gain
+    img = np.clip(sky * gain, 0.0, 255.0).astype(np.uint8)
+    pad = int(np.ceil(pad_rad * px_per_rad)) + 2
+    img = np.concatenate([img[:, -pad:], img, img[:, :pad]], axis=1)
+    return SkyPanorama(np.ascontiguousarray(img), float(px_per_rad), float(elev_top_rad), pad)

@@ -1,0 +1,54 @@
+"""Shared fixtures: simulated bags, cached for the whole test session."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hydra import compose, initialize_config_module
+from omegaconf import OmegaConf
+
+from twopoint.sim.simulate import SimulateConfig, simulate
+
+
+def make_sim_config(scenario: str, duration_s: float | None, seed: int, out: Path, **overrides: Any) -> SimulateConfig:
+    """configs/simulate.yaml composed with keyword overrides, as the CLI would; ``__`` separates nesting levels
+    (``camera__enabled=False`` is ``camera.enabled=false``, ``gps__outages=[[5.0, 8.0]]``)."""
+    dotted = [f"{k.replace('__', '.')}={_yaml(v)}" for k, v in overrides.items()]
+    fixed = {"scenario": scenario, "duration_s": duration_s, "seed": seed, "out": str(out), "progress": False}
+    dotted += [f"{k}={_yaml(v)}" for k, v in fixed.items()]
+    with initialize_config_module(config_module="twopoint.configs", version_base="1.3"):
+        dcfg = compose(config_name="simulate", overrides=dotted)
+    return OmegaConf.to_object(dcfg)  # type: ignore[return-value]
+
+
+def _yaml(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if v is None:
+        return "null"
+    return str(v)
+
+
+@pytest.fixture(scope="session")
+def sim_bag(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., Path]:
+    """Factory ``sim_bag(scenario="solo", duration_s=20.0, seed=0, **overrides) -> Path``.
+
+    Simulates once per distinct argument set and session (bags cached in a tmp dir). Overrides use
+    ``__`` for nesting, e.g. ``sim_bag("solo", 20.0, 0, camera__enabled=False)``. For ``follow``
+    the trailing car's bag is returned; the lead's is ``path.with_name("follow_lead.bag")``.
+    """
+    root = tmp_path_factory.mktemp("sim_bags")
+    cache: dict[tuple[Any, ...], Path] = {}
+
+    def make(scenario: str = "solo", duration_s: float | None = 20.0, seed: int = 0, **overrides: Any) -> Path:
+        key = (scenario, duration_s, seed, tuple(sorted((k, repr(v)) for k, v in overrides.items())))
+        if key not in cache:
+            out = root / f"bag{len(cache):03d}"
+            cfg = make_sim_config(scenario, duration_s, seed, out, **overrides)
+            cache[key] = simulate(cfg)[-1]
+        return cache[key]
+
+    return make
