@@ -47,6 +47,7 @@ class TimingConfig:
     rate_hz: float = 40.0
     actuation_delay_s: float = 0.005  # command reaches the chassis this long after the tick
     rest_s: float = 1.5  # braked at rest first (the localizer initialises)
+    predict_s: float = -1.0  # latency compensation past the tick (s); < 0: the machine's latency
     start_s_m: float = -1.0  # start arc length on the true track; < 0: its straightest part
 
 
@@ -101,6 +102,7 @@ def loop_config(cfg: DriveConfig) -> LoopConfig:
         rate_hz=t.rate_hz,
         pose_source=cfg.pose_source,
         actuation_delay_s=t.actuation_delay_s,
+        predict_s=t.predict_s,
         rest_s=t.rest_s,
         start_s_m=t.start_s_m,
         discretization=cfg.discretization,

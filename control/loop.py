@@ -13,6 +13,12 @@ Each control tick at time t (a multiple of 1/rate_hz from the rig's t0):
 4. the command reaches the chassis ``actuation_delay_s`` after t (compute + serial link; the
    previous command holds until then) and is applied until the next tick.
 
+Latency compensation: the pose of step 1 is carried forward (:class:`PoseSource`) by the machine's
+share of the loop delay - the estimate's age, the actuation delay, half a control period (the hold)
+and the servo's time constant, 0.0575 s in all on AutoRally - so that the delay the driver model
+sees is its own T_P, as for a human, and not T_P plus the robot's. Without it the loop needs a
+steering gain 25 % lower to stay out of a limit cycle (see control/steering.py).
+
 The true track only scores the run (:mod:`twopoint.control.metrics`).
 """
 
@@ -61,6 +67,7 @@ class LoopConfig:
     rate_hz: float = 40.0
     pose_source: str = "online"  # online | ground_truth (debugging only)
     actuation_delay_s: float = 0.005
+    predict_s: float = -1.0  # latency compensation horizon (PoseSource); < 0: the machine's latency
     rest_s: float = 1.5  # braked at rest first, as the simulated drivers (the localizer inits)
     start_s_m: float = -1.0  # arc length of the start on the true track; < 0: straightest part
     max_time_factor: float = 2.0  # give up after factor * laps * length / speed (+ 20 s)
@@ -115,30 +122,50 @@ def _planar(world_T_base: np.ndarray) -> tuple[float, float, float]:
 
 
 class PoseSource:
-    """The pose the controller sees: the online localizer's latest estimate, or ground truth."""
+    """The pose the controller sees: the online localizer's latest estimate, or ground truth.
 
-    def __init__(self, kind: str, rig: CarRig, estimator: Any | None) -> None:
+    With ``predict_s > 0`` the pose is carried forward from its own stamp to ``t + predict_s``
+    (the time the command takes effect) at the estimate's velocity and the gyro's last yaw rate:
+    latency compensation for the machine's part of the loop delay (sensing, actuation, servo), so
+    that the delay the driver model sees is its own T_P.
+    """
+
+    def __init__(self, kind: str, rig: CarRig, estimator: Any | None, predict_s: float = 0.0) -> None:
         if kind not in ("online", "ground_truth"):
             raise TwopointError(f"pose_source={kind}: expected online or ground_truth")
         if kind == "online" and estimator is None:
             raise TwopointError("pose_source=online needs an OnlineEstimator")
         self.kind, self.rig, self.est = kind, rig, estimator
+        self.predict_s = predict_s
+        self.gyro_z = 0.0
 
     def feed(self, messages: list[tuple[str, int, Any]]) -> None:
-        if self.est is not None:
-            for topic, t_ns, m in messages:
+        for topic, t_ns, m in messages:
+            if topic == "/imu/imu":
+                self.gyro_z = float(m.angular_velocity.z)
+            if self.est is not None:
                 self.est.add(topic, t_ns, m)
 
     def latest(self) -> tuple[int, float, float, float] | None:
-        """(t_ns of the estimate, x_m, y_m, yaw_rad) or None before initialisation."""
+        """(t_ns of the estimate, x_m, y_m, yaw_rad), predicted if asked, or None before init."""
         if self.kind == "ground_truth":
-            x, y, yaw = self.rig.vehicle.s[0], self.rig.vehicle.s[1], self.rig.vehicle.s[2]
-            return self.rig.t_ns, x, y, yaw
-        p = self.est.latest()
-        if p is None:
-            return None
-        x, y, yaw = _planar(p.world_T_base)
-        return int(p.t_ns), x, y, yaw
+            s = self.rig.vehicle.s
+            x, y, yaw, vx, vy, r = s[0], s[1], s[2], s[3], s[4], s[5]
+            c, sn = math.cos(yaw), math.sin(yaw)
+            t_ns, vxw, vyw = self.rig.t_ns, vx * c - vy * sn, vx * sn + vy * c
+        else:
+            p = self.est.latest()
+            if p is None:
+                return None
+            x, y, yaw = _planar(p.world_T_base)
+            t_ns, r = int(p.t_ns), self.gyro_z
+            vxw, vyw = float(p.velocity_world[0]), float(p.velocity_world[1])
+        h = self.predict_s + (self.rig.t_ns - t_ns) * 1e-9 if self.predict_s > 0 else 0.0
+        if h > 0.0:  # constant speed and turn rate over the horizon (second order)
+            x += vxw * h - 0.5 * r * vyw * h * h
+            y += vyw * h + 0.5 * r * vxw * h * h
+            yaw += r * h
+        return t_ns, x, y, yaw
 
 
 def run_loop(
@@ -168,7 +195,12 @@ def run_loop(
     s0 = straightest_s(true_track) if cfg.start_s_m < 0 else float(cfg.start_s_m)
     rig = CarRig(true_track, vehicle, sensors, g_sim, InitialState.on_track(true_track, s0))
     est = estimator_factory() if (cfg.pose_source == "online" and estimator_factory) else None
-    pose_src = PoseSource(cfg.pose_source, rig, est)
+    # the machine's share of the loop delay: actuation, the hold of a 40 Hz command (half a period
+    # on average) and the steering servo's lag; the TPVDCM's own delay T_P is not compensated
+    predict = cfg.predict_s if cfg.predict_s >= 0 else (
+        cfg.actuation_delay_s + 0.5 * dt + vehicle.servo_tau_s
+    )  # fmt: skip
+    pose_src = PoseSource(cfg.pose_source, rig, est, predict)
 
     model = Tpvdcm(cfg.tpvdcm, dt, cfg.discretization)
     fc = cfg.features
@@ -282,7 +314,8 @@ def run_loop(
         estimator_init_s=init_s,
         laps_done=laps_done,
         wall_s=time.perf_counter() - wall0,
-        stats={"pose_age_mean_s": float(np.mean(ages)), "pose_age_max_s": float(np.max(ages))},
+        stats={"pose_age_mean_s": float(np.mean(ages)), "pose_age_max_s": float(np.max(ages)),
+               "predict_s": predict},  # fmt: skip
     )
 
 

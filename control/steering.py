@@ -19,11 +19,16 @@ L = 0.57 m and Table I). ``gain_radius_m`` picks R (0 for that limit).
 
 Stability margin. That G is consistent at DC but, on this car at 4 m/s, too high for the loop: the
 lead-lag gives theta_near a high-frequency gain K_c T_L/T_I = 156, and with T_P, T_N, the servo lag
-(0.04 s) and the 40 Hz hold the linearised loop (kinematic bicycle, heading and lateral error fed
-back through both angles) has a gain margin of -2 dB: in the simulator it becomes a full-lock limit
-cycle. ``gain_scale`` (default 0.7, the largest round factor that stays out of the limit cycle in
-the simulator, about +1 dB linear margin) multiplies the derived G; the price is a steady outward
-offset in curves, where the missing steering has to come from lateral error. The command is then
+(0.04 s) and the 40 Hz hold, the linearised loop (kinematic bicycle, heading and lateral error fed
+back through both angles) has a gain margin of -2 dB; in the simulator it is a full-lock limit
+cycle at about 1.4 Hz. Two things bring it back: the drive loop compensates the machine's latency
+(actuation, hold, servo: the pose is predicted 0.0575 s ahead, control/loop.py), and
+``gain_scale`` (default 0.75) multiplies the derived G. 0.75 is the largest factor, in steps of
+0.05, with which the simulated car drives both paper_oval and the tighter tight_peanut without a
+growing oscillation, with the online pose, angle noise and dropped frames; without the latency
+compensation it would have to be 0.55. The price is a steady outward offset in curves: the missing
+quarter of the steering (and the car's small understeer) has to come from lateral error, at about
+20 G rad per metre. The command is then
 ``steering = -delta / max_steer``, clipped to [-1, 1] and rate limited to what the servo can do
 (8 rad/s of wheel angle on AutoRally), so the command never asks for more than the car can give.
 """
@@ -45,7 +50,7 @@ class SteeringMapConfig:
     servo_rate_rps: float = 8.0  # wheel-angle rate the command may ask for; 0 disables the limit
     gain_radius_m: float = 0.0  # R of the derivation; 0 = small-curvature limit
     gain_rad_per_torque: float = 0.0  # explicit G; 0 = derive it
-    gain_scale: float = 0.7  # stability margin applied to the derived G (see module docstring)
+    gain_scale: float = 0.75  # stability margin applied to the derived G (see module docstring)
 
 
 def steering_gain_rad(

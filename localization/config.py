@@ -92,6 +92,7 @@ class EstimatorConfig:
     lm_max_iterations: int = 50
     isam_relinearize_threshold: float = 0.01
     isam_relinearize_skip: int = 1
+    isam_factorization: str = "QR"  # QR copes with the stiff bias random walk; CHOLESKY is faster
     progress: bool = True
 
 

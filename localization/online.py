@@ -104,6 +104,7 @@ class OnlineEstimator:
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(est.isam_relinearize_threshold)
         params.relinearizeSkip = est.isam_relinearize_skip
+        params.setFactorization(est.isam_factorization)
         self.isam = gtsam.ISAM2(params)
         self.initialised = False
         self._buffer: list[Sample] = []

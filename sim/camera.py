@@ -252,6 +252,49 @@ def _car_parts(body_bgr: tuple[float, float, float]) -> dict[str, list[_Part]]:
     return {"wheels": wheels, "shell": shell, "deck": deck}
 
 
+@dataclass(frozen=True, eq=False)
+class _CarMesh:
+    """The car model flattened into quads for vectorised culling, shading and projection.
+
+    quads (Q, 4, 3) in base_link, normals (Q, 3), bgr (Q, 3); group (Q,): 0-3 the wheels,
+    4 the shell and its decals (faces before decals), 5 the deck.
+    """
+
+    quads: np.ndarray
+    normals: np.ndarray
+    bgr: np.ndarray
+    group: np.ndarray
+    wheel_centres: np.ndarray  # (4, 3)
+    shell_top: float
+
+    @classmethod
+    def build(cls, parts: dict[str, list[_Part]]) -> _CarMesh:
+        quads, normals, bgr, group = [], [], [], []
+        ordered = [(i, p) for i, p in enumerate(parts["wheels"])]
+        ordered += [(4, p) for p in parts["shell"]] + [(5, p) for p in parts["deck"]]
+        for g, part in ordered:
+            decals = []
+            for k, (idx, n) in enumerate(_FACES):
+                quads.append(part.corners[list(idx)])
+                normals.append(n)
+                bgr.append(part.bgr)
+                group.append(g)
+                decals += [(q, c, n) for q, c in part.decals.get(k, [])]
+            for q, c, n in decals:
+                quads.append(q)
+                normals.append(n)
+                bgr.append(c)
+                group.append(g)
+        return cls(
+            np.array(quads, dtype=float),
+            np.array(normals, dtype=float),
+            np.array(bgr, dtype=float),
+            np.array(group),
+            np.array([p.corners.mean(axis=0) for p in parts["wheels"]]),
+            float(parts["shell"][0].corners[:, 2].max()),
+        )
+
+
 def _clip_near(poly: np.ndarray, near: float) -> np.ndarray:
     """Sutherland-Hodgman clip of a polygon (N, 3, optical frame) to z >= near."""
     out = []
@@ -277,6 +320,7 @@ class CameraRenderer:
 
     NOISE_BANK = 4
     NOISE_PAD = 32
+    SKY_PHASES = 4
 
     def __init__(
         self,
@@ -311,11 +355,15 @@ class CameraRenderer:
         self._bands = self._ground_bands(R, Kinv)
         self._build_sky(R, Kinv)
         self._build_noise()
-        self._parts = _car_parts(car_bgr)
+        self._mesh = _CarMesh.build(_car_parts(car_bgr))
 
     # ----- precomputation ---------------------------------------------------------------------
-    def _ground_bands(self, R: np.ndarray, Kinv: np.ndarray) -> list[tuple[int, int, int]]:
-        """Row bands (r0, r1, pyramid level) of the ground part, coarser towards the horizon."""
+    def _ground_bands(self, R: np.ndarray, Kinv: np.ndarray) -> list[tuple[int, int, int, int]]:
+        """Row bands (r0, r1, pyramid level, reduction) of the ground, coarser towards the horizon.
+
+        Also fills ``self._band_T``: per band the texel <- world map of its level and the
+        full-image <- band-pixel map of its reduction.
+        """
         cam = self.camera
         h_cam = BASE_HEIGHT_M + cam.base_T_cam[2, 3]
         u = (cam.width - 1) / 2.0
@@ -323,7 +371,8 @@ class CameraRenderer:
         if len(rows) == 0:
             return []
 
-        def ground_xy(v: np.ndarray) -> np.ndarray:
+        def ground_xy(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            """Ground point (relative to the camera, base_link axes) and slant range of rows v."""
             rays = (R @ Kinv @ np.stack([np.full_like(v, u), v, np.ones_like(v)])).T
             t = -h_cam / np.minimum(rays[:, 2], -1e-9)
             return rays[:, :2] * t[:, None], np.linalg.norm(rays, axis=1) * t
@@ -337,13 +386,33 @@ class CameraRenderer:
         n_levels = len(self.ground.levels)
         level = np.clip(np.floor(np.log2(np.maximum(geo, 1.0)) + 0.3), 0, n_levels - 1).astype(int)
         level[~np.isfinite(geo)] = n_levels - 1
-        bands = []
+        # near rows magnify the texture: render them at 1/2 or 1/4 resolution and upsample
+        scale = np.ones(len(rows), dtype=int)
+        if cam.width % 4 == 0:
+            scale[geo < 0.4] = 2
+            scale[geo < 0.2] = 4
+        key = level * 8 + scale
+        bands: list[list[int]] = []
         r0 = 0
         for i in range(1, len(rows) + 1):
-            if i == len(rows) or level[i] != level[r0]:
-                bands.append((int(rows[r0]), int(rows[i - 1]) + 1, int(level[r0])))
+            if i == len(rows) or key[i] != key[r0]:
+                bands.append([int(rows[r0]), int(rows[i - 1]) + 1, int(level[r0]), int(scale[r0])])
                 r0 = i
-        return bands
+        # a reduced band holds a whole number of reduced rows: hand spare rows to the band above
+        # (bottom up, so a band that receives rows is trimmed after it received them)
+        for k in range(len(bands) - 1, 0, -1):
+            extra = (bands[k][1] - bands[k][0]) % bands[k][3]
+            bands[k][0] += extra
+            bands[k - 1][1] += extra
+        bands = [b for b in bands if b[1] > b[0]]
+        if bands and (bands[0][1] - bands[0][0]) % bands[0][3]:
+            bands[0][3] = 1
+        self._band_T = []
+        for r0, _, lev, sc in bands:
+            off = (sc - 1) / 2.0
+            full_T_small = np.array([[sc, 0.0, off], [0.0, sc, off + r0], [0.0, 0.0, 1.0]])
+            self._band_T.append((self.ground.texture_T_world(lev), full_T_small))
+        return [tuple(b) for b in bands]
 
     def _build_sky(self, R: np.ndarray, Kinv: np.ndarray) -> None:
         cam = self.camera
@@ -351,21 +420,30 @@ class CameraRenderer:
         if n_sky == 0:
             self._sky = None
             return
-        vv, uu = np.mgrid[0:n_sky, 0 : cam.width].astype(np.float64)
+        # large frames render the (smooth) sky at half resolution and upsample it
+        sc = 2 if cam.width >= 1000 and cam.width % 2 == 0 else 1
+        self._sky_scale = sc
+        self._sky_rows = min(int(np.ceil(n_sky / sc)) * sc, cam.height)
+        vs, us = np.mgrid[0 : int(np.ceil(n_sky / sc)), 0 : cam.width // sc].astype(np.float64)
+        uu, vv = sc * us + (sc - 1) / 2.0, sc * vs + (sc - 1) / 2.0
         rays = np.stack([uu, vv, np.ones_like(uu)], axis=-1) @ (R @ Kinv).T  # base_link directions
         az = np.arctan2(rays[..., 1], rays[..., 0])  # left positive
         el = np.arctan2(rays[..., 2], np.hypot(rays[..., 0], rays[..., 1]))
-        ppr = max(cam.fx, cam.fy)
+        ppr = max(cam.fx, cam.fy) / sc
         top = float(el.max()) + 0.02
         bottom = min(float(el.min()), 0.0) - 0.02
         pano = build_sky_panorama(
             self.lighting, self.seed, ppr, top, bottom, float(np.abs(az).max()) + 0.02
         )
         self._sky = pano
-        self._sky_mx = (az * ppr + pano.pad).astype(np.float32)
-        self._sky_my = ((top - el) * ppr).astype(np.float32)
-        self._sky_width = 2.0 * np.pi * ppr
-        self._sky_mx_frame = np.empty_like(self._sky_mx)
+        # fixed-point remap tables for SKY_PHASES sub-pixel yaw offsets; a frame picks one and
+        # shifts the panorama by whole columns, which keeps the per-frame work to one remap
+        mx = (az * ppr + pano.pad).astype(np.float32)
+        my = ((top - el) * ppr).astype(np.float32)
+        self._sky_maps = [
+            cv2.convertMaps(mx + np.float32(p / self.SKY_PHASES), my, cv2.CV_16SC2)
+            for p in range(self.SKY_PHASES)
+        ]
 
     def _build_noise(self) -> None:
         cam = self.camera
@@ -384,7 +462,7 @@ class CameraRenderer:
     def render(
         self,
         world_T_base: np.ndarray,
-        others: Sequence[np.ndarray] = (),
+        others: Sequence[np.ndarray] | None = (),
         rng: np.random.Generator | None = None,
     ) -> np.ndarray:
         """The camera frame (uint8 BGR, H x W x 3) at ``world_T_base`` with cars at ``others``.
@@ -397,7 +475,7 @@ class CameraRenderer:
         c_T_w = np.linalg.inv(T @ self.camera.base_T_cam)
         self._draw_sky(out, T)
         self._draw_ground(out, c_T_w)
-        if len(others):
+        if others is not None and len(others):
             self._draw_cars(out, c_T_w, others)
         if self._noise:
             pos, neg = self._noise[int(rng.integers(len(self._noise)))]
@@ -411,64 +489,66 @@ class CameraRenderer:
         if self._sky is None:
             return
         yaw = float(np.arctan2(T[1, 0], T[0, 0])) % (2.0 * np.pi)
-        np.add(self._sky_mx, np.float32(yaw * self._sky.px_per_rad), out=self._sky_mx_frame)
-        cv2.remap(
-            self._sky.image,
-            self._sky_mx_frame,
-            self._sky_my,
-            cv2.INTER_LINEAR,
-            dst=out[: self.ground_row0],
-            borderMode=cv2.BORDER_REPLICATE,
-        )
+        offset = yaw * self._sky.px_per_rad
+        col = int(np.floor(offset))
+        phase = int(round((offset - col) * self.SKY_PHASES))
+        if phase == self.SKY_PHASES:
+            col, phase = col + 1, 0
+        m1, m2 = self._sky_maps[phase]
+        src = self._sky.image[:, col:]
+        if self._sky_scale == 1:
+            cv2.remap(
+                src,
+                m1,
+                m2,
+                cv2.INTER_LINEAR,
+                dst=out[: self.ground_row0],
+                borderMode=cv2.BORDER_REPLICATE,
+            )
+            return
+        small = cv2.remap(src, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        size = (self.camera.width, small.shape[0] * self._sky_scale)
+        if size[1] == self._sky_rows:  # rows below the horizon are overwritten by the ground
+            cv2.resize(small, size, dst=out[: self._sky_rows], interpolation=cv2.INTER_LINEAR)
+        else:
+            out[: self._sky_rows] = cv2.resize(small, size, interpolation=cv2.INTER_LINEAR)[
+                : self._sky_rows
+            ]
 
     def _draw_ground(self, out: np.ndarray, c_T_w: np.ndarray) -> None:
-        H_img_world = self.camera.K @ c_T_w[:3, [0, 1, 3]]  # world plane (x, y, 1) -> image
+        world_T_img = np.linalg.inv(self.camera.K @ c_T_w[:3, [0, 1, 3]])  # image -> world plane
         W = self.camera.width
-        for r0, r1, lev in self._bands:
-            img_T_tex = H_img_world @ np.linalg.inv(self.ground.texture_T_world(lev))
-            band = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -r0], [0.0, 0.0, 1.0]]) @ img_T_tex
-            cv2.warpPerspective(
-                self.ground.levels[lev],
-                np.linalg.inv(band),
-                (W, r1 - r0),
-                dst=out[r0:r1],
-                flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                borderMode=cv2.BORDER_CONSTANT,
-                borderValue=self._far,
-            )
-
-    def _shade(self, colour: np.ndarray, normal_world: np.ndarray) -> tuple[float, float, float]:
-        lt = self.lighting
-        diffuse = max(0.0, float(normal_world @ lt.sun_direction_world))
-        k = lt.ambient * (0.75 + 0.25 * normal_world[2]) + (1.0 - lt.ambient) * diffuse
-        bgr = np.clip(colour * (0.35 + 0.9 * k) * lt.channel_gain, 0.0, 255.0)
-        return (float(bgr[0]), float(bgr[1]), float(bgr[2]))
+        for (r0, r1, lev, sc), (tex_T_world, full_T_small) in zip(
+            self._bands, self._band_T, strict=True
+        ):
+            M = tex_T_world @ world_T_img @ full_T_small  # band pixel -> texel
+            size = (W // sc, (r1 - r0) // sc)
+            flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+            tex = self.ground.levels[lev]
+            if sc == 1:
+                cv2.warpPerspective(
+                    tex,
+                    M,
+                    size,
+                    dst=out[r0:r1],
+                    flags=flags,
+                    borderMode=cv2.BORDER_CONSTANT,
+                    borderValue=self._far,
+                )
+            else:
+                small = cv2.warpPerspective(
+                    tex, M, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=self._far
+                )
+                cv2.resize(small, (W, r1 - r0), dst=out[r0:r1], interpolation=cv2.INTER_LINEAR)
 
     def _project(self, pts_cam: np.ndarray) -> np.ndarray:
+        """Optical-frame points (..., 3) -> pixel coordinates with 4 fractional bits (int32)."""
         K = self.camera.K
-        uv = pts_cam[:, :2] / pts_cam[:, 2:3] * (K[0, 0], K[1, 1]) + (K[0, 2], K[1, 2])
+        uv = pts_cam[..., :2] / pts_cam[..., 2:3] * (K[0, 0], K[1, 1]) + (K[0, 2], K[1, 2])
         return np.round(uv * 16.0).astype(np.int32)
 
-    def _draw_box(self, out: np.ndarray, c_T_car: np.ndarray, part: _Part) -> None:
-        """Fill the camera-facing faces of one box (and their decals), clipped to the near plane."""
-        R, t = c_T_car[:3, :3], c_T_car[:3, 3]
-        pc = part.corners @ R.T + t
-        w_R_car = self._w_R_c @ R
-        for k, (idx, n) in enumerate(_FACES):
-            face = pc[list(idx)]
-            n_cam = R @ np.asarray(n)
-            if float(n_cam @ face[0]) >= 0.0:  # facing away from the camera
-                continue
-            n_world = w_R_car @ np.asarray(n)
-            quads = [(face, part.bgr)] + [(q @ R.T + t, c) for q, c in part.decals.get(k, [])]
-            for quad, colour in quads:
-                poly = _clip_near(quad, NEAR_M)
-                if len(poly) >= 3:
-                    cv2.fillConvexPoly(
-                        out, self._project(poly), self._shade(colour, n_world), cv2.LINE_AA, 4
-                    )
-
     def _draw_shadow(self, out: np.ndarray, c_T_car: np.ndarray) -> None:
+        """Darken the ground under the car (footprint + 6 cm, soft edge)."""
         lo, hi = CAR_BOX_MIN_BASE - 0.06, CAR_BOX_MAX_BASE + 0.06
         g = -BASE_HEIGHT_M + 0.002
         quad = np.array(
@@ -478,8 +558,8 @@ class CameraRenderer:
         if len(poly) < 3:
             return
         pts = self._project(poly)
-        x0, y0 = np.maximum(pts.min(axis=0) // 16 - 1, 0)
-        x1, y1 = pts.max(axis=0) // 16 + 2
+        x0, y0 = np.maximum(pts.min(axis=0) // 16 - 4, 0)
+        x1, y1 = pts.max(axis=0) // 16 + 5
         x1, y1 = min(x1, out.shape[1]), min(y1, out.shape[0])
         if x1 <= x0 or y1 <= y0:
             return
@@ -487,41 +567,73 @@ class CameraRenderer:
         cv2.fillConvexPoly(mask, pts - np.array([x0 * 16, y0 * 16], np.int32), 1.0, cv2.LINE_AA, 4)
         if min(mask.shape) > 6:
             mask = cv2.GaussianBlur(mask, (0, 0), 1.5)
-        strength = 0.35 + 0.3 * (1.0 - self.lighting.ambient)
         mask[mask < 0.02] = 0.0
+        strength = 0.35 + 0.3 * (1.0 - self.lighting.ambient)
         keep = 1.0 - strength * mask  # exactly 1 outside the shadow: those pixels stay untouched
         roi = out[y0:y1, x0:x1]
         out[y0:y1, x0:x1] = (roi * keep[..., None]).astype(np.uint8)
 
+    def _draw_car(self, out: np.ndarray, c_T_car: np.ndarray, w_R_c: np.ndarray) -> None:
+        """Fill the camera-facing quads of one car, clipped to the near plane, in painter's order."""
+        mesh = self._mesh
+        R, t = c_T_car[:3, :3], c_T_car[:3, 3]
+        pc = mesh.quads @ R.T + t  # (Q, 4, 3) optical frame
+        n_cam = mesh.normals @ R.T
+        visible = np.einsum("qj,qj->q", n_cam, pc[:, 0]) < 0.0
+        # Lambert shading with an ambient term, under the run's light
+        lt = self.lighting
+        n_w = n_cam @ w_R_c.T
+        k = lt.ambient * (0.75 + 0.25 * n_w[:, 2]) + (1.0 - lt.ambient) * np.maximum(
+            n_w @ lt.sun_direction_world, 0.0
+        )
+        bgr = np.clip(mesh.bgr * (0.35 + 0.9 * k)[:, None] * lt.channel_gain, 0.0, 255.0)
+        in_front = bool(pc[..., 2].min() >= NEAR_M)
+        uv = self._project(pc) if in_front else None
+        # wheels first (far to near), then shell and deck: the deck goes first when the camera is
+        # below the shell's top (then the shell can hide the deck's lower part, never the reverse)
+        cam_in_car = -R.T @ t
+        wd = np.linalg.norm(mesh.wheel_centres - cam_in_car, axis=1)
+        order = [int(i) for i in np.argsort(-wd)]
+        order += [4, 5] if cam_in_car[2] > mesh.shell_top else [5, 4]
+        for g in order:
+            for q in np.flatnonzero(visible & (mesh.group == g)):
+                if in_front:
+                    pts = uv[q]
+                else:
+                    poly = _clip_near(pc[q], NEAR_M)
+                    if len(poly) < 3:
+                        continue
+                    pts = self._project(poly)
+                c = bgr[q]
+                cv2.fillConvexPoly(
+                    out, pts, (float(c[0]), float(c[1]), float(c[2])), cv2.LINE_AA, 4
+                )
+
     def _draw_cars(self, out: np.ndarray, c_T_w: np.ndarray, others: Sequence[np.ndarray]) -> None:
-        self._w_R_c = np.linalg.inv(c_T_w)[:3, :3]
+        w_R_c = c_T_w[:3, :3].T
+        corners = car_box_corners_base()
+        W, H = self.camera.width, self.camera.height
         cars = []
         for pose in others:
             c_T_car = c_T_w @ flat_pose(pose)
-            centre = (
-                c_T_car[:3, :3] @ ((CAR_BOX_MIN_BASE + CAR_BOX_MAX_BASE) / 2.0) + c_T_car[:3, 3]
-            )
-            if centre[2] < -1.0:  # well behind the camera: nothing of it can show
+            pc = corners @ c_T_car[:3, :3].T + c_T_car[:3, 3]
+            if pc[:, 2].max() < NEAR_M:  # entirely behind the near plane
                 continue
-            cars.append((float(np.linalg.norm(centre)), c_T_car))
+            if pc[:, 2].min() >= NEAR_M:  # entirely in front: skip it if it projects off the image
+                uv = self._project(pc) / 16.0
+                if (
+                    uv[:, 0].max() < -8
+                    or uv[:, 0].min() > W + 8
+                    or uv[:, 1].max() < -8
+                    or uv[:, 1].min() > H + 8
+                ):
+                    continue
+            cars.append((float(np.linalg.norm(pc.mean(axis=0))), c_T_car))
         cars.sort(key=lambda c: -c[0])
         for _, c_T_car in cars:
             self._draw_shadow(out, c_T_car)
         for _, c_T_car in cars:
-            cam_in_car = np.linalg.inv(c_T_car)[:3, 3]
-            wheels = sorted(
-                self._parts["wheels"],
-                key=lambda p: -float(np.linalg.norm(p.corners.mean(axis=0) - cam_in_car)),
-            )
-            # wheels sit below the shell and are drawn first; the deck sits on top of the shell
-            # and is hidden by it when the camera is lower than the shell's top
-            shell_top = float(self._parts["shell"][0].corners[:, 2].max())
-            upper = ["shell", "deck"] if cam_in_car[2] > shell_top else ["deck", "shell"]
-            for part in wheels:
-                self._draw_box(out, c_T_car, part)
-            for role in upper:
-                for part in self._parts[role]:
-                    self._draw_box(out, c_T_car, part)
+            self._draw_car(out, c_T_car, w_R_c)
 
 
 # ----- messages -------------------------------------------------------------------------------------

@@ -35,6 +35,7 @@ class DriverConfig:
     edge_margin_m: float = 0.6  # centre of the car at least this far from the edge
     lookahead_s: float = 0.4  # look-ahead = lookahead_min_m + lookahead_s * speed
     lookahead_min_m: float = 0.8
+    max_lateral_accel_mps2: float = 4.5  # speed cap sqrt(a / curvature) ahead of curves
     speed_kp: float = 0.6  # throttle per m/s of speed error
     speed_ki: float = 0.3
     follow_gap_min_m: float = 2.5
@@ -46,23 +47,92 @@ class DriverConfig:
 class _OU:
     """Ornstein-Uhlenbeck process with stationary ``sigma`` and correlation time ``tau_s``."""
 
-    def __init__(self, rng: np.random.Generator, sigma: float, tau_s: float, x0: float = 0.0) -> None:
+    def __init__(
+        self, rng: np.random.Generator, sigma: float, tau_s: float, x0: float = 0.0
+    ) -> None:
         self.rng, self.sigma, self.tau = rng, sigma, tau_s
         self.x = x0
 
     def step(self, dt_s: float) -> float:
         a = math.exp(-dt_s / self.tau)
-        self.x = a * self.x + self.sigma * math.sqrt(1.0 - a * a) * float(self.rng.standard_normal())
+        self.x = a * self.x + self.sigma * math.sqrt(1.0 - a * a) * float(
+            self.rng.standard_normal()
+        )
         return self.x
+
+
+class TrackCursor:
+    """Projection onto the resampled centerline polyline, searched near the last hit (fast)."""
+
+    WINDOW = 10  # segments either side of the last hit (0.5 m at 5 cm spacing)
+
+    def __init__(self, track: Track) -> None:
+        self.track = track
+        self.xy = track.xy_m.tolist()
+        self.width = track.width_m.tolist()
+        self.abs_curvature = np.abs(track.curvature(track.s_m)).tolist()
+        self.n = len(self.xy)
+        self.ds = track.length_m / self.n
+        self.i: int | None = None
+
+    def project(self, x: float, y: float) -> tuple[float, float, float]:
+        """(arc length, lateral offset left positive, surface width) of the point (x, y)."""
+        if self.i is None:
+            self.i = int(float(self.track.project(np.array([[x, y]])).s_m[0]) / self.ds) % self.n
+        xy, n = self.xy, self.n
+        best = (math.inf, 0, 0.0, 0.0)
+        for k in range(self.i - self.WINDOW, self.i + self.WINDOW + 1):
+            a = xy[k % n]
+            b = xy[(k + 1) % n]
+            ex, ey = b[0] - a[0], b[1] - a[1]
+            qx, qy = x - a[0], y - a[1]
+            L2 = ex * ex + ey * ey
+            t = min(max((qx * ex + qy * ey) / L2, 0.0), 1.0)
+            dx, dy = qx - t * ex, qy - t * ey
+            d2 = dx * dx + dy * dy
+            if d2 < best[0]:
+                best = (d2, k, t, ex * qy - ey * qx)
+        d2, k, t, cross = best
+        if abs(k - self.i) == self.WINDOW:  # lost (teleported?): start over from a full search
+            self.i = None
+            return self.project(x, y)
+        self.i = k % n
+        lat = math.copysign(math.sqrt(d2), cross)
+        s = ((k % n) + t) * self.ds
+        return s, lat, self.width[k % n]
+
+    def max_curvature(self, s_m: float, ahead_m: float) -> float:
+        """Largest |curvature| (1/m) on the centerline over [s_m, s_m + ahead_m]."""
+        i = int(s_m / self.ds) % self.n
+        k = min(max(1, int(ahead_m / self.ds)), self.n)
+        c = self.abs_curvature
+        if i + k <= self.n:
+            return max(c[i : i + k])
+        return max(max(c[i:]), max(c[: i + k - self.n]))
+
+    def point(self, s_m: float, lateral_m: float) -> tuple[float, float]:
+        """The point ``lateral_m`` left of the centerline polyline at arc length ``s_m``."""
+        u = (s_m / self.ds) % self.n
+        i = int(u)
+        f = u - i
+        a = self.xy[i % self.n]
+        b = self.xy[(i + 1) % self.n]
+        ex, ey = b[0] - a[0], b[1] - a[1]
+        L = math.hypot(ex, ey)
+        return a[0] + f * ex - ey / L * lateral_m, a[1] + f * ey + ex / L * lateral_m
 
 
 class PathDriver:
     """Pure pursuit on a lateral offset from the centerline plus a PI speed loop."""
 
-    def __init__(self, track: Track, params: VehicleParams, cfg: DriverConfig, sender: str = "joystick") -> None:
+    def __init__(
+        self, track: Track, params: VehicleParams, cfg: DriverConfig, sender: str = "joystick"
+    ) -> None:
         self.track, self.p, self.cfg, self.sender = track, params, cfg, sender
         self._integral = 0.0
         self.s_m = 0.0  # arc length of the car's projection, updated every command
+        self._cog = TrackCursor(track)
+        self._rear = TrackCursor(track)
 
     # subclasses choose the lateral offset and the speed
     def targets(self, st: VehicleState, dt_s: float) -> tuple[float, float]:
@@ -70,13 +140,15 @@ class PathDriver:
 
     def command(self, st: VehicleState, dt_s: float) -> ChassisCommand:
         """The command for the next ``dt_s`` given the ground-truth state."""
-        pr = self.track.project(np.array([[st.x_m, st.y_m]]))
-        self.s_m = float(pr.s_m[0])
+        self.s_m, _, width_m = self._cog.project(st.x_m, st.y_m)
         lateral_m, speed_mps = self.targets(st, dt_s)
         if st.t_s < self.cfg.rest_s:
             return ChassisCommand(0.0, 0.0, 1.0, self.sender)
-        half = 0.5 * float(pr.width_m[0]) - self.cfg.edge_margin_m
+        half = 0.5 * width_m - self.cfg.edge_margin_m
         lateral_m = min(max(lateral_m, -half), half)
+        # slow down ahead of tight curves (the reach: 1 s of driving plus 1 m)
+        kappa = self._cog.max_curvature(self.s_m, 1.0 + max(st.vx_mps, 0.0))
+        speed_mps = min(speed_mps, math.sqrt(self.cfg.max_lateral_accel_mps2 / max(kappa, 1e-6)))
         steer = self._steer(st, lateral_m)
         throttle, brake = self._speed(st, speed_mps, dt_s)
         return ChassisCommand(steer, throttle, brake, self.sender)
@@ -86,9 +158,9 @@ class PathDriver:
         c, s = math.cos(st.yaw_rad), math.sin(st.yaw_rad)
         rx, ry = st.x_m - c * p.lr_m, st.y_m - s * p.lr_m  # rear axle
         look = self.cfg.lookahead_min_m + self.cfg.lookahead_s * max(st.vx_mps, 0.0)
-        pr = self.track.project(np.array([[rx, ry]]))
-        tx, ty = self.track.offset_point(float(pr.s_m[0]) + look, lateral_m)
-        dx, dy = float(tx) - rx, float(ty) - ry
+        s_rear, _, _ = self._rear.project(rx, ry)
+        tx, ty = self._rear.point(s_rear + look, lateral_m)
+        dx, dy = tx - rx, ty - ry
         bx, by = c * dx + s * dy, -s * dx + c * dy
         delta = pure_pursuit_steer_rad((bx, by), p.wheelbase_m)
         return min(max(-delta / math.radians(p.max_steer_deg), -1.0), 1.0)
@@ -118,7 +190,9 @@ class SurveyDriver(PathDriver):
 class HumanDriver(PathDriver):
     """Wandering lateral offset and speed (seeded)."""
 
-    def __init__(self, track: Track, params: VehicleParams, cfg: DriverConfig, rng: np.random.Generator) -> None:
+    def __init__(
+        self, track: Track, params: VehicleParams, cfg: DriverConfig, rng: np.random.Generator
+    ) -> None:
         super().__init__(track, params, cfg)
         self.lat = _OU(rng, cfg.human_lateral_sigma_m, cfg.wander_tau_s)
         self.spd = _OU(rng, cfg.human_speed_sigma_mps, cfg.wander_tau_s)

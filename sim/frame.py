@@ -132,7 +132,9 @@ def _camera_topic(cfg: FrameConfig) -> str:
     topics = bag_topics(cfg.bag)
     if cfg.topic:
         if cfg.topic not in topics:
-            raise TwopointError(f"{cfg.bag}: no topic {cfg.topic}; the bag has: {', '.join(sorted(topics))}")
+            raise TwopointError(
+                f"{cfg.bag}: no topic {cfg.topic}; the bag has: {', '.join(sorted(topics))}"
+            )
         return cfg.topic
     for t in (CAMERA_TOPIC, RAW_CAMERA_TOPIC):
         if t in topics:
@@ -171,20 +173,28 @@ def select_frame(cfg: FrameConfig) -> tuple[np.ndarray, int, float, str]:
     """The chosen frame: (BGR image, index among camera messages, seconds from bag start, topic)."""
     if cfg.t is not None and cfg.index is not None:
         raise TwopointError("give t= or index=, not both")
+    if cfg.t is not None and cfg.t < 0:
+        raise TwopointError(f"t={cfg.t}: must be >= 0 (seconds from the bag start)")
     if cfg.index is not None and cfg.index < 0:
         raise TwopointError(f"index={cfg.index}: must be >= 0")
     topic = _camera_topic(cfg)
     check = None
     if cfg.lead_visible:
         if cfg.index is not None:
-            raise TwopointError("lead_visible=true picks the frame itself; use t= to start later, not index=")
+            raise TwopointError(
+                "lead_visible=true picks the frame itself; use t= to start later, not index="
+            )
         lead = read_ground_truth(_lead_bag(cfg))
         ego = read_ground_truth(cfg.bag)
         camera = camera_from_info(cfg.bag)
 
         def check(t_ns: int) -> bool:
             return lead_in_view(
-                camera, ego.world_T_base(t_ns), lead.world_T_base(t_ns), cfg.min_box_px, cfg.min_inside
+                camera,
+                ego.world_T_base(t_ns),
+                lead.world_T_base(t_ns),
+                cfg.min_box_px,
+                cfg.min_inside,
             )
 
     with open_bag(cfg.bag) as reader:
@@ -208,7 +218,9 @@ def select_frame(cfg: FrameConfig) -> tuple[np.ndarray, int, float, str]:
         raise TwopointError(f"{cfg.bag}: no frame on {topic} with the leading car in view")
     if cfg.index is not None:
         raise TwopointError(f"index={cfg.index}: {cfg.bag} has only {n} frames on {topic}")
-    raise TwopointError(f"t={cfg.t}: beyond the last frame on {topic} of {cfg.bag} ({duration:.2f} s long)")
+    raise TwopointError(
+        f"t={cfg.t}: beyond the last frame on {topic} of {cfg.bag} ({duration:.2f} s long)"
+    )
 
 
 @hydra_command("frame", FrameConfig)
@@ -222,7 +234,9 @@ def main(cfg: FrameConfig) -> None:
     if out.suffix.lower() != ".png":
         raise TwopointError(f"out={out}: must end in .png")
     if out.exists() and not cfg.overwrite:
-        raise TwopointError(f"{out}: output exists; remove it, choose another out= or set overwrite=true")
+        raise TwopointError(
+            f"{out}: output exists; remove it, choose another out= or set overwrite=true"
+        )
     img, i, t_s, topic = select_frame(cfg)
     write_png(img, out)
     print(f"{out}: frame {i} of {topic} at t={t_s:.3f} s ({img.shape[1]}x{img.shape[0]})")

@@ -34,7 +34,9 @@ class InitialState:
     vx_mps: float = 0.0
 
     @classmethod
-    def on_track(cls, track: Track, s_m: float, lateral_m: float = 0.0, vx_mps: float = 0.0) -> InitialState:
+    def on_track(
+        cls, track: Track, s_m: float, lateral_m: float = 0.0, vx_mps: float = 0.0
+    ) -> InitialState:
         """At arc length ``s_m``, ``lateral_m`` left of the centerline, heading along it."""
         p = track.offset_point(s_m, lateral_m)
         return cls(float(p[0]), float(p[1]), float(track.heading(s_m)), vx_mps)
@@ -43,7 +45,9 @@ class InitialState:
 class CameraSource(Protocol):
     """What the rig needs from a camera: messages for one frame (see sensors.CameraSensor)."""
 
-    def messages(self, t_ns: int, world_T_base: np.ndarray, others: list[np.ndarray]) -> list[Message]: ...
+    def messages(
+        self, t_ns: int, world_T_base: np.ndarray, others: list[np.ndarray]
+    ) -> list[Message]: ...
 
 
 def pose_matrix(x_m: float, y_m: float, yaw_rad: float, z_m: float = S.AXLE_HEIGHT_M) -> np.ndarray:
@@ -120,7 +124,9 @@ class CarRig:
                 a, b = h[i - 1], h[i]
                 f = (t_ns - ta) / (tb - ta)
                 dyaw = math.atan2(math.sin(b[3] - a[3]), math.cos(b[3] - a[3]))
-                return pose_matrix(a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]), a[3] + f * dyaw)
+                return pose_matrix(
+                    a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]), a[3] + f * dyaw
+                )
         return pose_matrix(*h[-1][1:])
 
     def _record_pose(self) -> None:

@@ -24,6 +24,7 @@ from twopoint.sim.track import Track
 from twopoint.sim.vehicle import VehicleParams
 
 SCENARIOS = ("survey", "solo", "follow")
+STALL_S = 20.0
 
 
 @dataclass
@@ -58,11 +59,20 @@ def build_cars(
         try:
             return CameraSensor(track, camera, rng)
         except ImportError as exc:
-            raise TwopointError(f"camera.enabled=true but the camera renderer is unavailable: {exc}") from None
+            raise TwopointError(
+                f"camera.enabled=true but the camera renderer is unavailable: {exc}"
+            ) from None
 
     sensors.camera_hz = camera.rate_hz
     if scenario in ("survey", "solo"):
-        rig = CarRig(track, vehicle, sensors, ego_rig_rng, InitialState.on_track(track, start_s_m), make_camera(ego_cam_rng))
+        rig = CarRig(
+            track,
+            vehicle,
+            sensors,
+            ego_rig_rng,
+            InitialState.on_track(track, start_s_m),
+            make_camera(ego_cam_rng),
+        )
         drv: PathDriver
         if scenario == "survey":
             drv = SurveyDriver(track, vehicle, driver)
@@ -71,9 +81,22 @@ def build_cars(
         return [Car(scenario, rig, drv)]
 
     lead_rig_rng, lead_drv_rng = g_lead.spawn(2)
-    lead_rig = CarRig(track, vehicle, sensors, lead_rig_rng, InitialState.on_track(track, start_s_m + follow_start_gap_m))
+    lead_rig = CarRig(
+        track,
+        vehicle,
+        sensors,
+        lead_rig_rng,
+        InitialState.on_track(track, start_s_m + follow_start_gap_m),
+    )
     lead_drv = HumanDriver(track, vehicle, driver, lead_drv_rng)
-    ego_rig = CarRig(track, vehicle, sensors, ego_rig_rng, InitialState.on_track(track, start_s_m), make_camera(ego_cam_rng))
+    ego_rig = CarRig(
+        track,
+        vehicle,
+        sensors,
+        ego_rig_rng,
+        InitialState.on_track(track, start_s_m),
+        make_camera(ego_cam_rng),
+    )
     ego_drv = FollowDriver(
         track, vehicle, driver, ego_drv_rng, lead=lambda: (lead_drv.s_m, lead_rig.vehicle.s[3])
     )
@@ -89,16 +112,21 @@ def run(
     travelled = 0.0
     last_s: float | None = None
     goal_m = laps * track.length_m
-    # a car that cannot make progress must not run forever
-    max_t = duration_s if duration_s is not None else ego.driver.cfg.rest_s + goal_m / 0.5 + 10.0
+    # a car that stops making progress must not run forever: 1 m per STALL_S after the rest
+    mark_t, mark_m = ego.driver.cfg.rest_s, 0.0
     t = 0.0
     while True:
         if duration_s is not None and t >= duration_s - 1e-9:
             return
         if duration_s is None and travelled >= goal_m:
             return
-        if t > max_t:
-            raise TwopointError(f"the car made no progress: {travelled:.1f} m of {goal_m:.1f} m in {t:.0f} s")
+        if travelled - mark_m >= 1.0:
+            mark_t, mark_m = t, travelled
+        elif duration_s is None and t - mark_t > STALL_S:
+            raise TwopointError(
+                f"the car stalled: under 1 m of progress in {STALL_S:.0f} s "
+                f"({travelled:.1f} m of {goal_m:.1f} m at t={t:.0f} s); check driver.* speeds"
+            )
         batch = []
         for car in cars:
             cmd = car.driver.command(car.rig.state, period_s)

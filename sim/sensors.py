@@ -28,6 +28,7 @@ import numpy as np
 import pymap3d
 
 from twopoint.bags import typestore
+from twopoint.errors import TwopointError
 from twopoint.sim.vehicle import AXLE_HEIGHT_M, GRAVITY_MPS2, ChassisCommand, VehicleState
 
 T0_NS = 1_600_000_000 * 1_000_000_000
@@ -67,7 +68,7 @@ class GpsConfig:
     rate_hz: float = 20.0
     sigma_h_m: float = 0.02
     sigma_v_m: float = 0.04
-    outages: list[list[float]] = field(default_factory=list)  # [start_s, end_s] from run start
+    outages: list[Any] = field(default_factory=list)  # [[start_s, end_s], ...] from run start
     outlier_fraction: float = 0.0
     outlier_min_m: float = 2.0
     outlier_max_m: float = 10.0
@@ -138,7 +139,9 @@ def _header(t_ns: int, frame_id: str) -> Any:
     t = _types()
     return t["std_msgs/msg/Header"](
         seq=0,
-        stamp=t["builtin_interfaces/msg/Time"](sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000),
+        stamp=t["builtin_interfaces/msg/Time"](
+            sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000
+        ),
         frame_id=frame_id,
     )
 
@@ -205,6 +208,20 @@ def antenna_enu_m(st: VehicleState, mount_m: Sequence[float]) -> tuple[float, fl
     return st.x_m + c * mx - s * my, st.y_m + s * mx + c * my, AXLE_HEIGHT_M + mz
 
 
+def parse_outages(outages: Sequence[Any]) -> list[tuple[float, float]]:
+    """``[[start_s, end_s], ...]`` as float pairs; TwopointError naming the bad interval."""
+    out = []
+    for iv in outages:
+        try:
+            a, b = (float(v) for v in iv)
+        except (TypeError, ValueError):
+            raise TwopointError(f"gps.outages: {iv!r} is not a [start_s, end_s] pair") from None
+        if not a < b:
+            raise TwopointError(f"gps.outages: interval [{a}, {b}] must have start_s < end_s")
+        out.append((a, b))
+    return out
+
+
 class Gps:
     """RTK fixes at the antenna as NavSatFix around the CCRF origin."""
 
@@ -213,16 +230,12 @@ class Gps:
         self.n = NormalStream(rng)
         self.u = np.random.Generator(np.random.PCG64(rng.integers(2**63)))
         self.t0_ns = t0_ns
-        for iv in cfg.outages:
-            if len(iv) != 2 or not iv[0] < iv[1]:
-                from twopoint.errors import TwopointError
-
-                raise TwopointError(f"gps.outages: interval {list(iv)} is not [start_s, end_s]")
+        self.outages = parse_outages(cfg.outages)
         self._cov = _diag3(cfg.sigma_h_m**2, cfg.sigma_h_m**2, cfg.sigma_v_m**2)
 
     def in_outage(self, t_ns: int) -> bool:
         ts = (t_ns - self.t0_ns) * 1e-9
-        return any(a <= ts < b for a, b in self.cfg.outages)
+        return any(a <= ts < b for a, b in self.outages)
 
     def message(self, t_ns: int, st: VehicleState) -> Any:
         cfg = self.cfg
@@ -268,7 +281,11 @@ class WheelSpeeds:
             noise = (cfg.sigma_mps + cfg.sigma_rel * abs(v)) * self.n()
             out.append(0.0 if abs(v) < 1e-3 else max(v + noise, 0.0))
         return _types()["autorally_msgs/msg/wheelSpeeds"](
-            header=_header(t_ns, "base_link"), lfSpeed=out[0], rfSpeed=out[1], lbSpeed=out[2], rbSpeed=out[3]
+            header=_header(t_ns, "base_link"),
+            lfSpeed=out[0],
+            rfSpeed=out[1],
+            lbSpeed=out[2],
+            rbSpeed=out[3],
         )
 
 
@@ -304,7 +321,9 @@ def ground_truth_message(t_ns: int, st: VehicleState) -> Any:
     half = 0.5 * st.yaw_rad
     pose = t["geometry_msgs/msg/Pose"](
         position=t["geometry_msgs/msg/Point"](x=st.x_m, y=st.y_m, z=AXLE_HEIGHT_M),
-        orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(half), w=math.cos(half)),
+        orientation=t["geometry_msgs/msg/Quaternion"](
+            x=0.0, y=0.0, z=math.sin(half), w=math.cos(half)
+        ),
     )
     twist = t["geometry_msgs/msg/Twist"](
         linear=_vec3(st.vx_mps, st.vy_mps, 0.0), angular=_vec3(0.0, 0.0, st.yaw_rate_rps)
@@ -340,14 +359,24 @@ class CameraSensor:
         self.model = cam.CameraModel.autorally(cfg.width, cfg.height)
         g_light, g_render, self.rng = rng.spawn(3)
         lighting = cam.Lighting.random(g_light)
-        self.renderer = cam.CameraRenderer(track, self.model, lighting, int(g_render.integers(2**31)))
+        self.renderer = cam.CameraRenderer(
+            track, self.model, lighting, int(g_render.integers(2**31))
+        )
 
-    def messages(self, t_ns: int, world_T_base: np.ndarray, others: list[np.ndarray]) -> list[tuple[str, int, Any]]:
+    def messages(
+        self, t_ns: int, world_T_base: np.ndarray, others: list[np.ndarray]
+    ) -> list[tuple[str, int, Any]]:
         """The frame (JPEG, or bgr8 Image with ``raw``) and its CameraInfo at ``t_ns``."""
         img = self.renderer.render(world_T_base, others, self.rng)
         cam = self._cam
         if self.cfg.raw:
             frame, topic = cam.encode_raw(img, t_ns), TOPIC_IMAGE_RAW
         else:
-            frame, topic = cam.encode_compressed(img, t_ns, self.cfg.jpeg_quality), TOPIC_IMAGE_COMPRESSED
-        return [(topic, t_ns, frame), (TOPIC_CAMERA_INFO, t_ns, cam.camera_info_msg(self.model, t_ns))]
+            frame, topic = (
+                cam.encode_compressed(img, t_ns, self.cfg.jpeg_quality),
+                TOPIC_IMAGE_COMPRESSED,
+            )
+        return [
+            (topic, t_ns, frame),
+            (TOPIC_CAMERA_INFO, t_ns, cam.camera_info_msg(self.model, t_ns)),
+        ]

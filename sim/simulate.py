@@ -20,7 +20,14 @@ from twopoint.bags import AtomicBagWriter
 from twopoint.errors import TwopointError
 from twopoint.sim import scenario as sc
 from twopoint.sim.drivers import DriverConfig
-from twopoint.sim.sensors import CameraConfig, GpsConfig, ImuConfig, SensorConfig, WheelConfig
+from twopoint.sim.sensors import (
+    CameraConfig,
+    GpsConfig,
+    ImuConfig,
+    SensorConfig,
+    WheelConfig,
+    parse_outages,
+)
 from twopoint.sim.track import load_track
 from twopoint.sim.vehicle import VehicleParams
 
@@ -73,7 +80,9 @@ def output_paths(cfg: SimulateConfig) -> list[Path]:
 
 def _check(cfg: SimulateConfig) -> None:
     if cfg.scenario not in sc.SCENARIOS:
-        raise TwopointError(f"scenario={cfg.scenario}: unknown; choose one of {', '.join(sc.SCENARIOS)}")
+        raise TwopointError(
+            f"scenario={cfg.scenario}: unknown; choose one of {', '.join(sc.SCENARIOS)}"
+        )
     if cfg.duration_s is None and not cfg.laps > 0:
         raise TwopointError(f"laps={cfg.laps}: must be positive (or set duration_s)")
     if cfg.duration_s is not None and not cfg.duration_s > 0:
@@ -86,9 +95,7 @@ def _check(cfg: SimulateConfig) -> None:
     for p in output_paths(cfg):
         if p.exists():
             raise TwopointError(f"{p}: output exists; remove it or choose another out=")
-    for iv in cfg.gps.outages:
-        if len(iv) != 2 or not iv[0] < iv[1]:
-            raise TwopointError(f"gps.outages: interval {list(iv)} is not [start_s, end_s]")
+    parse_outages(cfg.gps.outages)
 
 
 def simulate(cfg: SimulateConfig) -> list[Path]:
@@ -114,9 +121,13 @@ def simulate(cfg: SimulateConfig) -> list[Path]:
                 writers[car.name] = stack.enter_context(AtomicBagWriter(path))
             total = cfg.duration_s if cfg.duration_s is not None else cfg.laps
             unit = "s" if cfg.duration_s is not None else "lap"
-            with tqdm(total=total, unit=unit, desc=f"simulate {cfg.scenario}", disable=not cfg.progress) as bar:
+            with tqdm(
+                total=total, unit=unit, desc=f"simulate {cfg.scenario}", disable=not cfg.progress
+            ) as bar:
                 shown = 0.0
-                for progress, batch in sc.run(cars, track, cfg.command_period_s, cfg.duration_s, cfg.laps):
+                for progress, batch in sc.run(
+                    cars, track, cfg.command_period_s, cfg.duration_s, cfg.laps
+                ):
                     for car, msgs in batch:
                         w = writers[car.name]
                         for topic, t_ns, m in msgs:

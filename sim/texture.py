@@ -199,16 +199,18 @@ def build_sky_panorama(
     column = (1.0 - t)[:, None] * hor + t[:, None] * zen  # (height, 3)
     sky = np.repeat(column[:, None, :], width, axis=1)
 
-    # clouds: thresholded fractal noise, whiter and flatter towards the horizon
+    # clouds: thresholded fractal noise; more of the sky passes the threshold as the cover grows
     n = fractal_noise_wrap_x(rng, (height, width), 0.12 * px_per_rad, 4)
-    thresh = 1.0 - 2.0 * lighting.cloud_cover
-    cov = np.clip((n - thresh * 0.6) / 0.5, 0.0, 1.0)[..., None]
+    thresh = 0.6 - 1.2 * lighting.cloud_cover
+    fade = min(1.0, lighting.cloud_cover / 0.15)  # no clouds at all at zero cover
+    cov = (fade * np.clip((n - thresh) / 0.5, 0.0, 1.0))[..., None]
     cloud = np.full(3, 236.0, np.float32) - 25.0 * np.clip(n, 0.0, 2.0)[..., None]
     sky = (1.0 - 0.85 * cov) * sky + 0.85 * cov * cloud
 
     # tree line: height profile over azimuth, dark mottled green below it
     prof = (
-        np.deg2rad(2.2) + np.deg2rad(1.8) * fractal_noise_wrap_x(rng, (1, width), 0.05 * px_per_rad, 4)[0]
+        np.deg2rad(2.2)
+        + np.deg2rad(1.8) * fractal_noise_wrap_x(rng, (1, width), 0.05 * px_per_rad, 4)[0]
     )
     prof += np.deg2rad(0.6) * fractal_noise_wrap_x(rng, (1, width), 0.006 * px_per_rad, 2)[0]
     prof = np.maximum(prof, np.deg2rad(0.3))

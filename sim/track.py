@@ -237,11 +237,13 @@ def paper_oval(width_m: float = 3.0, outer_diameter_m: float = 30.0, aspect: flo
 def tight_peanut(width_m: float = 3.0) -> Track:
     """A second test track with tighter curves: a peanut with a waist (both turn directions).
 
-    Polar curve r(t) = R (1 + e cos 2t) stretched in x; minimum radius of curvature about 3.5 m.
+    Polar curve r(t) = R (1 + e cos 2t), R = 6.5 m, e = 0.40, stretched 1.2x in x: 53 m long,
+    21.8 x 9.3 m; minimum radius of curvature 3.5 m in the left turns (the lobes) and 3.4 m in the
+    right turn of the waist (paper_oval: 5.0 m), still within a 1/5 car's reach at 4 m/s on dirt.
     """
     t = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
-    r = 8.0 * (1.0 + 0.45 * np.cos(2.0 * t))
-    return Track(np.c_[1.1 * r * np.cos(t), r * np.sin(t)], width_m, name="tight_peanut")
+    r = 6.5 * (1.0 + 0.40 * np.cos(2.0 * t))
+    return Track(np.c_[1.2 * r * np.cos(t), r * np.sin(t)], width_m, name="tight_peanut")
 
 
 BUILTIN_TRACKS = {"paper_oval": paper_oval, "tight_peanut": tight_peanut}

@@ -32,7 +32,9 @@ def lateral_force_n(alpha_rad: float, fz_n: float, p: TyreParams) -> float:
     return p.mu * fz_n * p.D * math.sin(p.C * math.atan(ba - p.E * (ba - math.atan(ba))))
 
 
-def combined_forces_n(fx_n: float, alpha_rad: float, fz_n: float, p: TyreParams) -> tuple[float, float]:
+def combined_forces_n(
+    fx_n: float, alpha_rad: float, fz_n: float, p: TyreParams
+) -> tuple[float, float]:
     """Longitudinal and lateral force of an axle within the friction ellipse ``mu Fz``.
 
     The longitudinal demand ``fx_n`` (drive or brake) is capped at 0.95 mu Fz; the lateral force

@@ -117,7 +117,9 @@ def _ssign(v: float) -> float:
 class Vehicle:
     """Integrates the chassis model; holds the state as plain floats."""
 
-    def __init__(self, params: VehicleParams, x_m: float, y_m: float, yaw_rad: float, vx_mps: float = 0.0):
+    def __init__(
+        self, params: VehicleParams, x_m: float, y_m: float, yaw_rad: float, vx_mps: float = 0.0
+    ):
         self.p = params
         self.t_s = 0.0
         self.s = [x_m, y_m, yaw_rad, max(vx_mps, 0.0), 0.0, 0.0, 0.0]
@@ -126,7 +128,9 @@ class Vehicle:
         self._k1: tuple[list[float], tuple[float, float, float, float]] | None = None
 
     # ----- model -------------------------------------------------------------------------------
-    def _deriv(self, s: list[float], cmd: ChassisCommand) -> tuple[list[float], tuple[float, float, float, float]]:
+    def _deriv(
+        self, s: list[float], cmd: ChassisCommand
+    ) -> tuple[list[float], tuple[float, float, float, float]]:
         p = self.p
         _, _, yaw, vx, vy, r, d = s
         m = p.mass_kg
@@ -209,6 +213,9 @@ class Vehicle:
         if new[3] < 0.0:
             new[3] = 0.0
         new[2] = math.atan2(math.sin(new[2]), math.cos(new[2]))
+        for i in (3, 4, 5, 6):  # settle exponential decays to exact zeros (no denormals at rest)
+            if abs(new[i]) < 1e-12:
+                new[i] = 0.0
         # CoG acceleration along body x for the load transfer of the next step
         self._ax_prev = 0.5 * (k1[3] + k2[3]) - new[5] * new[4]
         self.s = new

@@ -13,11 +13,19 @@ from omegaconf import OmegaConf
 from twopoint.sim.simulate import SimulateConfig, simulate
 
 
-def make_sim_config(scenario: str, duration_s: float | None, seed: int, out: Path, **overrides: Any) -> SimulateConfig:
+def make_sim_config(
+    scenario: str, duration_s: float | None, seed: int, out: Path, **overrides: Any
+) -> SimulateConfig:
     """configs/simulate.yaml composed with keyword overrides, as the CLI would; ``__`` separates nesting levels
     (``camera__enabled=False`` is ``camera.enabled=false``, ``gps__outages=[[5.0, 8.0]]``)."""
     dotted = [f"{k.replace('__', '.')}={_yaml(v)}" for k, v in overrides.items()]
-    fixed = {"scenario": scenario, "duration_s": duration_s, "seed": seed, "out": str(out), "progress": False}
+    fixed = {
+        "scenario": scenario,
+        "duration_s": duration_s,
+        "seed": seed,
+        "out": str(out),
+        "progress": False,
+    }
     dotted += [f"{k}={_yaml(v)}" for k, v in fixed.items()]
     with initialize_config_module(config_module="twopoint.configs", version_base="1.3"):
         dcfg = compose(config_name="simulate", overrides=dotted)
@@ -43,8 +51,15 @@ def sim_bag(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., Path]:
     root = tmp_path_factory.mktemp("sim_bags")
     cache: dict[tuple[Any, ...], Path] = {}
 
-    def make(scenario: str = "solo", duration_s: float | None = 20.0, seed: int = 0, **overrides: Any) -> Path:
-        key = (scenario, duration_s, seed, tuple(sorted((k, repr(v)) for k, v in overrides.items())))
+    def make(
+        scenario: str = "solo", duration_s: float | None = 20.0, seed: int = 0, **overrides: Any
+    ) -> Path:
+        key = (
+            scenario,
+            duration_s,
+            seed,
+            tuple(sorted((k, repr(v)) for k, v in overrides.items())),
+        )
         if key not in cache:
             out = root / f"bag{len(cache):03d}"
             cfg = make_sim_config(scenario, duration_s, seed, out, **overrides)

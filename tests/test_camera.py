@@ -91,13 +91,17 @@ def test_car_ahead_covers_its_box_and_occludes_the_ground(track, quiet) -> None:
     corners = car_box_corners_base() @ lead[:3, :3].T + lead[:3, 3]
     uv = _cv_project(cam, ego, corners)
     hull = np.zeros((H, W), np.uint8)
-    cv2.fillConvexPoly(hull, np.round(cv2.convexHull(uv.astype(np.float32))[:, 0]).astype(np.int32), 1)
+    cv2.fillConvexPoly(
+        hull, np.round(cv2.convexHull(uv.astype(np.float32))[:, 0]).astype(np.int32), 1
+    )
     # everything that changed is the car or its contact shadow (footprint + 6 cm, on the ground)
     lo, hi = corners.min(axis=0) - [0.1, 0.1, 0], corners.max(axis=0) + [0.1, 0.1, 0]
     shadow = np.array([[x, y, 0.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])])
     suv = _cv_project(cam, ego, np.vstack([corners, shadow]))
     allowed = np.zeros((H, W), np.uint8)
-    cv2.fillConvexPoly(allowed, np.round(cv2.convexHull(suv.astype(np.float32))[:, 0]).astype(np.int32), 1)
+    cv2.fillConvexPoly(
+        allowed, np.round(cv2.convexHull(suv.astype(np.float32))[:, 0]).astype(np.int32), 1
+    )
     allowed = cv2.dilate(allowed, np.ones((7, 7), np.uint8))  # anti-aliasing, soft shadow edge
     assert changed.sum() > 0.6 * hull.sum()
     assert not np.any(changed & (allowed == 0))
@@ -153,7 +157,9 @@ def test_intrinsics_scale_with_resolution() -> None:
     np.testing.assert_allclose(hfov, 76.0, atol=0.3)
     # the optical axis points forward and 8 degrees down; the mount is at (0.127, 0, 0.216) m
     z_axis = half.base_T_cam[:3, 2]
-    np.testing.assert_allclose(z_axis, [np.cos(np.radians(8)), 0.0, -np.sin(np.radians(8))], atol=1e-12)
+    np.testing.assert_allclose(
+        z_axis, [np.cos(np.radians(8)), 0.0, -np.sin(np.radians(8))], atol=1e-12
+    )
     np.testing.assert_allclose(half.base_T_cam[:3, 0], [0, -1, 0], atol=1e-12)  # x right
     np.testing.assert_allclose(half.base_T_cam[:3, 3], [0.127, 0.0, 0.216])
     np.testing.assert_array_equal(half.D, np.zeros(5))
@@ -161,9 +167,13 @@ def test_intrinsics_scale_with_resolution() -> None:
 
 def test_image_messages_round_trip(track, quiet) -> None:
     store = typestore()
-    img = quiet.render(pose_on_track(track, 8.0), [pose_on_track(track, 10.0)], np.random.default_rng(0))
+    img = quiet.render(
+        pose_on_track(track, 8.0), [pose_on_track(track, 10.0)], np.random.default_rng(0)
+    )
     t_ns = 1_600_000_000_250_000_000
-    comp = store.deserialize_ros1(store.serialize_ros1(encode_compressed(img, t_ns, 90), COMPRESSED_IMAGE), COMPRESSED_IMAGE)
+    comp = store.deserialize_ros1(
+        store.serialize_ros1(encode_compressed(img, t_ns, 90), COMPRESSED_IMAGE), COMPRESSED_IMAGE
+    )
     assert comp.format.endswith("jpeg compressed bgr8") and comp.header.frame_id == "left_camera"
     back = decode_image(comp)
     assert back.shape == img.shape and back.dtype == np.uint8
@@ -182,7 +192,22 @@ def test_image_messages_round_trip(track, quiet) -> None:
         data=img[:, :, ::-1].copy().reshape(-1),
     )
     np.testing.assert_array_equal(decode_image(rgb), img)
-    info = store.deserialize_ros1(store.serialize_ros1(camera_info_msg(quiet.camera, t_ns), CAMERA_INFO), CAMERA_INFO)
+    info = store.deserialize_ros1(
+        store.serialize_ros1(camera_info_msg(quiet.camera, t_ns), CAMERA_INFO), CAMERA_INFO
+    )
     np.testing.assert_allclose(np.reshape(info.K, (3, 3)), quiet.camera.K)
     assert (info.width, info.height, info.distortion_model) == (W, H, "plumb_bob")
     np.testing.assert_allclose(np.reshape(info.P, (3, 4))[:, :3], quiet.camera.K)
+
+
+def test_full_resolution_horizon_and_sky(track) -> None:
+    """At 1280x1024 (sky drawn at half resolution) the horizon sits at cy - fy tan(8 deg)."""
+    base = CameraModel.autorally(1280, 1024)
+    cam = CameraModel(K=base.K, width=1280, height=1024, base_T_cam=base.base_T_cam, noise_std=0.0)
+    r = CameraRenderer(track, cam, Lighting(cloud_cover=0.0), seed=4, texture_ppm=20.0)
+    assert r.horizon_row == pytest.approx(cam.cy - cam.fy * np.tan(np.radians(8.0)), abs=1e-6)
+    img = r.render(pose_on_track(track, 3.0), [], np.random.default_rng(0)).astype(int)
+    top = img[: int(r.horizon_row) - 80]  # above the tree line: clear sky, blue over red
+    assert np.all(top[..., 0] > top[..., 2] + 20)
+    ground = img[int(r.horizon_row) + 200 :, 500:780]  # dirt ahead: red over blue
+    assert np.all(ground[..., 2] > ground[..., 0])

@@ -45,7 +45,9 @@ def _odom(t_ns: int, T: np.ndarray):
     pose = msg(
         "geometry_msgs/msg/Pose",
         position=msg("geometry_msgs/msg/Point", x=T[0, 3], y=T[1, 3], z=T[2, 3]),
-        orientation=msg("geometry_msgs/msg/Quaternion", x=0.0, y=0.0, z=np.sin(yaw / 2), w=np.cos(yaw / 2)),
+        orientation=msg(
+            "geometry_msgs/msg/Quaternion", x=0.0, y=0.0, z=np.sin(yaw / 2), w=np.cos(yaw / 2)
+        ),
     )
     zero3 = msg("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.0)
     return msg(
@@ -97,7 +99,10 @@ def bags(tmp_path_factory) -> Path:
 
 def _frame(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "twopoint.cli", "frame", *args], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "twopoint.cli", "frame", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
 
 
@@ -113,7 +118,9 @@ def test_index_and_time_select_the_frame(bags: Path) -> None:
     out = _frame(f"bag={bags / 'raw.bag'}", f"out={bags / 't.png'}", "t=0.2")
     assert out.returncode == 0, out.stderr
     assert "frame 8 " in out.stdout
-    np.testing.assert_array_equal(cv2.imread(str(bags / "t.png")), _frames(bags / "raw.bag", RAW_CAMERA_TOPIC)[8])
+    np.testing.assert_array_equal(
+        cv2.imread(str(bags / "t.png")), _frames(bags / "raw.bag", RAW_CAMERA_TOPIC)[8]
+    )
 
 
 def test_lead_visible_picks_the_first_frame_with_the_car(bags: Path) -> None:

@@ -78,7 +78,9 @@ def test_follow_keeps_the_lead_a_few_metres_ahead_in_view(sim_bag) -> None:
     bearing = np.arctan2(rel[:, 1], rel[:, 0]) - ego[:, 3]
     bearing = np.degrees(np.arctan2(np.sin(bearing), np.cos(bearing)))
     assert np.abs(bearing[later]).max() < 35.0  # inside the camera's +-38 deg
-    lead_topics = {m.topic for m in read_messages(lead_path, [S.TOPIC_IMU, S.TOPIC_GPS, S.TOPIC_WHEELS])}
+    lead_topics = {
+        m.topic for m in read_messages(lead_path, [S.TOPIC_IMU, S.TOPIC_GPS, S.TOPIC_WHEELS])
+    }
     assert lead_topics == {S.TOPIC_IMU, S.TOPIC_GPS, S.TOPIC_WHEELS}
 
 
@@ -90,12 +92,18 @@ def test_follow_camera_sees_the_lead_car_at_its_true_pose(sim_bag) -> None:
     for name, p in (("ego", path), ("lead", path.with_name("follow_lead.bag"))):
         m = next(m.msg for m in read_messages(p, [S.TOPIC_GROUND_TRUTH]) if m.t_ns == frame.t_ns)
         q = m.pose.pose.orientation
-        poses[name] = pose_matrix(m.pose.pose.position.x, m.pose.pose.position.y, 2 * math.atan2(q.z, q.w))
+        poses[name] = pose_matrix(
+            m.pose.pose.position.x, m.pose.pose.position.y, 2 * math.atan2(q.z, q.w)
+        )
     cfg = make_sim_config("follow", 6.0, 2, path.parent / "unused")
     track = load_track(cfg.track)
-    cars = build_cars(cfg.scenario, track, cfg.vehicle, sensor_config(cfg), cfg.driver, cfg.camera, cfg.seed)
+    cars = build_cars(
+        cfg.scenario, track, cfg.vehicle, sensor_config(cfg), cfg.driver, cfg.camera, cfg.seed
+    )
     renderer = cars[-1].rig.camera.renderer  # the same textures and lighting as in the bag
-    with_lead = renderer.render(poses["ego"], [poses["lead"]], np.random.default_rng(0)).astype(float)
+    with_lead = renderer.render(poses["ego"], [poses["lead"]], np.random.default_rng(0)).astype(
+        float
+    )
     without = renderer.render(poses["ego"], [], np.random.default_rng(0)).astype(float)
     car = np.abs(with_lead - without).max(axis=2) > 40
     assert car.mean() > 0.01  # the lead covers a visible part of the view
@@ -124,7 +132,9 @@ def _one_line_error(proc: subprocess.CompletedProcess[str], needle: str) -> None
 
 def test_survey_through_the_cli_and_bad_input(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    ok = _cli("scenario=survey", "duration_s=6", "camera.enabled=false", f"out={out}", "progress=false")
+    ok = _cli(
+        "scenario=survey", "duration_s=6", "camera.enabled=false", f"out={out}", "progress=false"
+    )
     assert ok.returncode == 0, ok.stderr
     gt = _gt(out / "survey.bag")
     track = load_track("paper_oval")
@@ -144,3 +154,17 @@ def test_survey_through_the_cli_and_bad_input(tmp_path: Path) -> None:
     malformed.write_text("x_m,y_m\n0,0\n1,oops\n")
     _one_line_error(_cli(f"track={malformed}", "scenario=follow", f"out={bad}"), "malformed.csv")
     assert not bad.exists() or not any(bad.iterdir())
+
+
+def test_a_run_failing_midway_leaves_neither_follow_bag(tmp_path: Path) -> None:
+    out = tmp_path / "stalled"  # a lead that never drives off: the run stops after 20 s
+    proc = _cli(
+        "scenario=follow",
+        "laps=1",
+        "driver.human_speed_mps=0",
+        "camera.enabled=false",
+        f"out={out}",
+        "progress=false",
+    )
+    _one_line_error(proc, "stalled")
+    assert out.is_dir() and list(out.iterdir()) == []  # both bags were open: no bag, no partial

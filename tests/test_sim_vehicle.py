@@ -93,7 +93,9 @@ def test_magic_formula_is_odd_saturating_and_friction_limited() -> None:
     fz = 100.0
     assert lateral_force_n(0.05, fz, t) == pytest.approx(-lateral_force_n(-0.05, fz, t))
     small = lateral_force_n(0.005, fz, t)
-    assert small == pytest.approx(t.B * t.C * t.D * t.mu * fz * 0.005, rel=0.02)  # cornering stiffness
+    assert small == pytest.approx(
+        t.B * t.C * t.D * t.mu * fz * 0.005, rel=0.02
+    )  # cornering stiffness
     peak = max(lateral_force_n(a / 100, fz, t) for a in range(1, 60))
     assert peak <= t.mu * fz + 1e-9
     fx, fy = combined_forces_n(0.9 * t.mu * fz, 0.3, fz, t)

@@ -1,0 +1,38 @@
+# @package sensors
+# robot_localization_test1.bag (Clearpath Husky): Microstrain 3DM-GX2 at ~30 Hz mounted rotated,
+# wheel odometry twist, SBAS GPS (sigma ~0.9 m from the NavSatFix covariance), no lever arm given.
+name: robot_localization
+topics:
+  imu: /imu/data
+  gps: /fix
+  wheel: /husky_velocity_controller/odom
+  wheel_kind: odometry
+  ground_truth: ""
+imu:
+  base_p_imu_m: [0.0, -0.3, 0.52]
+  # tf2 yaw -pi/2, pitch 0, roll +pi/2
+  base_rpy_imu_rad: [1.5707963267948966, 0.0, -1.5707963267948966]
+  gravity_mps2: 9.80665
+  accel_sigma: 0.1
+  gyro_sigma: 0.005
+  accel_bias_rw: 0.01
+  gyro_bias_rw: 0.0005
+  accel_bias_prior_sigma: 0.3
+  gyro_bias_prior_sigma: 0.02
+gps:
+  base_p_antenna_m: [0.0, 0.0, 0.0]
+  sigma_m: 0.9
+  vertical_sigma_m: 1.8
+  use_covariance: true
+  huber_k: 2.0
+  gate_m: 5.0
+  gate_sigmas: 5.0
+  gate_growth_mps: 0.5
+  outage_s: 2.0
+wheel:
+  contact_p_m: [0.0, 0.0, 0.0]
+  sigma_forward_mps: 0.05
+  sigma_lateral_mps: 0.1
+  sigma_vertical_mps: 0.1
+  max_gap_s: 0.3
+enu_origin: first_fix

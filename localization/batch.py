@@ -1,0 +1,68 @@
+"""Batch smoothing over a whole bag: Levenberg-Marquardt on the full graph.
+
+The graph is the one the online pass built (same keys and factors: priors, CombinedImuFactor with
+bias random walk, wheel-speed body-velocity factors, GPS with lever arm), started from the online
+estimate. GPS fixes are gated twice: by the online innovation test, then against the smoothed track
+(a fix rejected online is taken back if the smoothed track agrees with it); the fixes are moved to
+their state times with the smoothed antenna velocity before the final solve.
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from twopoint.localization.graph import X
+from twopoint.localization.online import NS, GpsRecord, OnlineEstimator
+
+
+def _gps_residual_m(est: OnlineEstimator, values: gtsam.Values, rec: GpsRecord) -> float:
+    """Horizontal distance (m) of a fix from the antenna position of the track at its time."""
+    m = est.model
+    pose = values.atPose3(X(rec.k))
+    rot = pose.rotation().matrix()
+    vel = values.atVector(gtsam.symbol("v", rec.k))
+    ant = pose.translation() + rot @ m.lever
+    ant = ant + m.antenna_velocity(rot, vel, est._omega_at(rec.k)) * (rec.t_ns - m.state_time(rec.k)) * NS
+    return float(np.hypot(*(rec.enu[:2] - ant[:2])))
+
+
+def _graph(est: OnlineEstimator, values: gtsam.Values, fixes: list[GpsRecord]) -> gtsam.NonlinearFactorGraph:
+    m = est.model
+    graph = gtsam.NonlinearFactorGraph()
+    for f in est.log.priors:
+        graph.add(f)
+    for f in est.log.imu_factors:
+        graph.add(f)
+    for s in est.log.states:
+        if s.wheel is not None:
+            graph.add(m.wheel_factor(s.k, s.wheel))
+    for rec in fixes:
+        pose = values.atPose3(X(rec.k))
+        vel = values.atVector(gtsam.symbol("v", rec.k))
+        graph.add(m.gps_factor(rec.k, est.shifted_fix(rec, pose.rotation().matrix(), vel), rec.sigma))
+    return graph
+
+
+def _optimise(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, iters: int) -> gtsam.Values:
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(iters)
+    params.setRelativeErrorTol(1e-6)
+    params.setAbsoluteErrorTol(1e-6)
+    return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+
+
+def smooth(est: OnlineEstimator) -> gtsam.Values:
+    """Full-bag smoothing of what ``est`` has seen; updates the accepted flags of its GPS records."""
+    values = est.estimate()
+    iters = est.model.estimator.lm_max_iterations
+    k_min = est.log.states[0].k
+    k_max = est.log.states[-1].k
+    usable = [r for r in est.log.gps if k_min <= r.k <= k_max]
+    values = _optimise(_graph(est, values, [r for r in usable if r.accepted]), values, iters)
+    # re-gate every fix against the smoothed track, then the final solve with shifted fixes
+    for rec in usable:
+        r = _gps_residual_m(est, values, rec)
+        rec.innovation_m = r
+        rec.accepted = r <= est.model.gate_m(rec.sigma, 0.0)
+    return _optimise(_graph(est, values, [r for r in usable if r.accepted]), values, iters)

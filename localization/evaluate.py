@@ -1,0 +1,151 @@
+"""``twopoint localize evaluate est=<stem>.tum gt=<bag|tum>``: position ATE and heading error.
+
+Association as evo's ``associate_trajectories``: every stamp of the shorter trajectory is paired with
+the nearest stamp of the longer one if they are at most ``max_diff_s`` apart. No alignment by
+default (both trajectories are in the same ENU frame; ``align=true`` applies evo's ``-a``: the
+least-squares SE(3) Umeyama fit). Position error = |p_est - p_gt| (evo_ape translation part);
+heading error = wrapped yaw difference; ``rotation_rmse_deg`` is evo's ``angle_deg`` on full SO(3).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from twopoint.app import hydra_command
+from twopoint.bags import read_messages, stamp_ns
+from twopoint.errors import TwopointError
+from twopoint.localization.config import EvaluateConfig
+from twopoint.localization.io import read_tum, write_json
+
+
+def read_ground_truth(path: str | Path, topic: str) -> tuple[np.ndarray, np.ndarray]:
+    """(t_s, world_T_base) from a TUM file or an Odometry topic of a bag."""
+    p = Path(path)
+    if p.suffix != ".bag":
+        return read_tum(p)
+    ts, mats = [], []
+    for m in read_messages(p, [topic]):
+        pose = m.msg.pose.pose
+        T = np.eye(4)
+        o = pose.orientation
+        T[:3, :3] = Rotation.from_quat([o.x, o.y, o.z, o.w]).as_matrix()
+        T[:3, 3] = [pose.position.x, pose.position.y, pose.position.z]
+        ts.append(stamp_ns(m.msg.header) * 1e-9)
+        mats.append(T)
+    if not ts:
+        raise TwopointError(f"{p}: no messages on {topic}")
+    return np.array(ts), np.array(mats)
+
+
+def associate(t_a: np.ndarray, t_b: np.ndarray, max_diff_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i_a, i_b): each stamp of the shorter series to the nearest of the longer."""
+    swap = len(t_a) > len(t_b)
+    short, long_ = (t_b, t_a) if swap else (t_a, t_b)
+    order = np.argsort(long_)
+    ls = long_[order]
+    j = np.clip(np.searchsorted(ls, short), 1, len(ls) - 1)
+    left, right = ls[j - 1], ls[j]
+    pick = np.where(np.abs(short - left) <= np.abs(right - short), j - 1, j)
+    ok = np.abs(ls[pick] - short) <= max_diff_s
+    i_short = np.nonzero(ok)[0]
+    i_long = order[pick[ok]]
+    return (i_long, i_short) if swap else (i_short, i_long)
+
+
+def umeyama_se3(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """4x4 T minimising sum |T src - dst|^2 (rotation + translation, no scale)."""
+    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
+    cov = (dst - mu_d).T @ (src - mu_s) / len(src)
+    u, _, vt = np.linalg.svd(cov)
+    s = np.eye(3)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:
+        s[2, 2] = -1
+    T = np.eye(4)
+    T[:3, :3] = u @ s @ vt
+    T[:3, 3] = mu_d - T[:3, :3] @ mu_s
+    return T
+
+
+def _yaw(T: np.ndarray) -> np.ndarray:
+    return np.arctan2(T[:, 1, 0], T[:, 0, 0])
+
+
+def errors(
+    t_est: np.ndarray,
+    T_est: np.ndarray,
+    t_gt: np.ndarray,
+    T_gt: np.ndarray,
+    max_diff_s: float = 0.01,
+    align: bool = False,
+    window_s: tuple[float, float] | None = None,
+) -> dict[str, Any]:
+    """Position ATE (RMSE, max, mean), heading and rotation RMSE of an estimate against ground truth."""
+    ie, ig = associate(t_est, t_gt, max_diff_s)
+    if window_s is not None:
+        rel = t_gt[ig] - t_gt.min()
+        keep = (rel >= window_s[0]) & (rel <= window_s[1])
+        ie, ig = ie[keep], ig[keep]
+    if len(ie) == 0:
+        raise TwopointError(f"no stamps of the estimate within {max_diff_s} s of the ground truth")
+    E, G = T_est[ie].copy(), T_gt[ig]
+    if align:
+        A = umeyama_se3(E[:, :3, 3], G[:, :3, 3])
+        E = A @ E
+    d = E[:, :3, 3] - G[:, :3, 3]
+    dist = np.linalg.norm(d, axis=1)
+    dist_h = np.linalg.norm(d[:, :2], axis=1)
+    dyaw = np.angle(np.exp(1j * (_yaw(E) - _yaw(G))))
+    rel = np.einsum("nji,njk->nik", G[:, :3, :3], E[:, :3, :3])
+    ang = np.linalg.norm(Rotation.from_matrix(rel).as_rotvec(), axis=1)
+    return {
+        "pairs": int(len(ie)),
+        "max_diff_s": max_diff_s,
+        "aligned": align,
+        "position_rmse_m": float(np.sqrt(np.mean(dist**2))),
+        "position_mean_m": float(np.mean(dist)),
+        "position_max_m": float(np.max(dist)),
+        "horizontal_rmse_m": float(np.sqrt(np.mean(dist_h**2))),
+        "horizontal_max_m": float(np.max(dist_h)),
+        "heading_rmse_deg": float(np.degrees(np.sqrt(np.mean(dyaw**2)))),
+        "heading_max_deg": float(np.degrees(np.max(np.abs(dyaw)))),
+        "rotation_rmse_deg": float(np.degrees(np.sqrt(np.mean(ang**2)))),
+    }
+
+
+def table(res: dict[str, Any]) -> str:
+    rows = [
+        ("pairs", f"{res['pairs']}"),
+        ("position RMSE (m)", f"{res['position_rmse_m']:.4f}"),
+        ("position max (m)", f"{res['position_max_m']:.4f}"),
+        ("horizontal RMSE (m)", f"{res['horizontal_rmse_m']:.4f}"),
+        ("heading RMSE (deg)", f"{res['heading_rmse_deg']:.3f}"),
+        ("heading max (deg)", f"{res['heading_max_deg']:.3f}"),
+        ("rotation RMSE (deg)", f"{res['rotation_rmse_deg']:.3f}"),
+    ]
+    w = max(len(a) for a, _ in rows)
+    return "\n".join(f"{a:<{w}}  {b:>10}" for a, b in rows)
+
+
+def run(cfg: EvaluateConfig) -> dict[str, Any]:
+    t_est, T_est = read_tum(cfg.est)
+    t_gt, T_gt = read_ground_truth(cfg.gt, cfg.gt_topic)
+    window = None
+    if cfg.t_from_s >= 0 or cfg.t_to_s >= 0:
+        window = (max(cfg.t_from_s, 0.0), cfg.t_to_s if cfg.t_to_s >= 0 else np.inf)
+    res = errors(t_est, T_est, t_gt, T_gt, cfg.max_diff_s, cfg.align, window)
+    res.update({"est": str(cfg.est), "gt": str(cfg.gt)})
+    if window is not None:
+        res["window_s"] = [window[0], None if np.isinf(window[1]) else window[1]]
+    out = cfg.json_out or str(Path(cfg.est).with_suffix("")) + "_eval.json"
+    write_json(out, res)
+    return res
+
+
+@hydra_command("localize_evaluate", EvaluateConfig)
+def main(cfg: EvaluateConfig) -> None:
+    res = run(cfg)
+    print(table(res))

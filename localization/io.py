@@ -1,0 +1,105 @@
+"""Trajectory files: TUM text (``t x y z qx qy qz qw``, evo-compatible), JSON reports, /pose_estimate."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from twopoint.bags import AtomicBagWriter, header, msg
+from twopoint.errors import TwopointError
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.partial")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_tum(path: str | os.PathLike[str], t_ns: np.ndarray, world_T_base: np.ndarray) -> None:
+    """TUM trajectory: seconds, position (m), quaternion x y z w of world_T_base."""
+    q = Rotation.from_matrix(world_T_base[:, :3, :3]).as_quat()
+    p = world_T_base[:, :3, 3]
+    lines = [
+        f"{t // 1_000_000_000}.{t % 1_000_000_000:09d} {x:.6f} {y:.6f} {z:.6f} "
+        f"{a:.9f} {b:.9f} {c:.9f} {d:.9f}"
+        for t, (x, y, z), (a, b, c, d) in zip(t_ns.tolist(), p, q, strict=True)
+    ]
+    _atomic_text(Path(path), "\n".join(lines) + "\n")
+
+
+def read_tum(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
+    """(t_s (N,), world_T_base (N, 4, 4)) from a TUM file; comment lines (#) skipped."""
+    p = Path(path)
+    if not p.is_file():
+        raise TwopointError(f"{p}: TUM file not found")
+    rows = []
+    for lineno, line in enumerate(p.read_text().splitlines(), start=1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        parts = line.split()
+        if len(parts) != 8:
+            raise TwopointError(f"{p}:{lineno}: expected 8 fields 't x y z qx qy qz qw', got {len(parts)}")
+        try:
+            rows.append([float(v) for v in parts])
+        except ValueError:
+            raise TwopointError(f"{p}:{lineno}: not a number in {line!r}") from None
+    if not rows:
+        raise TwopointError(f"{p}: no poses")
+    a = np.array(rows)
+    T = np.tile(np.eye(4), (len(a), 1, 1))
+    T[:, :3, :3] = Rotation.from_quat(a[:, 4:8]).as_matrix()
+    T[:, :3, 3] = a[:, 1:4]
+    return a[:, 0], T
+
+
+def write_json(path: str | os.PathLike[str], data: dict[str, Any]) -> None:
+    _atomic_text(Path(path), json.dumps(data, indent=2) + "\n")
+
+
+def write_pose_bag(
+    path: str | os.PathLike[str],
+    t_ns: np.ndarray,
+    world_T_base: np.ndarray,
+    velocity_world: np.ndarray,
+    topic: str = "/pose_estimate",
+) -> None:
+    """nav_msgs/Odometry odom -> base_link: pose in ENU, twist in base_link (as ground truth)."""
+    rot = Rotation.from_matrix(world_T_base[:, :3, :3])
+    q = rot.as_quat()
+    # body angular rate from consecutive orientations
+    omega = np.zeros((len(t_ns), 3))
+    if len(t_ns) > 1:
+        dt = np.diff(t_ns) * 1e-9
+        rel = (rot[:-1].inv() * rot[1:]).as_rotvec()
+        omega[1:] = rel / np.maximum(dt, 1e-9)[:, None]
+        omega[0] = omega[1]
+    v_body = np.einsum("nji,nj->ni", world_T_base[:, :3, :3], velocity_world)
+    cov = np.zeros(36)
+    with AtomicBagWriter(path, overwrite=True) as w:
+        for i, t in enumerate(t_ns.tolist()):
+            x, y, z = world_T_base[i, :3, 3]
+            pose = msg(
+                "geometry_msgs/msg/Pose",
+                position=msg("geometry_msgs/msg/Point", x=float(x), y=float(y), z=float(z)),
+                orientation=msg("geometry_msgs/msg/Quaternion", x=q[i, 0], y=q[i, 1], z=q[i, 2], w=q[i, 3]),
+            )
+            twist = msg(
+                "geometry_msgs/msg/Twist",
+                linear=msg("geometry_msgs/msg/Vector3", x=v_body[i, 0], y=v_body[i, 1], z=v_body[i, 2]),
+                angular=msg("geometry_msgs/msg/Vector3", x=omega[i, 0], y=omega[i, 1], z=omega[i, 2]),
+            )
+            odom = msg(
+                "nav_msgs/msg/Odometry",
+                header=header(t, "odom", seq=i),
+                child_frame_id="base_link",
+                pose=msg("geometry_msgs/msg/PoseWithCovariance", pose=pose, covariance=cov),
+                twist=msg("geometry_msgs/msg/TwistWithCovariance", twist=twist, covariance=cov),
+            )
+            w.write(topic, t, odom)

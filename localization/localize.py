@@ -1,0 +1,80 @@
+"""``twopoint localize bag=<in.bag> out=<stem> mode=<batch|online> [localize=robot_localization]``.
+
+Writes ``<stem>.tum`` (base_link in ENU, IMU rate), ``<stem>.json`` (origin, counts, outages, run
+time) and ``<stem>.bag`` (/pose_estimate nav_msgs/Odometry).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twopoint.app import hydra_command
+from twopoint.errors import TwopointError
+from twopoint.localization.config import LocalizeConfig
+from twopoint.localization.io import write_json, write_pose_bag, write_tum
+from twopoint.localization.pipeline import LocalizationResult, localize_samples, read_samples
+
+
+def report(res: LocalizationResult, bag: str) -> dict[str, Any]:
+    """The JSON summary of a run."""
+    lat = np.array(res.update_latency_s) * 1e3
+    out: dict[str, Any] = {
+        "bag": str(bag),
+        "mode": res.mode,
+        "enu_origin_lla": list(res.origin_lla),
+        "poses": len(res.trajectory),
+        "states": res.states,
+        "gps_fixes_used": res.gps_used,
+        "gps_fixes_rejected": res.gps_rejected,
+        "gps_fixes_no_fix": res.gps_no_fix,
+        "gps_fixes_before_first_state": res.gps_before_first_state,
+        "gps_fixes_withheld": res.gps_withheld,
+        "out_of_order_stamps": res.out_of_order,
+        "outages_s": [[round(a, 3), round(b, 3)] for a, b in res.outages],
+        "t_start_ns": res.t_start_ns,
+        "run_time_s": round(res.run_time_s, 3),
+    }
+    if len(lat):
+        out["update_latency_ms"] = {
+            "median": float(np.median(lat)),
+            "p99": float(np.percentile(lat, 99)),
+        }
+    return out
+
+
+def run(cfg: LocalizeConfig) -> dict[str, Any]:
+    """Localise ``cfg.bag`` and write the three outputs; returns the JSON report."""
+    if cfg.out in ("", "???"):
+        raise TwopointError("out=<stem> is required")
+    stem = Path(cfg.out)
+    samples, parser = read_samples(cfg.bag, cfg.sensors, cfg.estimator.progress)
+    res = localize_samples(
+        samples, parser, cfg.sensors, cfg.estimator, cfg.mode, cfg.withhold_gps_after_s, timing=True
+    )
+    tr = res.trajectory
+    if len(tr) == 0:
+        raise TwopointError(f"{cfg.bag}: no poses estimated")
+    for suffix in (".tum", ".json", ".bag"):
+        p = stem.with_name(stem.name + suffix)
+        if p.exists() and not cfg.overwrite:
+            raise TwopointError(f"{p}: exists; pass overwrite=true")
+    write_tum(stem.with_name(stem.name + ".tum"), tr.t_ns, tr.world_T_base)
+    write_pose_bag(stem.with_name(stem.name + ".bag"), tr.t_ns, tr.world_T_base, tr.velocity_world)
+    rep = report(res, cfg.bag)
+    write_json(stem.with_name(stem.name + ".json"), rep)
+    return rep
+
+
+@hydra_command("localize", LocalizeConfig)
+def main(cfg: LocalizeConfig) -> None:
+    rep = run(cfg)
+    print(
+        f"{rep['mode']}: {rep['poses']} poses, {rep['states']} states, GPS used {rep['gps_fixes_used']}, "
+        f"rejected {rep['gps_fixes_rejected']}, no-fix {rep['gps_fixes_no_fix']}, "
+        f"outages {rep['outages_s']}, {rep['run_time_s']} s -> {cfg.out}.tum/.json/.bag"
+    )
+    if rep["out_of_order_stamps"]:
+        print(f"out-of-order stamps dropped: {rep['out_of_order_stamps']}")

@@ -1,0 +1,204 @@
+"""Bag -> samples -> online pass (and batch smoothing) -> IMU-rate base_link trajectory in ENU."""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import gtsam
+import numpy as np
+from tqdm import tqdm
+
+from twopoint.bags import bag_topics, open_bag, read_messages
+from twopoint.errors import TwopointError
+from twopoint.localization import batch
+from twopoint.localization.config import EstimatorConfig, SensorsConfig
+from twopoint.localization.graph import B, V, X
+from twopoint.localization.measurements import GpsSample, ImuSample, MessageParser, Sample
+from twopoint.localization.online import NS, OnlineEstimator
+
+
+@dataclass
+class Trajectory:
+    """Poses of base_link in ENU: t_ns (N,), world_T_base (N, 4, 4), velocity_world (N, 3) m/s."""
+
+    t_ns: np.ndarray
+    world_T_base: np.ndarray
+    velocity_world: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+
+@dataclass
+class LocalizationResult:
+    """The trajectory and the bookkeeping the JSON report holds."""
+
+    mode: str
+    trajectory: Trajectory
+    origin_lla: tuple[float, float, float]
+    gps_used: int
+    gps_rejected: int
+    gps_no_fix: int
+    gps_before_first_state: int
+    gps_withheld: int
+    out_of_order: dict[str, int]
+    outages: list[tuple[float, float]]  # [start_s, end_s] since the first IMU sample
+    t_start_ns: int
+    run_time_s: float
+    states: int
+    update_latency_s: list[float] = field(default_factory=list)
+    estimator: OnlineEstimator | None = None
+
+
+def read_samples(
+    bag: str | Path, sensors: SensorsConfig, progress: bool = True
+) -> tuple[list[Sample], MessageParser]:
+    """All IMU, GPS and wheel samples of ``bag`` in stamp order, and the parser (counts, origin)."""
+    topics = bag_topics(bag)
+    t = sensors.topics
+    missing = [name for name in (t.imu, t.gps) if name not in topics]
+    if missing:
+        have = ", ".join(f"{k} ({v})" for k, v in sorted(topics.items())) or "none"
+        raise TwopointError(
+            f"{bag}: missing topic(s) {', '.join(missing)} (sensors.topics); the bag has: {have}"
+        )
+    wanted = [t.imu, t.gps] + ([t.wheel] if t.wheel in topics else [])
+    if t.wheel not in topics:
+        print(f"warning: {bag}: no wheel topic {t.wheel}; running without wheel speeds", file=sys.stderr)
+    with open_bag(bag) as reader:
+        total = sum(c.msgcount for c in reader.connections if c.topic in wanted)
+    parser = MessageParser(sensors)
+    samples: list[Sample] = []
+    it = read_messages(bag, wanted)
+    bar = tqdm(it, total=total, desc="read", unit="msg", disable=not progress, mininterval=1.0)
+    for m in bar:
+        s = parser.parse(m.topic, m.t_ns, m.msg)
+        if s is not None:
+            samples.append(s)
+    samples.sort(key=lambda s: s.t_ns)
+    if not any(isinstance(s, ImuSample) for s in samples):
+        raise TwopointError(f"{bag}: no IMU messages on {t.imu}")
+    if not any(isinstance(s, GpsSample) for s in samples):
+        raise TwopointError(f"{bag}: no valid GPS fix on {t.gps} ({parser.stats.gps_no_fix} without fix)")
+    return samples, parser
+
+
+def dense_from_states(est: OnlineEstimator, values: gtsam.Values, samples: list[Sample]) -> Trajectory:
+    """IMU-rate poses: each IMU sample predicted from the preceding state with its bias."""
+    m = est.model
+    ks = [s.k for s in est.log.states]
+    k_first, k_last = ks[0], ks[-1]
+    ts, poses, vels = [], [], []
+    k = k_first
+    nav = gtsam.NavState(values.atPose3(X(k)), values.atVector(V(k)))
+    bias = values.atConstantBias(B(k))
+    pim = gtsam.PreintegratedCombinedMeasurements(m.pim_params, bias)
+    prev: ImuSample | None = None
+    t_begin, t_end = m.state_time(k_first), m.state_time(k_last)
+    for s in samples:
+        if not isinstance(s, ImuSample) or s.t_ns < t_begin:
+            if isinstance(s, ImuSample):
+                prev = s
+            continue
+        if s.t_ns > t_end:
+            break
+        if prev is not None:
+            gyro, acc = 0.5 * (prev.gyro + s.gyro), 0.5 * (prev.accel + s.accel)
+            t = max(prev.t_ns, t_begin)
+            while True:
+                t_next = m.state_time(k + 1)
+                end = min(s.t_ns, t_next)
+                if end > t:
+                    pim.integrateMeasurement(acc, gyro, (end - t) * NS)
+                t = end
+                if t < t_next or k + 1 > k_last:
+                    break
+                k += 1
+                nav = gtsam.NavState(values.atPose3(X(k)), values.atVector(V(k)))
+                bias = values.atConstantBias(B(k))
+                pim = gtsam.PreintegratedCombinedMeasurements(m.pim_params, bias)
+        prev = s
+        out = pim.predict(nav, bias) if pim.deltaTij() > 0 else nav
+        ts.append(s.t_ns)
+        poses.append(out.pose().matrix())
+        vels.append(np.asarray(out.velocity()))
+    return Trajectory(np.array(ts, dtype=np.int64), np.array(poses), np.array(vels))
+
+
+def _outages(t_used_ns: list[int], t_first_ns: int, t_last_ns: int, gap_s: float) -> list[tuple[float, float]]:
+    pts = [t_first_ns, *sorted(t_used_ns), t_last_ns]
+    out = []
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        if (b - a) * NS > gap_s:
+            out.append(((a - t_first_ns) * NS, (b - t_first_ns) * NS))
+    return out
+
+
+def localize_samples(
+    samples: list[Sample],
+    parser: MessageParser,
+    sensors: SensorsConfig,
+    estimator: EstimatorConfig,
+    mode: str = "batch",
+    withhold_gps_after_s: float = -1.0,
+    timing: bool = False,
+) -> LocalizationResult:
+    """Run the online estimator over the samples; in batch mode smooth the whole graph after it."""
+    if mode not in ("batch", "online"):
+        raise TwopointError(f"mode={mode}: expected batch or online")
+    t_start = time.perf_counter()
+    est = OnlineEstimator(sensors, estimator, record_predictions=(mode == "online"), timing=timing)
+    est.parser = parser
+    t_first = samples[0].t_ns
+    withheld = 0
+    cut = t_first + int(withhold_gps_after_s * 1e9) if withhold_gps_after_s >= 0 else None
+    bar = tqdm(samples, desc=mode, unit="msg", disable=not estimator.progress, mininterval=1.0)
+    for s in bar:
+        if cut is not None and isinstance(s, GpsSample) and s.t_ns > cut:
+            withheld += 1
+            continue
+        est.add_sample(s)
+    if not est.initialised:
+        raise TwopointError(
+            f"the car never moved {estimator.init_distance_m} m with GPS "
+            "(estimator.init_distance_m); cannot fix the heading"
+        )
+    est.finish()
+    if mode == "batch":
+        values = batch.smooth(est)
+        traj = dense_from_states(est, values, samples)
+    else:
+        p = est.predictions
+        traj = Trajectory(
+            np.array([q[0] for q in p], dtype=np.int64),
+            np.array([q[1] for q in p]),
+            np.array([q[2] for q in p]),
+        )
+    k0 = est.log.states[0].k
+    in_graph = [r for r in est.log.gps if r.k >= k0]
+    used = [r.t_ns for r in in_graph if r.accepted]
+    imu_t = [s.t_ns for s in samples if isinstance(s, ImuSample)]
+    t0_ns = imu_t[0]
+    outages = _outages(used, est.log.states[0].t_ns, imu_t[-1], sensors.gps.outage_s)
+    shift = (est.log.states[0].t_ns - t0_ns) * NS
+    outages = [(a + shift, b + shift) for a, b in outages]
+    return LocalizationResult(
+        mode=mode,
+        trajectory=traj,
+        origin_lla=tuple(parser.origin_lla),  # type: ignore[arg-type]
+        gps_used=len(used),
+        gps_rejected=sum(not r.accepted for r in in_graph),
+        gps_no_fix=parser.stats.gps_no_fix,
+        gps_before_first_state=parser.stats.gps - withheld - len(in_graph),
+        gps_withheld=withheld,
+        out_of_order=dict(parser.stats.out_of_order),
+        outages=outages,
+        t_start_ns=t0_ns,
+        run_time_s=time.perf_counter() - t_start,
+        states=len(est.log.states),
+        update_latency_s=list(est.log.update_s),
+        estimator=est,
+    )

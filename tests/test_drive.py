@@ -1,0 +1,91 @@
+"""Closed loop: the simulated car driven by the TPVDCM (and the baselines), short real runs."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twopoint.bags import bag_topics, read_messages
+from twopoint.control.drive import DriveConfig, drive
+from twopoint.sim.track import Track, paper_oval
+
+
+def _offset_centerline(tmp_path: Path, lateral_m: float) -> str:
+    """The true oval's centerline moved ``lateral_m`` to the left (inside), as a CSV."""
+    tr = paper_oval()
+    shifted = Track(tr.offset_point(tr.s_m, lateral_m), 3.0, name="shifted")
+    path = tmp_path / f"shifted_{lateral_m}.csv"
+    shifted.to_csv(path)
+    return str(path)
+
+
+def test_online_drive_writes_outputs_and_stays_on_track(tmp_path: Path) -> None:
+    """20 s with the online localizer in the loop: files, bag topics, sane figures."""
+    cfg = DriveConfig(duration_s=20.0, centerline="truth", out=str(tmp_path / "d"), progress=False)
+    o = drive(cfg)
+    m = o.metrics
+    assert m.boundary_contacts == 0
+    assert m.mean_abs_lateral_error_m < 0.35
+    assert m.mean_speed_mps == pytest.approx(4.0, abs=0.4)
+    data = json.loads((tmp_path / "d" / "metrics.json").read_text())
+    for key in ("mean_abs_lateral_error_m", "std_abs_lateral_error_m", "max_abs_lateral_error_m",
+                "boundary_contacts", "lap_times_s"):  # fmt: skip
+        assert key in data
+    assert data["pose_source"] == "online" and data["pose_error_rms_m"] < 0.2
+    assert 0.0 < data["pose_age_max_s"] <= 0.0051  # features from a pose up to the last IMU msg
+    for f in ("trajectory.png", "signals.png", "trace.csv", "run.bag"):
+        assert (tmp_path / "d" / f).stat().st_size > 1000
+    topics = bag_topics(tmp_path / "d" / "run.bag")
+    assert {"/tpvdcm/chassisCommand", "/pose_estimate", "/imu/imu", "/ground_truth/state"} <= set(topics)
+    steer = [mm.msg.steering for mm in read_messages(tmp_path / "d" / "run.bag", ["/tpvdcm/chassisCommand"])]
+    assert len(steer) == pytest.approx(20.0 * 40, abs=2)
+    assert min(steer) < -0.05  # CCW laps turn left: negative AutoRally steering
+    tr = o.result.trace
+    drv = tr.array("driving") > 0
+    assert np.nanmean(tr.array("theta_far_rad")[drv]) > 0  # the far point is left in a CCW lap
+
+
+def test_features_follow_the_given_centerline_not_the_true_track(tmp_path: Path) -> None:
+    """A centerline surveyed 0.4 m inside: the car drives ~0.4 m inside the true centerline."""
+    base = drive(DriveConfig(duration_s=18.0, centerline="truth", pose_source="ground_truth",
+                             out=str(tmp_path / "a"), progress=False, write_bag=False))  # fmt: skip
+    moved = drive(DriveConfig(duration_s=18.0, centerline=_offset_centerline(tmp_path, 0.4),
+                              pose_source="ground_truth", out=str(tmp_path / "b"), progress=False,
+                              write_bag=False))  # fmt: skip
+    shift = moved.metrics.mean_lateral_error_m - base.metrics.mean_lateral_error_m
+    assert shift == pytest.approx(0.4, abs=0.08)
+
+
+@pytest.mark.parametrize("controller", ["pure_pursuit", "stanley"])
+def test_baselines_drive_a_lap(tmp_path: Path, controller: str) -> None:
+    o = drive(DriveConfig(controller=controller, laps=1, centerline="truth", pose_source="ground_truth",
+                          out=str(tmp_path / controller), progress=False, write_bag=False))  # fmt: skip
+    assert o.metrics.laps_completed == 1
+    assert o.metrics.boundary_contacts == 0
+    assert o.metrics.mean_abs_lateral_error_m < 0.2
+
+
+def test_noise_and_dropped_frames_keep_the_car_on_track(tmp_path: Path) -> None:
+    cfg = DriveConfig(laps=1, centerline="truth", pose_source="ground_truth", out=str(tmp_path / "n"),
+                      progress=False, write_bag=False)  # fmt: skip
+    cfg.perturb.noise_deg, cfg.perturb.drop_fraction = 1.0, 0.1
+    o = drive(cfg)
+    assert o.metrics.boundary_contacts == 0
+    assert o.metrics.min_clearance_m > 0.2
+    # the noise reached the controller: the logged angles are rougher than in a clean run
+    near = o.result.trace.array("theta_near_rad")
+    assert np.nanstd(np.diff(near[np.isfinite(near)])) > np.radians(0.5)
+
+
+def test_bad_mode_is_a_one_line_error(tmp_path: Path) -> None:
+    r = subprocess.run(
+        [sys.executable, "-m", "twopoint.cli", "drive", "mode=costmap", f"out={tmp_path}"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert r.returncode == 2
+    assert "mode=costmap" in r.stderr and len(r.stderr.strip().splitlines()) == 1

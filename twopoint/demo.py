@@ -1,0 +1,270 @@
+"""``twopoint demo``: experiment 1 of the paper end to end, on embedded defaults.
+
+Stages (each through the public command it stands for, so the demo exercises what a user runs):
+
+1. ``twopoint simulate scenario=survey`` - a slow survey lap of the simulated track;
+2. ``twopoint simulate scenario=solo`` - a human-driven run (for the localizer's accuracy);
+3. ``twopoint localize`` + ``twopoint localize evaluate`` on the solo run (batch GTSAM, ATE);
+4. ``twopoint survey`` - the survey lap's localised centerline, as a track CSV;
+5. ``twopoint drive`` - 5 CCW laps at 4 m/s, TPVDCM (Table I) in centerline mode on the SURVEYED
+   centerline, with the online localizer in the loop; pure pursuit and Stanley on the same loop.
+
+Writes ``<out>/report.md`` (the paper's figure beside ours, the plots) and prints a one-line
+summary; exits non-zero if a stage failed. The simulated camera is off throughout: centerline mode
+does not need images, and rendering them would dominate the run time.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twopoint.app import hydra_command
+from twopoint.errors import TwopointError
+
+PAPER_MEAN_M = 0.2429
+PAPER_STD_M = 0.1532
+
+
+@dataclass
+class DemoConfig:
+    """``twopoint demo`` (all defaults embedded; ``out=`` is the only one most people change)."""
+
+    out: str = "demo_out"
+    track: str = "paper_oval"
+    seed: int = 0
+    survey_laps: float = 1.0
+    solo_laps: float = 1.0
+    laps: int = 5
+    speed: float = 4.0
+    baselines: list[str] = field(default_factory=lambda: ["pure_pursuit", "stanley"])
+    progress: bool = True
+
+
+@dataclass
+class Stage:
+    name: str
+    ok: bool = False
+    seconds: float = 0.0
+    detail: str = ""
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+def _cli(args: list[str], log: Path) -> None:
+    """Run ``twopoint <args>`` as a user would; its output goes to ``log``; raise on failure."""
+    cmd = [sys.executable, "-m", "twopoint.cli", *args]
+    with log.open("a") as fh:
+        fh.write(f"$ twopoint {' '.join(args)}\n")
+        fh.flush()
+        r = subprocess.run(cmd, stdout=fh, stderr=subprocess.PIPE, text=True)
+        fh.write(r.stderr)
+    if r.returncode != 0:
+        last = (r.stderr.strip().splitlines() or [f"exit {r.returncode}"])[-1]
+        raise TwopointError(f"twopoint {args[0]} failed: {last}")
+
+
+class Runner:
+    """Runs the stages in order; a stage is skipped when one it needs has failed."""
+
+    def __init__(self, log: Path) -> None:
+        self.stages: list[Stage] = []
+        self.log = log
+
+    def run(self, name: str, fn: Any, needs: tuple[str, ...] = ()) -> Stage:
+        st = Stage(name)
+        self.stages.append(st)
+        failed = [n for n in needs if not self.ok(n)]
+        if failed:
+            st.detail = f"skipped: needs {', '.join(failed)}"
+            return st
+        print(f"[demo] {name} ...", flush=True)
+        t0 = time.perf_counter()
+        try:
+            st.data = fn() or {}
+            st.ok = True
+        except (TwopointError, OSError, RuntimeError, ValueError) as exc:
+            st.detail = f"{type(exc).__name__}: {exc}".splitlines()[0]
+        st.seconds = time.perf_counter() - t0
+        print(f"[demo] {name}: {'ok' if st.ok else 'FAILED ' + st.detail} ({st.seconds:.1f} s)", flush=True)
+        return st
+
+    def ok(self, name: str) -> bool:
+        return any(s.name == name and s.ok for s in self.stages)
+
+    def get(self, name: str) -> dict[str, Any]:
+        for s in self.stages:
+            if s.name == name:
+                return s.data
+        return {}
+
+
+def _centerline_deviation(surveyed_csv: Path, track: str) -> dict[str, float]:
+    """How far the surveyed centerline lies from the true one (m)."""
+    from twopoint.sim.track import load_track
+
+    true, sv = load_track(track), load_track(str(surveyed_csv))
+    d = np.abs(true.project(sv.xy_m).lateral_m)
+    return {
+        "survey_mean_abs_offset_m": float(d.mean()),
+        "survey_max_abs_offset_m": float(d.max()),
+        "survey_length_m": sv.length_m,
+        "true_length_m": true.length_m,
+    }
+
+
+def _drive(cfg: DemoConfig, controller: str, centerline: Path, out: Path) -> dict[str, Any]:
+    from twopoint.control.drive import DriveConfig, drive
+
+    dc = DriveConfig(controller=controller, laps=cfg.laps, speed=cfg.speed, track=cfg.track,
+                     centerline=str(centerline), seed=cfg.seed, out=str(out), progress=cfg.progress)  # fmt: skip
+    o = drive(dc)
+    return json.loads((out / "metrics.json").read_text()) | {"dir": str(out)}
+
+
+def _fmt(v: Any, nd: int = 4) -> str:
+    if isinstance(v, float):
+        return "n/a" if not math.isfinite(v) else f"{v:.{nd}f}"
+    return str(v)
+
+
+def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
+    """``<out>/report.md``: the paper's figure beside ours, the stages, the plots."""
+    L: list[str] = ["# twopoint demo: experiment 1 of the paper (centerline following)", ""]
+    d = runner.get("drive tpvdcm")
+    L += [
+        f"Track `{cfg.track}`, {cfg.laps} laps counter-clockwise at {cfg.speed} m/s, seed {cfg.seed}. "
+        "TPVDCM with Table I (T_N 0.12 s, T_P 0.06 s, K_a 30, K_c 10, T_L 2.8 s, T_I 0.18 s), "
+        "features from the *surveyed* centerline (l_n = 1 m, l_f = 3 m) and the online GTSAM pose, "
+        "scored against the true track. The simulated camera is off in this demo: centerline mode "
+        "does not use images.",
+        "",
+        "## Result",
+        "",
+        "| | mean abs lateral error [m] | std [m] | max [m] | boundary contacts |",
+        "|---|---|---|---|---|",
+        f"| paper (real AutoRally, ground-truth features) | {PAPER_MEAN_M} | {PAPER_STD_M} | n/a | 0 |",
+    ]
+    if d:
+        L.append(
+            f"| ours (simulated AutoRally, TPVDCM) | {_fmt(d['mean_abs_lateral_error_m'])} | "
+            f"{_fmt(d['std_abs_lateral_error_m'])} | {_fmt(d['max_abs_lateral_error_m'], 3)} | "
+            f"{d['boundary_contacts']} |"
+        )
+    for b in cfg.baselines:
+        bd = runner.get(f"drive {b}")
+        if bd:
+            L.append(
+                f"| ours, baseline {b} | {_fmt(bd['mean_abs_lateral_error_m'])} | "
+                f"{_fmt(bd['std_abs_lateral_error_m'])} | {_fmt(bd['max_abs_lateral_error_m'], 3)} | "
+                f"{bd['boundary_contacts']} |"
+            )
+    if d:
+        L += [
+            "",
+            f"Lap times [s]: {', '.join(f'{v:.2f}' for v in d['lap_times_s'])}; mean speed "
+            f"{d['mean_speed_mps']:.2f} m/s; min clearance of the body to the edge "
+            f"{d['min_clearance_m']:.2f} m. Steering gain {d['steering_gain_rad_per_torque']:.5f} rad "
+            "per unit torque (control/steering.py explains the derivation and its stability factor). "
+            f"Online pose error during the drive: {d['pose_error_rms_m']:.3f} m RMS, heading "
+            f"{d['yaw_error_rms_deg']:.2f} deg RMS.",
+            "",
+            "![trajectory](drive_tpvdcm/trajectory.png)",
+            "",
+            "![signals](drive_tpvdcm/signals.png)",
+        ]
+    loc = runner.get("localize solo")
+    sv = runner.get("survey")
+    L += ["", "## Stages", "", "| stage | status | seconds | notes |", "|---|---|---|---|"]
+    for s in runner.stages:
+        note = s.detail
+        if s.name == "localize solo" and loc:
+            note = ", ".join(f"{k} {_fmt(v)}" for k, v in loc.items() if isinstance(v, float))[:200]
+        if s.name == "survey" and sv:
+            note = (f"surveyed centerline vs true: mean {sv['survey_mean_abs_offset_m']:.3f} m, "
+                    f"max {sv['survey_max_abs_offset_m']:.3f} m")  # fmt: skip
+        L.append(f"| {s.name} | {'ok' if s.ok else 'FAILED'} | {s.seconds:.1f} | {note} |")
+    L.append("")
+    path = out / "report.md"
+    tmp = path.with_name(f".{path.name}.partial")
+    tmp.write_text("\n".join(L) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
+    out = Path(cfg.out)
+    if out.exists() and not out.is_dir():
+        raise TwopointError(f"out={out}: exists and is not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    log = out / "demo.log"
+    log.write_text("")
+    runner = Runner(log)
+    sim = out / "sim"
+    prog = "true" if cfg.progress else "false"
+
+    def simulate(scenario: str, laps: float) -> dict[str, Any]:
+        bag = sim / f"{scenario}.bag"
+        if bag.exists():
+            bag.unlink()
+        _cli(["simulate", f"scenario={scenario}", f"laps={laps}", f"seed={cfg.seed}",
+              f"track={cfg.track}", f"out={sim}", "camera.enabled=false", f"progress={prog}"], log)  # fmt: skip
+        return {"bag": str(bag)}
+
+    runner.run("simulate survey", lambda: simulate("survey", cfg.survey_laps))
+    runner.run("simulate solo", lambda: simulate("solo", cfg.solo_laps))
+
+    def localize() -> dict[str, Any]:
+        stem = out / "localize" / "solo"
+        stem.parent.mkdir(parents=True, exist_ok=True)
+        _cli(["localize", f"bag={sim / 'solo.bag'}", f"out={stem}"], log)
+        ev = out / "localize" / "solo_eval.json"
+        _cli(["localize", "evaluate", f"est={stem}.tum", f"gt={sim / 'solo.bag'}", f"json_out={ev}"], log)
+        data = json.loads(ev.read_text())
+        return {k: float(v) for k, v in data.items() if isinstance(v, (int, float))}
+
+    runner.run("localize solo", localize, needs=("simulate solo",))
+    centerline = out / "survey" / "centerline.csv"
+
+    def survey() -> dict[str, Any]:
+        centerline.parent.mkdir(parents=True, exist_ok=True)
+        _cli(["survey", f"bag={sim / 'survey.bag'}", f"out={centerline}"], log)
+        return _centerline_deviation(centerline, cfg.track)
+
+    runner.run("survey", survey, needs=("simulate survey",))
+    runner.run("drive tpvdcm", lambda: _drive(cfg, "tpvdcm", centerline, out / "drive_tpvdcm"),
+               needs=("survey",))  # fmt: skip
+    for b in cfg.baselines:
+        runner.run(f"drive {b}", lambda b=b: _drive(cfg, b, centerline, out / f"drive_{b}"),
+                   needs=("survey",))  # fmt: skip
+    return runner, write_report(cfg, out, runner)
+
+
+@hydra_command("demo", DemoConfig)
+def main(cfg: DemoConfig) -> None:
+    t0 = time.perf_counter()
+    runner, report = run_demo(cfg)
+    failed = [s.name for s in runner.stages if not s.ok]
+    d = runner.get("drive tpvdcm")
+    ours = (f"mean |lateral error| {d['mean_abs_lateral_error_m']:.4f} m (std "
+            f"{d['std_abs_lateral_error_m']:.4f}), {d['boundary_contacts']} boundary contacts"
+            if d else "no drive result")  # fmt: skip
+    status = "ok" if not failed else f"FAILED: {', '.join(failed)}"
+    print(
+        f"twopoint demo: {status}; TPVDCM {cfg.laps} laps on the surveyed centerline: {ours}; "
+        f"paper {PAPER_MEAN_M} m (std {PAPER_STD_M}); {time.perf_counter() - t0:.0f} s; {report}"
+    )
+    if failed:
+        raise SystemExit(1)
+
+
+if __name__ == "__main__":
+    main()
