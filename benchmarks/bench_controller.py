@@ -96,7 +96,9 @@ def main() -> None:
     for name, (fn, n) in cases.items():
         fn(0)
         med, best = _time_us(fn, n)
-        rows.append({"case": name, "median_us": round(med, 2), "min_us": round(best, 2), "calls": n})
+        rows.append(
+            {"case": name, "median_us": round(med, 2), "min_us": round(best, 2), "calls": n}
+        )
     budget = 1e6 / 40.0
     width = max(len(r["case"]) for r in rows)
     print(f"{'case':<{width}}  {'median us':>10}  {'min us':>8}")
@@ -109,7 +111,9 @@ def main() -> None:
         "benchmark": "bench_controller",
         "python": platform.python_version(),
         "machine": platform.machine(),
-        "cpu_affinity": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+        "cpu_affinity": sorted(os.sched_getaffinity(0))
+        if hasattr(os, "sched_getaffinity")
+        else None,
         "control_period_us": budget,
         "rows": rows,
         "finite": all(math.isfinite(r["median_us"]) for r in rows),

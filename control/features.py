@@ -58,7 +58,9 @@ def centerline_features(
 ) -> tuple[Feature, Feature]:
     """(near, far) angles for base_link at (x_m, y_m, yaw_rad) in the track's ENU frame."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    ahead = np.array([[x_m + cfg.near_m * c, y_m + cfg.near_m * s], [x_m + cfg.far_m * c, y_m + cfg.far_m * s]])
+    ahead = np.array(
+        [[x_m + cfg.near_m * c, y_m + cfg.near_m * s], [x_m + cfg.far_m * c, y_m + cfg.far_m * s]]
+    )
     pr = track.project(ahead)
     out = []
     for i in range(2):

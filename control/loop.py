@@ -130,7 +130,9 @@ class PoseSource:
     that the delay the driver model sees is its own T_P.
     """
 
-    def __init__(self, kind: str, rig: CarRig, estimator: Any | None, predict_s: float = 0.0) -> None:
+    def __init__(
+        self, kind: str, rig: CarRig, estimator: Any | None, predict_s: float = 0.0
+    ) -> None:
         if kind not in ("online", "ground_truth"):
             raise TwopointError(f"pose_source={kind}: expected online or ground_truth")
         if kind == "online" and estimator is None:
@@ -182,7 +184,9 @@ def run_loop(
     import time
 
     if cfg.controller not in CONTROLLERS:
-        raise TwopointError(f"controller={cfg.controller}: expected one of {', '.join(CONTROLLERS)}")
+        raise TwopointError(
+            f"controller={cfg.controller}: expected one of {', '.join(CONTROLLERS)}"
+        )
     if cfg.rate_hz <= 0:
         raise TwopointError(f"rate_hz={cfg.rate_hz}: must be positive")
     vehicle = vehicle or VehicleParams()
@@ -314,8 +318,11 @@ def run_loop(
         estimator_init_s=init_s,
         laps_done=laps_done,
         wall_s=time.perf_counter() - wall0,
-        stats={"pose_age_mean_s": float(np.mean(ages)), "pose_age_max_s": float(np.max(ages)),
-               "predict_s": predict},  # fmt: skip
+        stats={
+            "pose_age_mean_s": float(np.mean(ages)),
+            "pose_age_max_s": float(np.max(ages)),
+            "predict_s": predict,
+        },  # fmt: skip
     )
 
 

@@ -36,8 +36,14 @@ def plot_trajectory(
         ax.plot(np.r_[b[:, 0], b[:1, 0]], np.r_[b[:, 1], b[:1, 1]], "k-", lw=1.2)
     ax.plot(track.xy_m[:, 0], track.xy_m[:, 1], "k--", lw=0.8, label="true centerline")
     if surveyed is not None:
-        ax.plot(surveyed.xy_m[:, 0], surveyed.xy_m[:, 1], ":", color="tab:green", lw=1.0,
-                label="surveyed centerline")
+        ax.plot(
+            surveyed.xy_m[:, 0],
+            surveyed.xy_m[:, 1],
+            ":",
+            color="tab:green",
+            lw=1.0,
+            label="surveyed centerline",
+        )
     ax.plot(x_m, y_m, "-", color="tab:red", lw=0.9, label="vehicle (ground truth)")
     ax.plot(x_m[:1], y_m[:1], "o", color="tab:red")
     ax.set_aspect("equal")

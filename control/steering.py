@@ -23,10 +23,10 @@ lead-lag gives theta_near a high-frequency gain K_c T_L/T_I = 156, and with T_P,
 back through both angles) has a gain margin of -2 dB; in the simulator it is a full-lock limit
 cycle at about 1.4 Hz. Two things bring it back: the drive loop compensates the machine's latency
 (actuation, hold, servo: the pose is predicted 0.0575 s ahead, control/loop.py), and
-``gain_scale`` (default 0.75) multiplies the derived G. 0.75 is the largest factor, in steps of
-0.05, with which the simulated car drives both paper_oval and the tighter tight_peanut without a
-growing oscillation, with the online pose, angle noise and dropped frames; without the latency
-compensation it would have to be 0.55. The price is a steady outward offset in curves: the missing
+``gain_scale`` (default 0.75) multiplies the derived G. With 0.75 the simulated car drives
+paper_oval smoothly and the tighter tight_peanut with a bounded, lightly damped 1.4 Hz ringing after
+each curve change (online pose, also with angle noise and dropped frames); from about 0.85 the
+ringing grows into a limit cycle; without the latency compensation the factor has to be 0.55. The price is a steady outward offset in curves: the missing
 quarter of the steering (and the car's small understeer) has to come from lateral error, at about
 20 G rad per metre. The command is then
 ``steering = -delta / max_steer``, clipped to [-1, 1] and rate limited to what the servo can do

@@ -143,9 +143,7 @@ class Tpvdcm:
         # each input path discretised as one section (lead-lag and lag together), so a held input
         # is exact at the samples; the delay acts on the smooth summed output
         self._far = _Section([p.K_a], nm, dt_s, method)
-        self._near = _Section(
-            [p.K_c * p.T_L, p.K_c], np.polymul([p.T_I, 1.0], nm), dt_s, method
-        )
+        self._near = _Section([p.K_c * p.T_L, p.K_c], np.polymul([p.T_I, 1.0], nm), dt_s, method)
         self._delay = FractionalDelay(p.T_P, dt_s)
         self.torque = 0.0
 

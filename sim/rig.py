@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -71,12 +72,18 @@ class CarRig:
         initial: InitialState,
         camera: CameraSource | None = None,
         t0_ns: int = S.T0_NS,
+        camera_thread: bool = True,
     ) -> None:
         self.track = track
         self.params = params
         self.cfg = sensors
         self.vehicle = Vehicle(params, initial.x_m, initial.y_m, initial.yaw_rad, initial.vx_mps)
         self.camera = camera
+        # render + encode frames on a worker thread while the physics of the interval runs
+        # (OpenCV releases the GIL); frames stay in order and deterministic: one worker
+        self._pool = (
+            ThreadPoolExecutor(1, "camera") if camera is not None and camera_thread else None
+        )
         self.t0_ns = t0_ns
         self.dt_ns = round(params.dt_s * 1e9)
         self.step_i = 0
@@ -148,6 +155,7 @@ class CarRig:
         self.vehicle.set_command(cmd)
         n = max(1, round(duration_s / self.params.dt_s))
         sched = self._sched
+        pending: list[tuple[int, Future[list[Message]]]] = []
         for _ in range(n):
             t_ns = self.t_ns
             st: VehicleState | None = None
@@ -167,8 +175,14 @@ class CarRig:
                 out.append((S.TOPIC_GPS, t_ns, self.gps.message(t_ns, st)))
             if self.camera is not None and sched["camera"].due(t_ns):
                 poses = [o.world_T_base_at(t_ns) if isinstance(o, CarRig) else o for o in others]
-                out.extend(self.camera.messages(t_ns, self.world_T_base(), poses))
+                if self._pool is None:
+                    out.extend(self.camera.messages(t_ns, self.world_T_base(), poses))
+                else:
+                    job = self._pool.submit(self.camera.messages, t_ns, self.world_T_base(), poses)
+                    pending.append((len(out), job))
             self.vehicle.step(self.params.dt_s)
             self.step_i += 1
             self._record_pose()
+        for index, job in reversed(pending):
+            out[index:index] = job.result()
         return out

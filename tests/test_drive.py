@@ -41,8 +41,13 @@ def test_online_drive_writes_outputs_and_stays_on_track(tmp_path: Path) -> None:
     for f in ("trajectory.png", "signals.png", "trace.csv", "run.bag"):
         assert (tmp_path / "d" / f).stat().st_size > 1000
     topics = bag_topics(tmp_path / "d" / "run.bag")
-    assert {"/tpvdcm/chassisCommand", "/pose_estimate", "/imu/imu", "/ground_truth/state"} <= set(topics)
-    steer = [mm.msg.steering for mm in read_messages(tmp_path / "d" / "run.bag", ["/tpvdcm/chassisCommand"])]
+    assert {"/tpvdcm/chassisCommand", "/pose_estimate", "/imu/imu", "/ground_truth/state"} <= set(
+        topics
+    )
+    steer = [
+        mm.msg.steering
+        for mm in read_messages(tmp_path / "d" / "run.bag", ["/tpvdcm/chassisCommand"])
+    ]
     assert len(steer) == pytest.approx(20.0 * 40, abs=2)
     assert min(steer) < -0.05  # CCW laps turn left: negative AutoRally steering
     tr = o.result.trace

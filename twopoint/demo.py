@@ -94,7 +94,10 @@ class Runner:
         except (TwopointError, OSError, RuntimeError, ValueError) as exc:
             st.detail = f"{type(exc).__name__}: {exc}".splitlines()[0]
         st.seconds = time.perf_counter() - t0
-        print(f"[demo] {name}: {'ok' if st.ok else 'FAILED ' + st.detail} ({st.seconds:.1f} s)", flush=True)
+        print(
+            f"[demo] {name}: {'ok' if st.ok else 'FAILED ' + st.detail} ({st.seconds:.1f} s)",
+            flush=True,
+        )
         return st
 
     def ok(self, name: str) -> bool:
@@ -187,11 +190,14 @@ def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
     for s in runner.stages:
         note = s.detail
         if s.name == "localize solo" and loc:
-            note = ", ".join(f"{k} {_fmt(v)}" for k, v in loc.items() if isinstance(v, float))[:200]
+            note = (f"batch ATE {loc.get('position_rmse_m', float('nan')):.4f} m RMSE (max "
+                    f"{loc.get('position_max_m', float('nan')):.4f}), heading "
+                    f"{loc.get('heading_rmse_deg', float('nan')):.2f} deg RMSE")  # fmt: skip
         if s.name == "survey" and sv:
             note = (f"surveyed centerline vs true: mean {sv['survey_mean_abs_offset_m']:.3f} m, "
                     f"max {sv['survey_max_abs_offset_m']:.3f} m")  # fmt: skip
-        L.append(f"| {s.name} | {'ok' if s.ok else 'FAILED'} | {s.seconds:.1f} | {note} |")
+        status = "ok" if s.ok else ("skipped" if s.detail.startswith("skipped") else "FAILED")
+        L.append(f"| {s.name} | {status} | {s.seconds:.1f} | {note} |")
     L.append("")
     path = out / "report.md"
     tmp = path.with_name(f".{path.name}.partial")
@@ -227,7 +233,10 @@ def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
         stem.parent.mkdir(parents=True, exist_ok=True)
         _cli(["localize", f"bag={sim / 'solo.bag'}", f"out={stem}"], log)
         ev = out / "localize" / "solo_eval.json"
-        _cli(["localize", "evaluate", f"est={stem}.tum", f"gt={sim / 'solo.bag'}", f"json_out={ev}"], log)
+        _cli(
+            ["localize", "evaluate", f"est={stem}.tum", f"gt={sim / 'solo.bag'}", f"json_out={ev}"],
+            log,
+        )
         data = json.loads(ev.read_text())
         return {k: float(v) for k, v in data.items() if isinstance(v, (int, float))}
 
