@@ -48,6 +48,7 @@ class TimingConfig:
     actuation_delay_s: float = 0.005  # command reaches the chassis this long after the tick
     rest_s: float = 1.5  # braked at rest first (the localizer initialises)
     predict_s: float = -1.0  # latency compensation past the tick (s); < 0: the machine's latency
+    localizer_lag_s: float = 0.025  # the online pose's heading lag (s), part of that latency
     start_s_m: float = -1.0  # start arc length on the true track; < 0: its straightest part
 
 
@@ -103,6 +104,7 @@ def loop_config(cfg: DriveConfig) -> LoopConfig:
         pose_source=cfg.pose_source,
         actuation_delay_s=t.actuation_delay_s,
         predict_s=t.predict_s,
+        localizer_lag_s=t.localizer_lag_s,
         rest_s=t.rest_s,
         start_s_m=t.start_s_m,
         discretization=cfg.discretization,
@@ -191,28 +193,52 @@ def drive(cfg: DriveConfig) -> DriveOutcome:
         from twopoint.bags import AtomicBagWriter
 
         with AtomicBagWriter(bag_path, overwrite=True) as writer:
-            result = run_loop(true_track, centerline, lc, cfg.seed, cfg.vehicle, cfg.sensors,
-                              make_estimator, writer.write)  # fmt: skip
+            result = run_loop(
+                true_track,
+                centerline,
+                lc,
+                cfg.seed,
+                cfg.vehicle,
+                cfg.sensors,
+                make_estimator,
+                writer.write,
+            )
     else:
-        result = run_loop(true_track, centerline, lc, cfg.seed, cfg.vehicle, cfg.sensors,
-                          make_estimator)  # fmt: skip
+        result = run_loop(
+            true_track, centerline, lc, cfg.seed, cfg.vehicle, cfg.sensors, make_estimator
+        )
     metrics, drv = score(result, true_track)
     tr = result.trace
     t = tr.array("t_s")[drv]
     lat = true_track.project(np.c_[tr.array("x_m")[drv], tr.array("y_m")[drv]]).lateral_m
     title = f"{cfg.controller}, {cfg.mode} mode, {cfg.track}: mean |e| {metrics.mean_abs_lateral_error_m:.3f} m"
-    plot_trajectory(out / "trajectory.png", true_track, tr.array("x_m")[drv], tr.array("y_m")[drv],
-                    surveyed=centerline if centerline is not true_track else None, title=title)  # fmt: skip
-    plot_signals(out / "signals.png", t, tr.array("theta_near_rad")[drv],
-                 tr.array("theta_far_rad")[drv], tr.array("steering")[drv], lat)  # fmt: skip
+    plot_trajectory(
+        out / "trajectory.png",
+        true_track,
+        tr.array("x_m")[drv],
+        tr.array("y_m")[drv],
+        surveyed=centerline if centerline is not true_track else None,
+        title=title,
+    )
+    plot_signals(
+        out / "signals.png",
+        t,
+        tr.array("theta_near_rad")[drv],
+        tr.array("theta_far_rad")[drv],
+        tr.array("steering")[drv],
+        lat,
+    )
     _write_trace(out / "trace.csv", result)
-    files = {"metrics": str(out / "metrics.json"), "trace": str(out / "trace.csv"),
-             "trajectory_png": str(out / "trajectory.png"), "signals_png": str(out / "signals.png")}  # fmt: skip
+    files = {
+        "metrics": str(out / "metrics.json"),
+        "trace": str(out / "trace.csv"),
+        "trajectory_png": str(out / "trajectory.png"),
+        "signals_png": str(out / "signals.png"),
+    }
     if cfg.write_bag:
         files["bag"] = str(bag_path)
-    est_err = np.hypot(tr.array("est_x_m")[drv] - tr.array("x_m")[drv],
-                       tr.array("est_y_m")[drv] - tr.array("y_m")[drv])  # fmt: skip
-    yaw_err = np.angle(np.exp(1j * (tr.array("est_yaw_rad")[drv] - tr.array("yaw_rad")[drv])))
+    est_err = tr.array("pose_err_m")[drv]  # estimate vs truth at the estimate's stamp
+    yaw_err = tr.array("yaw_err_rad")[drv]
     report = {
         "controller": cfg.controller,
         "mode": cfg.mode,
@@ -226,6 +252,7 @@ def drive(cfg: DriveConfig) -> DriveOutcome:
         "pose_available_at_s": result.estimator_init_s,
         "pose_error_rms_m": float(np.sqrt(np.mean(est_err**2))),
         "yaw_error_rms_deg": float(np.degrees(np.sqrt(np.mean(yaw_err**2)))),
+        "yaw_error_max_deg": float(np.degrees(np.max(np.abs(yaw_err)))),
         **result.stats,
         "wall_s": result.wall_s,
         "perturb": asdict(cfg.perturb),

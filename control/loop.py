@@ -14,10 +14,11 @@ Each control tick at time t (a multiple of 1/rate_hz from the rig's t0):
    previous command holds until then) and is applied until the next tick.
 
 Latency compensation: the pose of step 1 is carried forward (:class:`PoseSource`) by the machine's
-share of the loop delay - the estimate's age, the actuation delay, half a control period (the hold)
-and the servo's time constant, 0.0575 s in all on AutoRally - so that the delay the driver model
-sees is its own T_P, as for a human, and not T_P plus the robot's. Without it the loop needs a
-steering gain 25 % lower to stay out of a limit cycle (see control/steering.py).
+share of the loop delay - the estimate's age, the actuation delay, half a control period (the hold),
+the servo's time constant and the online localizer's heading lag (``localizer_lag_s``: its heading
+error in this loop is about -0.025 s times the yaw rate), 0.0825 s in all - so that the delay the
+driver model sees is its own T_P, as for a human, and not T_P plus the robot's. Without it the
+loop needs a steering gain 30 % lower to stay out of a limit cycle (see control/steering.py).
 
 The true track only scores the run (:mod:`twopoint.control.metrics`).
 """
@@ -32,7 +33,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from twopoint.control.features import CenterlineFeatureConfig, centerline_features
+from twopoint.control.features import CenterlineFeatureConfig, centerline_features, wrap_pi
 from twopoint.control.pursuit import PurePursuitConfig, pursuit_steer_rad
 from twopoint.control.speed import SpeedPid, SpeedPidConfig
 from twopoint.control.stanley import StanleyConfig, stanley_steer_rad
@@ -68,6 +69,7 @@ class LoopConfig:
     pose_source: str = "online"  # online | ground_truth (debugging only)
     actuation_delay_s: float = 0.005
     predict_s: float = -1.0  # latency compensation horizon (PoseSource); < 0: the machine's latency
+    localizer_lag_s: float = 0.025  # heading lag of the online pose, measured (added when online)
     rest_s: float = 1.5  # braked at rest first, as the simulated drivers (the localizer inits)
     start_s_m: float = -1.0  # arc length of the start on the true track; < 0: straightest part
     max_time_factor: float = 2.0  # give up after factor * laps * length / speed (+ 20 s)
@@ -87,10 +89,28 @@ class Trace:
     """Per-tick log of a run (arrays of equal length; SI units, angles in rad)."""
 
     columns: tuple[str, ...] = (
-        "t_s", "x_m", "y_m", "yaw_rad", "vx_mps", "est_x_m", "est_y_m", "est_yaw_rad",
-        "theta_near_rad", "theta_far_rad", "near_valid", "far_valid", "torque", "delta_rad",
-        "steering", "throttle", "wheel_speed_mps", "pose_age_s", "driving",
-    )  # fmt: skip
+        "t_s",
+        "x_m",
+        "y_m",
+        "yaw_rad",
+        "vx_mps",
+        "est_x_m",
+        "est_y_m",
+        "est_yaw_rad",
+        "theta_near_rad",
+        "theta_far_rad",
+        "near_valid",
+        "far_valid",
+        "torque",
+        "delta_rad",
+        "steering",
+        "throttle",
+        "wheel_speed_mps",
+        "pose_age_s",
+        "driving",
+        "pose_err_m",
+        "yaw_err_rad",
+    )
     rows: list[tuple[float, ...]] = field(default_factory=list)
 
     def array(self, name: str) -> np.ndarray:
@@ -121,6 +141,19 @@ def _planar(world_T_base: np.ndarray) -> tuple[float, float, float]:
     return float(T[0, 3]), float(T[1, 3]), math.atan2(float(T[1, 0]), float(T[0, 0]))
 
 
+@dataclass(frozen=True)
+class PoseReading:
+    """An estimate at its own stamp (ENU, m, rad) and its prediction to the command time."""
+
+    t_ns: int
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    pred_x_m: float
+    pred_y_m: float
+    pred_yaw_rad: float
+
+
 class PoseSource:
     """The pose the controller sees: the online localizer's latest estimate, or ground truth.
 
@@ -148,8 +181,8 @@ class PoseSource:
             if self.est is not None:
                 self.est.add(topic, t_ns, m)
 
-    def latest(self) -> tuple[int, float, float, float] | None:
-        """(t_ns of the estimate, x_m, y_m, yaw_rad), predicted if asked, or None before init."""
+    def latest(self) -> PoseReading | None:
+        """The latest pose and its prediction, or None before the localizer is initialised."""
         if self.kind == "ground_truth":
             s = self.rig.vehicle.s
             x, y, yaw, vx, vy, r = s[0], s[1], s[2], s[3], s[4], s[5]
@@ -163,11 +196,10 @@ class PoseSource:
             t_ns, r = int(p.t_ns), self.gyro_z
             vxw, vyw = float(p.velocity_world[0]), float(p.velocity_world[1])
         h = self.predict_s + (self.rig.t_ns - t_ns) * 1e-9 if self.predict_s > 0 else 0.0
-        if h > 0.0:  # constant speed and turn rate over the horizon (second order)
-            x += vxw * h - 0.5 * r * vyw * h * h
-            y += vyw * h + 0.5 * r * vxw * h * h
-            yaw += r * h
-        return t_ns, x, y, yaw
+        # constant speed and turn rate over the horizon (second order)
+        px = x + vxw * h - 0.5 * r * vyw * h * h
+        py = y + vyw * h + 0.5 * r * vxw * h * h
+        return PoseReading(t_ns, x, y, yaw, px, py, yaw + r * h)
 
 
 def run_loop(
@@ -201,26 +233,34 @@ def run_loop(
     est = estimator_factory() if (cfg.pose_source == "online" and estimator_factory) else None
     # the machine's share of the loop delay: actuation, the hold of a 40 Hz command (half a period
     # on average) and the steering servo's lag; the TPVDCM's own delay T_P is not compensated
-    predict = cfg.predict_s if cfg.predict_s >= 0 else (
-        cfg.actuation_delay_s + 0.5 * dt + vehicle.servo_tau_s
-    )  # fmt: skip
+    predict = (
+        cfg.predict_s
+        if cfg.predict_s >= 0
+        else (cfg.actuation_delay_s + 0.5 * dt + vehicle.servo_tau_s)
+    )
     pose_src = PoseSource(cfg.pose_source, rig, est, predict)
 
     model = Tpvdcm(cfg.tpvdcm, dt, cfg.discretization)
     fc = cfg.features
     gain = cfg.steering.gain_rad_per_torque or cfg.steering.gain_scale * steering_gain_rad(
-        vehicle.wheelbase_m, fc.near_m, fc.far_m, cfg.tpvdcm.K_a, cfg.tpvdcm.K_c,
+        vehicle.wheelbase_m,
+        fc.near_m,
+        fc.far_m,
+        cfg.tpvdcm.K_a,
+        cfg.tpvdcm.K_c,
         cfg.steering.gain_radius_m,
-    )  # fmt: skip
+    )
     steer_map = SteeringMap(cfg.steering, gain, dt)
     pid = SpeedPid(cfg.speed)
     sender = cfg.controller
     noise = math.radians(cfg.perturb.noise_deg)
 
     L = true_track.length_m
-    t_max = cfg.duration_s if cfg.duration_s > 0 else (
-        cfg.rest_s + 20.0 + cfg.max_time_factor * cfg.laps * L / max(cfg.speed_mps, 0.1)
-    )  # fmt: skip
+    t_max = (
+        cfg.duration_s
+        if cfg.duration_s > 0
+        else (cfg.rest_s + 20.0 + cfg.max_time_factor * cfg.laps * L / max(cfg.speed_mps, 0.1))
+    )
     n_ticks = int(math.ceil(t_max / dt))
     trace = Trace()
     prog, s_prev, was_driving = 0.0, s0, False
@@ -245,8 +285,8 @@ def run_loop(
         near_ok = far_ok = False
         torque = delta = 0.0
         if driving:
-            _, ex, ey, eyaw = pose
-            pose_ages.append((t_ns - pose[0]) * 1e-9)
+            ex, ey, eyaw = pose.pred_x_m, pose.pred_y_m, pose.pred_yaw_rad
+            pose_ages.append((t_ns - pose.t_ns) * 1e-9)
             fn, ff = centerline_features(centerline, ex, ey, eyaw, fc)
             near, far, near_ok, far_ok = fn.theta_rad, ff.theta_rad, fn.valid, ff.valid
             dropped = cfg.perturb.drop_fraction > 0 and g_noise.random() < cfg.perturb.drop_fraction
@@ -289,13 +329,38 @@ def run_loop(
             for topic, tm, m in msgs:
                 sink(topic, tm, m)
             if pose is not None and cfg.pose_source == "online":
-                sink(TOPIC_POSE_ESTIMATE, t_ns, _pose_msg(pose))
-        ex_, ey_, eyaw_ = (pose[1], pose[2], pose[3]) if pose is not None else (np.nan,) * 3
-        trace.rows.append((
-            t_s, st[0], st[1], st[2], st[3], ex_, ey_, eyaw_, near, far, float(near_ok),
-            float(far_ok), torque, delta, cmd.steering, cmd.throttle, wheel_speed,
-            (t_ns - pose[0]) * 1e-9 if pose is not None else np.nan, float(driving),
-        ))  # fmt: skip
+                sink(TOPIC_POSE_ESTIMATE, pose.t_ns, _pose_msg(pose))
+        ex_, ey_, eyaw_ = (pose.x_m, pose.y_m, pose.yaw_rad) if pose else (np.nan,) * 3
+        pos_err = yaw_err = np.nan
+        if pose is not None:  # against the truth at the estimate's own stamp
+            tx, ty, tyaw = _planar(rig.world_T_base_at(pose.t_ns))
+            pos_err = math.hypot(pose.x_m - tx, pose.y_m - ty)
+            yaw_err = wrap_pi(pose.yaw_rad - tyaw)
+        trace.rows.append(
+            (
+                t_s,
+                st[0],
+                st[1],
+                st[2],
+                st[3],
+                ex_,
+                ey_,
+                eyaw_,
+                near,
+                far,
+                float(near_ok),
+                float(far_ok),
+                torque,
+                delta,
+                cmd.steering,
+                cmd.throttle,
+                wheel_speed,
+                (t_ns - pose.t_ns) * 1e-9 if pose is not None else np.nan,
+                float(driving),
+                pos_err,
+                yaw_err,
+            )
+        )
         # progress along the TRUE track since the controller took over (stop condition only)
         s_now = float(true_track.project(np.array([[st[0], st[1]]])).s_m[0])
         if driving and was_driving:
@@ -322,25 +387,30 @@ def run_loop(
             "pose_age_mean_s": float(np.mean(ages)),
             "pose_age_max_s": float(np.max(ages)),
             "predict_s": predict,
-        },  # fmt: skip
+        },
     )
 
 
-def _pose_msg(pose: tuple[int, float, float, float]) -> Any:
-    """nav_msgs/Odometry of the estimate the controller used (/pose_estimate)."""
+def _pose_msg(pose: PoseReading) -> Any:
+    """nav_msgs/Odometry of the estimate the controller used, at its own stamp (/pose_estimate)."""
     from twopoint.bags import header, msg
 
-    t_ns, x, y, yaw = pose
+    t_ns, x, y, yaw = pose.t_ns, pose.x_m, pose.y_m, pose.yaw_rad
     q = msg("geometry_msgs/msg/Quaternion", x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
-    p = msg("geometry_msgs/msg/Pose", position=msg("geometry_msgs/msg/Point", x=x, y=y, z=0.095),
-            orientation=q)  # fmt: skip
+    p = msg(
+        "geometry_msgs/msg/Pose",
+        position=msg("geometry_msgs/msg/Point", x=x, y=y, z=0.095),
+        orientation=q,
+    )
     zero = msg("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.0)
     return msg(
         "nav_msgs/msg/Odometry",
         header=header(t_ns, "odom"),
         child_frame_id="base_link",
         pose=msg("geometry_msgs/msg/PoseWithCovariance", pose=p, covariance=np.zeros(36)),
-        twist=msg("geometry_msgs/msg/TwistWithCovariance",
-                  twist=msg("geometry_msgs/msg/Twist", linear=zero, angular=zero),
-                  covariance=np.zeros(36)),
-    )  # fmt: skip
+        twist=msg(
+            "geometry_msgs/msg/TwistWithCovariance",
+            twist=msg("geometry_msgs/msg/Twist", linear=zero, angular=zero),
+            covariance=np.zeros(36),
+        ),
+    )

@@ -10,13 +10,15 @@ from pathlib import Path
 from twopoint.errors import TwopointError
 
 
-def simulate_bag(scenario: str, track: str, seed: int, out_dir: Path, laps: float,
-                 progress: bool = True) -> Path:  # fmt: skip
+def simulate_bag(
+    scenario: str, track: str, seed: int, out_dir: Path, laps: float, progress: bool = True
+) -> Path:
     """Record ``<out_dir>/<scenario>.bag`` with the simulator (camera off; it is not needed here)."""
     from twopoint.sim.simulate import SimulateConfig, simulate
 
-    cfg = SimulateConfig(scenario=scenario, laps=laps, seed=seed, track=track, out=str(out_dir),
-                         progress=progress)  # fmt: skip
+    cfg = SimulateConfig(
+        scenario=scenario, laps=laps, seed=seed, track=track, out=str(out_dir), progress=progress
+    )
     cfg.camera.enabled = False
     bag = out_dir / f"{scenario}.bag"
     if bag.exists():

@@ -51,6 +51,7 @@ class GpsConfig:
     gate_m: float = 0.5  # reject a fix this far (horizontal) from the prediction ...
     gate_sigmas: float = 6.0  # ... or this many of its sigmas, whichever is larger
     gate_growth_mps: float = 0.1  # the gate widens by this per second since the last accepted fix
+    reacquire_s: float = 3.0  # after rejecting every fix for this long, accept again
     outage_s: float = 1.0  # a gap between used fixes longer than this is reported as an outage
 
 

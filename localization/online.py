@@ -76,6 +76,15 @@ class OnlineLog:
     update_s: list[float] = field(default_factory=list)
 
 
+def _fit_2d(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Rotation angle, 2x2 rotation and translation minimising |R src + t - dst|^2."""
+    a0 = src - src.mean(axis=0)
+    g0 = dst - dst.mean(axis=0)
+    psi = math.atan2(float(np.sum(a0[:, 0] * g0[:, 1] - a0[:, 1] * g0[:, 0])), float(np.sum(a0 * g0)))
+    rz = np.array([[math.cos(psi), -math.sin(psi)], [math.sin(psi), math.cos(psi)]])
+    return psi, rz, dst.mean(axis=0) - rz @ src.mean(axis=0)
+
+
 def _sensors_and_estimator(
     cfg: LocalizeConfig | SensorsConfig | Any, estimator: EstimatorConfig | None
 ) -> tuple[SensorsConfig, EstimatorConfig]:
@@ -115,6 +124,7 @@ class OnlineEstimator:
         self._omega_sum = np.zeros(3)
         self._omega_dt = 0.0
         self._last_accepted_ns: int | None = None
+        self._rejecting_since_ns: int | None = None
         self._latest: EstimatedPose | None = None
         # current state (newest optimised) and its estimates
         self.k = -1
@@ -205,11 +215,17 @@ class OnlineEstimator:
         p_dr, yaw_dr = dr_at(tg)
         c, s_ = np.cos(yaw_dr), np.sin(yaw_dr)
         ant = p_dr + np.c_[c * lever[0] - s_ * lever[1], s_ * lever[0] + c * lever[1]]
-        a0 = ant - ant.mean(axis=0)
-        g0 = g[:, :2] - g[:, :2].mean(axis=0)
-        psi = math.atan2(float(np.sum(a0[:, 0] * g0[:, 1] - a0[:, 1] * g0[:, 0])), float(np.sum(a0 * g0)))
-        rz = np.array([[math.cos(psi), -math.sin(psi)], [math.sin(psi), math.cos(psi)]])
-        trans = g[:, :2].mean(axis=0) - rz @ ant.mean(axis=0)
+        inl = np.ones(len(g), dtype=bool)
+        for _ in range(3):  # fit, drop the fixes beyond the gate (outliers), refit
+            psi, rz, trans = _fit_2d(ant[inl], g[inl, :2])
+            res = np.linalg.norm(ant @ rz.T + trans - g[:, :2], axis=1)
+            gate = np.array([m.gate_m(f.sigma, 0.0) for f in fixes])
+            new_inl = res <= np.maximum(gate, 3.0 * np.median(res))
+            if new_inl.sum() < 3 or np.array_equal(new_inl, inl):
+                break
+            inl = new_inl
+        fixes = [f for f, ok in zip(fixes, inl, strict=True) if ok]
+        g = g[inl]
         # first state: the first grid time at or after the first fix
         k0 = -(-t_first // m.period_ns)
         t0 = m.state_time(k0)
@@ -389,9 +405,16 @@ class OnlineEstimator:
             innov = float(np.hypot(*(s.enu[:2] - ant[:2])))
             since = (s.t_ns - self._last_accepted_ns) * NS if self._last_accepted_ns else 0.0
             accepted = innov <= m.gate_m(s.sigma, since)
+            if not accepted:
+                # a run of rejections longer than reacquire_s means the estimate is off, not the fixes
+                if self._rejecting_since_ns is None:
+                    self._rejecting_since_ns = s.t_ns
+                elif (s.t_ns - self._rejecting_since_ns) * NS > m.sensors.gps.reacquire_s:
+                    accepted = True
         rec = GpsRecord(s.t_ns, s.enu, s.sigma, k, accepted, innov)
         self.log.gps.append(rec)
         if accepted:
+            self._rejecting_since_ns = None
             self._last_accepted_ns = s.t_ns
             self._pending_gps.append(rec)
 

@@ -33,8 +33,13 @@ def test_online_drive_writes_outputs_and_stays_on_track(tmp_path: Path) -> None:
     assert m.mean_abs_lateral_error_m < 0.35
     assert m.mean_speed_mps == pytest.approx(4.0, abs=0.4)
     data = json.loads((tmp_path / "d" / "metrics.json").read_text())
-    for key in ("mean_abs_lateral_error_m", "std_abs_lateral_error_m", "max_abs_lateral_error_m",
-                "boundary_contacts", "lap_times_s"):  # fmt: skip
+    for key in (
+        "mean_abs_lateral_error_m",
+        "std_abs_lateral_error_m",
+        "max_abs_lateral_error_m",
+        "boundary_contacts",
+        "lap_times_s",
+    ):
         assert key in data
     assert data["pose_source"] == "online" and data["pose_error_rms_m"] < 0.2
     assert 0.0 < data["pose_age_max_s"] <= 0.0051  # features from a pose up to the last IMU msg
@@ -57,27 +62,57 @@ def test_online_drive_writes_outputs_and_stays_on_track(tmp_path: Path) -> None:
 
 def test_features_follow_the_given_centerline_not_the_true_track(tmp_path: Path) -> None:
     """A centerline surveyed 0.4 m inside: the car drives ~0.4 m inside the true centerline."""
-    base = drive(DriveConfig(duration_s=18.0, centerline="truth", pose_source="ground_truth",
-                             out=str(tmp_path / "a"), progress=False, write_bag=False))  # fmt: skip
-    moved = drive(DriveConfig(duration_s=18.0, centerline=_offset_centerline(tmp_path, 0.4),
-                              pose_source="ground_truth", out=str(tmp_path / "b"), progress=False,
-                              write_bag=False))  # fmt: skip
+    base = drive(
+        DriveConfig(
+            duration_s=18.0,
+            centerline="truth",
+            pose_source="ground_truth",
+            out=str(tmp_path / "a"),
+            progress=False,
+            write_bag=False,
+        )
+    )
+    moved = drive(
+        DriveConfig(
+            duration_s=18.0,
+            centerline=_offset_centerline(tmp_path, 0.4),
+            pose_source="ground_truth",
+            out=str(tmp_path / "b"),
+            progress=False,
+            write_bag=False,
+        )
+    )
     shift = moved.metrics.mean_lateral_error_m - base.metrics.mean_lateral_error_m
     assert shift == pytest.approx(0.4, abs=0.08)
 
 
 @pytest.mark.parametrize("controller", ["pure_pursuit", "stanley"])
 def test_baselines_drive_a_lap(tmp_path: Path, controller: str) -> None:
-    o = drive(DriveConfig(controller=controller, laps=1, centerline="truth", pose_source="ground_truth",
-                          out=str(tmp_path / controller), progress=False, write_bag=False))  # fmt: skip
+    o = drive(
+        DriveConfig(
+            controller=controller,
+            laps=1,
+            centerline="truth",
+            pose_source="ground_truth",
+            out=str(tmp_path / controller),
+            progress=False,
+            write_bag=False,
+        )
+    )
     assert o.metrics.laps_completed == 1
     assert o.metrics.boundary_contacts == 0
     assert o.metrics.mean_abs_lateral_error_m < 0.2
 
 
 def test_noise_and_dropped_frames_keep_the_car_on_track(tmp_path: Path) -> None:
-    cfg = DriveConfig(laps=1, centerline="truth", pose_source="ground_truth", out=str(tmp_path / "n"),
-                      progress=False, write_bag=False)  # fmt: skip
+    cfg = DriveConfig(
+        laps=1,
+        centerline="truth",
+        pose_source="ground_truth",
+        out=str(tmp_path / "n"),
+        progress=False,
+        write_bag=False,
+    )
     cfg.perturb.noise_deg, cfg.perturb.drop_fraction = 1.0, 0.1
     o = drive(cfg)
     assert o.metrics.boundary_contacts == 0
@@ -90,7 +125,9 @@ def test_noise_and_dropped_frames_keep_the_car_on_track(tmp_path: Path) -> None:
 def test_bad_mode_is_a_one_line_error(tmp_path: Path) -> None:
     r = subprocess.run(
         [sys.executable, "-m", "twopoint.cli", "drive", "mode=costmap", f"out={tmp_path}"],
-        capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2
     assert "mode=costmap" in r.stderr and len(r.stderr.strip().splitlines()) == 1

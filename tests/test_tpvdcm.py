@@ -15,8 +15,9 @@ from twopoint.errors import TwopointError
 DT = 1.0 / 40.0
 
 
-def _continuous(p: TpvdcmParams, which: str, t: np.ndarray, u_fine: np.ndarray,
-                t_fine: np.ndarray) -> np.ndarray:  # fmt: skip
+def _continuous(
+    p: TpvdcmParams, which: str, t: np.ndarray, u_fine: np.ndarray, t_fine: np.ndarray
+) -> np.ndarray:
     """lsim of the undelayed path, then the delay T_P as a time shift, sampled at ``t``."""
     far, near = p.continuous()
     _, y, _ = signal.lsim(near if which == "near" else far, u_fine, t_fine)

@@ -127,9 +127,17 @@ def _centerline_deviation(surveyed_csv: Path, track: str) -> dict[str, float]:
 def _drive(cfg: DemoConfig, controller: str, centerline: Path, out: Path) -> dict[str, Any]:
     from twopoint.control.drive import DriveConfig, drive
 
-    dc = DriveConfig(controller=controller, laps=cfg.laps, speed=cfg.speed, track=cfg.track,
-                     centerline=str(centerline), seed=cfg.seed, out=str(out), progress=cfg.progress)  # fmt: skip
-    o = drive(dc)
+    dc = DriveConfig(
+        controller=controller,
+        laps=cfg.laps,
+        speed=cfg.speed,
+        track=cfg.track,
+        centerline=str(centerline),
+        seed=cfg.seed,
+        out=str(out),
+        progress=cfg.progress,
+    )
+    drive(dc)
     return json.loads((out / "metrics.json").read_text()) | {"dir": str(out)}
 
 
@@ -190,12 +198,16 @@ def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
     for s in runner.stages:
         note = s.detail
         if s.name == "localize solo" and loc:
-            note = (f"batch ATE {loc.get('position_rmse_m', float('nan')):.4f} m RMSE (max "
-                    f"{loc.get('position_max_m', float('nan')):.4f}), heading "
-                    f"{loc.get('heading_rmse_deg', float('nan')):.2f} deg RMSE")  # fmt: skip
+            note = (
+                f"batch ATE {loc.get('position_rmse_m', float('nan')):.4f} m RMSE (max "
+                f"{loc.get('position_max_m', float('nan')):.4f}), heading "
+                f"{loc.get('heading_rmse_deg', float('nan')):.2f} deg RMSE"
+            )
         if s.name == "survey" and sv:
-            note = (f"surveyed centerline vs true: mean {sv['survey_mean_abs_offset_m']:.3f} m, "
-                    f"max {sv['survey_max_abs_offset_m']:.3f} m")  # fmt: skip
+            note = (
+                f"surveyed centerline vs true: mean {sv['survey_mean_abs_offset_m']:.3f} m, "
+                f"max {sv['survey_max_abs_offset_m']:.3f} m"
+            )
         status = "ok" if s.ok else ("skipped" if s.detail.startswith("skipped") else "FAILED")
         L.append(f"| {s.name} | {status} | {s.seconds:.1f} | {note} |")
     L.append("")
@@ -221,8 +233,19 @@ def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
         bag = sim / f"{scenario}.bag"
         if bag.exists():
             bag.unlink()
-        _cli(["simulate", f"scenario={scenario}", f"laps={laps}", f"seed={cfg.seed}",
-              f"track={cfg.track}", f"out={sim}", "camera.enabled=false", f"progress={prog}"], log)  # fmt: skip
+        _cli(
+            [
+                "simulate",
+                f"scenario={scenario}",
+                f"laps={laps}",
+                f"seed={cfg.seed}",
+                f"track={cfg.track}",
+                f"out={sim}",
+                "camera.enabled=false",
+                f"progress={prog}",
+            ],
+            log,
+        )
         return {"bag": str(bag)}
 
     runner.run("simulate survey", lambda: simulate("survey", cfg.survey_laps))
@@ -249,11 +272,17 @@ def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
         return _centerline_deviation(centerline, cfg.track)
 
     runner.run("survey", survey, needs=("simulate survey",))
-    runner.run("drive tpvdcm", lambda: _drive(cfg, "tpvdcm", centerline, out / "drive_tpvdcm"),
-               needs=("survey",))  # fmt: skip
+    runner.run(
+        "drive tpvdcm",
+        lambda: _drive(cfg, "tpvdcm", centerline, out / "drive_tpvdcm"),
+        needs=("survey",),
+    )
     for b in cfg.baselines:
-        runner.run(f"drive {b}", lambda b=b: _drive(cfg, b, centerline, out / f"drive_{b}"),
-                   needs=("survey",))  # fmt: skip
+        runner.run(
+            f"drive {b}",
+            lambda b=b: _drive(cfg, b, centerline, out / f"drive_{b}"),
+            needs=("survey",),
+        )
     return runner, write_report(cfg, out, runner)
 
 
@@ -263,9 +292,12 @@ def main(cfg: DemoConfig) -> None:
     runner, report = run_demo(cfg)
     failed = [s.name for s in runner.stages if not s.ok]
     d = runner.get("drive tpvdcm")
-    ours = (f"mean |lateral error| {d['mean_abs_lateral_error_m']:.4f} m (std "
-            f"{d['std_abs_lateral_error_m']:.4f}), {d['boundary_contacts']} boundary contacts"
-            if d else "no drive result")  # fmt: skip
+    ours = (
+        f"mean |lateral error| {d['mean_abs_lateral_error_m']:.4f} m (std "
+        f"{d['std_abs_lateral_error_m']:.4f}), {d['boundary_contacts']} boundary contacts"
+        if d
+        else "no drive result"
+    )
     status = "ok" if not failed else f"FAILED: {', '.join(failed)}"
     print(
         f"twopoint demo: {status}; TPVDCM {cfg.laps} laps on the surveyed centerline: {ours}; "
