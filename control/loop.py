@@ -232,12 +232,11 @@ def run_loop(
     rig = CarRig(true_track, vehicle, sensors, g_sim, InitialState.on_track(true_track, s0))
     est = estimator_factory() if (cfg.pose_source == "online" and estimator_factory) else None
     # the machine's share of the loop delay: actuation, the hold of a 40 Hz command (half a period
-    # on average) and the steering servo's lag; the TPVDCM's own delay T_P is not compensated
-    predict = (
-        cfg.predict_s
-        if cfg.predict_s >= 0
-        else (cfg.actuation_delay_s + 0.5 * dt + vehicle.servo_tau_s)
-    )
+    # on average), the steering servo's lag and the online pose's heading lag; the TPVDCM's own
+    # delay T_P is not compensated
+    lag = cfg.localizer_lag_s if cfg.pose_source == "online" else 0.0
+    machine = cfg.actuation_delay_s + 0.5 * dt + vehicle.servo_tau_s + lag
+    predict = cfg.predict_s if cfg.predict_s >= 0 else machine
     pose_src = PoseSource(cfg.pose_source, rig, est, predict)
 
     model = Tpvdcm(cfg.tpvdcm, dt, cfg.discretization)

@@ -91,6 +91,7 @@ class EstimatorConfig:
     init_velocity_sigma_mps: float = 0.5
     init_attitude_sigma_rad: float = 0.05
     lm_max_iterations: int = 50
+    lag_s: float = 5.0  # online fixed-lag window (s)
     isam_relinearize_threshold: float = 0.01
     isam_relinearize_skip: int = 1
     isam_factorization: str = "QR"  # QR copes with the stiff bias random walk; CHOLESKY is faster

@@ -61,6 +61,9 @@ class StateRecord:
     k: int
     t_ns: int
     omega_base: np.ndarray  # mean base_link angular velocity over the interval before t (rad/s)
+    pose: gtsam.Pose3 | None = None  # filtered estimate: world_T_base
+    velocity: np.ndarray | None = None  # world velocity (m/s)
+    bias: gtsam.imuBias.ConstantBias | None = None
     wheel: np.ndarray | None = None  # body-frame velocity measurement (m/s)
     wheel_done: bool = False
 
@@ -114,7 +117,8 @@ class OnlineEstimator:
         params.setRelinearizeThreshold(est.isam_relinearize_threshold)
         params.relinearizeSkip = est.isam_relinearize_skip
         params.setFactorization(est.isam_factorization)
-        self.isam = gtsam.ISAM2(params)
+        # iSAM2 inside a fixed-lag window: bounded cost per update however long the drive
+        self.smoother = gtsam.IncrementalFixedLagSmoother(est.lag_s, params)
         self.initialised = False
         self._buffer: list[Sample] = []
         self._wheels: deque[WheelSample] = deque()
@@ -164,8 +168,17 @@ class OnlineEstimator:
         return self.parser.origin_lla
 
     def estimate(self) -> gtsam.Values:
-        """Current full iSAM2 estimate of every state."""
-        return self.isam.calculateEstimate()
+        """Every state's filtered estimate (pose, velocity, bias at the update that created it)."""
+        values = gtsam.Values()
+        for r in self.log.states:
+            values.insert(X(r.k), r.pose)
+            values.insert(V(r.k), r.velocity)
+            values.insert(B(r.k), r.bias)
+        return values
+
+    def _update(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> None:
+        stamps = {key: self.model.state_time(gtsam.Symbol(key).index()) * NS for key in values.keys()}
+        self.smoother.update(graph, values, stamps)
 
     # ----- initialisation ---------------------------------------------------------------------
     def _try_initialise(self) -> None:
@@ -267,11 +280,11 @@ class OnlineEstimator:
         values.insert(X(k0), pose)
         values.insert(V(k0), vel0)
         values.insert(B(k0), self._bias)
-        self.isam.update(graph, values)
+        self._update(graph, values)
         self.k = k0
         self._nav = gtsam.NavState(pose, vel0)
         self._est[k0] = (rot.matrix(), vel0)
-        self.log.states.append(StateRecord(k0, t0, omega0))
+        self.log.states.append(StateRecord(k0, t0, omega0, pose, vel0, self._bias))
         self.pim = gtsam.PreintegratedCombinedMeasurements(m.pim_params, self._bias)
         self.initialised = True
         # replay the buffer from the first state on
@@ -333,7 +346,9 @@ class OnlineEstimator:
         self.log.imu_factors.append(factor)
         omega = self._omega_sum / max(self._omega_dt, 1e-9)
         self._omega_sum, self._omega_dt = np.zeros(3), 0.0
-        self.log.states.append(StateRecord(k1, m.state_time(k1), omega))
+        self.log.states.append(
+            StateRecord(k1, m.state_time(k1), omega, nav1.pose(), np.asarray(nav1.velocity()), self._bias)
+        )
         self.k = k1
         self._est[k1] = (nav1.pose().rotation().matrix(), np.asarray(nav1.velocity()))
         graph = self._pending_factors
@@ -345,10 +360,12 @@ class OnlineEstimator:
         values.insert(V(k1), nav1.velocity())
         values.insert(B(k1), self._bias)
         t_start = time.perf_counter()
-        self.isam.update(graph, values)
-        pose = self.isam.calculateEstimatePose3(X(k1))
-        vel = self.isam.calculateEstimateVector(V(k1))
-        self._bias = self.isam.calculateEstimateConstantBias(B(k1))
+        self._update(graph, values)
+        pose = self.smoother.calculateEstimatePose3(X(k1))
+        vel = self.smoother.calculateEstimateVector(V(k1))
+        self._bias = self.smoother.calculateEstimateConstantBias(B(k1))
+        rec = self.log.states[-1]
+        rec.pose, rec.velocity, rec.bias = pose, np.asarray(vel), self._bias
         if self._timing:
             self.log.update_s.append(time.perf_counter() - t_start)
         self._nav = gtsam.NavState(pose, vel)
@@ -454,4 +471,4 @@ class OnlineEstimator:
         self._pending_factors = gtsam.NonlinearFactorGraph()
         self._flush_gps(graph)
         if graph.size():
-            self.isam.update(graph, gtsam.Values())
+            self._update(graph, gtsam.Values())
