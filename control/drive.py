@@ -48,7 +48,7 @@ class TimingConfig:
     actuation_delay_s: float = 0.005  # command reaches the chassis this long after the tick
     rest_s: float = 1.5  # braked at rest first (the localizer initialises)
     predict_s: float = -1.0  # latency compensation past the tick (s); < 0: the machine's latency
-    localizer_lag_s: float = 0.025  # the online pose's heading lag (s), part of that latency
+    localizer_lag_s: float = 0.0  # the online pose's heading lag (s), part of that latency
     start_s_m: float = -1.0  # start arc length on the true track; < 0: its straightest part
 
 

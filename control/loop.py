@@ -14,9 +14,9 @@ Each control tick at time t (a multiple of 1/rate_hz from the rig's t0):
    previous command holds until then) and is applied until the next tick.
 
 Latency compensation: the pose of step 1 is carried forward (:class:`PoseSource`) by the machine's
-share of the loop delay - the estimate's age, the actuation delay, half a control period (the hold),
-the servo's time constant and the online localizer's heading lag (``localizer_lag_s``: its heading
-error in this loop is about -0.025 s times the yaw rate), 0.0825 s in all - so that the delay the
+share of the loop delay - the estimate's age (5 ms), then the actuation delay, half a control period
+(the hold), the servo's time constant and the online localizer's heading lag (``localizer_lag_s``:
+its heading error in this loop is about -0.014 s times the yaw rate), 0.0725 s - so that the delay the
 driver model sees is its own T_P, as for a human, and not T_P plus the robot's. Without it the
 loop needs a steering gain 30 % lower to stay out of a limit cycle (see control/steering.py).
 
@@ -69,7 +69,7 @@ class LoopConfig:
     pose_source: str = "online"  # online | ground_truth (debugging only)
     actuation_delay_s: float = 0.005
     predict_s: float = -1.0  # latency compensation horizon (PoseSource); < 0: the machine's latency
-    localizer_lag_s: float = 0.025  # heading lag of the online pose, measured (added when online)
+    localizer_lag_s: float = 0.0  # heading lag of the online pose (s), if it has one (added when online)
     rest_s: float = 1.5  # braked at rest first, as the simulated drivers (the localizer inits)
     start_s_m: float = -1.0  # arc length of the start on the true track; < 0: straightest part
     max_time_factor: float = 2.0  # give up after factor * laps * length / speed (+ 20 s)

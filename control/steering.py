@@ -22,7 +22,7 @@ lead-lag gives theta_near a high-frequency gain K_c T_L/T_I = 156, and with T_P,
 (0.04 s) and the 40 Hz hold, the linearised loop (kinematic bicycle, heading and lateral error fed
 back through both angles) has a gain margin of -2 dB; in the simulator it is a full-lock limit
 cycle at about 1.4 Hz. Two things bring it back: the drive loop compensates the machine's latency
-(actuation, hold, servo, localizer: the pose is predicted 0.0825 s ahead, control/loop.py), and
+(actuation, hold, servo, localizer: the pose is predicted 0.0725 s ahead, control/loop.py), and
 ``gain_scale`` (default 0.8) multiplies the derived G. With 0.8 the simulated car drives paper_oval
 smoothly and the tighter tight_peanut with a bounded, lightly damped 1.4 Hz ringing after each curve
 change (online pose, also with angle noise and dropped frames); at 0.9 it is a limit cycle; without

@@ -45,11 +45,32 @@ def _graph(est: OnlineEstimator, values: gtsam.Values, fixes: list[GpsRecord]) -
 
 
 def _optimise(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, iters: int) -> gtsam.Values:
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(iters)
-    params.setRelativeErrorTol(1e-6)
-    params.setAbsoluteErrorTol(1e-6)
-    return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    """Gauss-Newton with step halving (a damped Newton method on the whole graph).
+
+    Written as a Python loop over ``linearize`` / ``optimize`` / ``retract`` because gtsam's C++
+    optimizers call Python CustomFactors much more slowly than ``graph.linearize`` does.
+    """
+    err = graph.error(values)
+    for _ in range(iters):
+        lin = graph.linearize(values)
+        try:
+            delta = lin.optimize()
+        except RuntimeError:  # Cholesky gave up on the stiff bias random walk: QR copes
+            delta = lin.eliminateMultifrontal(None, gtsam.EliminateQR).optimize()
+        step = 1.0
+        while True:
+            trial = values.retract(delta if step == 1.0 else delta.scale(step))
+            new_err = graph.error(trial)
+            if new_err <= err or step < 1e-3:
+                break
+            step *= 0.5
+        if new_err > err:
+            break
+        converged = err - new_err <= 1e-6 * max(err, 1e-12) or delta.norm() < 1e-7
+        values, err = trial, new_err
+        if converged:
+            break
+    return values
 
 
 def smooth(est: OnlineEstimator) -> gtsam.Values:

@@ -30,13 +30,13 @@ class ImuConfig:
     base_p_imu_m: list[float] = field(default_factory=lambda: [-0.039, 0.0, 0.086])
     base_rpy_imu_rad: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     gravity_mps2: float = 9.80665
-    accel_sigma: float = 0.02  # m/s^2/sqrt(Hz)
-    gyro_sigma: float = 0.002  # rad/s/sqrt(Hz)
-    accel_bias_rw: float = 0.002  # m/s^3/sqrt(Hz)
-    gyro_bias_rw: float = 0.0002  # rad/s^2/sqrt(Hz)
+    accel_sigma: float = 0.003  # m/s^2/sqrt(Hz)
+    gyro_sigma: float = 0.0004  # rad/s/sqrt(Hz)
+    accel_bias_rw: float = 0.0002  # m/s^3/sqrt(Hz)
+    gyro_bias_rw: float = 0.00004  # rad/s^2/sqrt(Hz)
     integration_sigma: float = 1e-4
-    accel_bias_prior_sigma: float = 0.1  # m/s^2
-    gyro_bias_prior_sigma: float = 0.01  # rad/s
+    accel_bias_prior_sigma: float = 0.05  # m/s^2
+    gyro_bias_prior_sigma: float = 0.005  # rad/s
 
 
 @dataclass
@@ -52,6 +52,8 @@ class GpsConfig:
     gate_sigmas: float = 6.0  # ... or this many of its sigmas, whichever is larger
     gate_growth_mps: float = 0.1  # the gate widens by this per second since the last accepted fix
     reacquire_s: float = 3.0  # after rejecting every fix for this long, accept again
+    init_distance_m: float = 1.0  # travel (GPS) before the heading is fitted and states start
+    init_yaw_sigma_rad: float = 0.1
     outage_s: float = 1.0  # a gap between used fixes longer than this is reported as an outage
 
 
@@ -63,7 +65,7 @@ class WheelConfig:
     contact_p_m: list[float] = field(default_factory=lambda: [-0.23, 0.0, 0.0])  # no-side-slip point
     scale: float = 1.0
     sigma_forward_mps: float = 0.05
-    sigma_lateral_mps: float = 0.05
+    sigma_lateral_mps: float = 0.5
     sigma_vertical_mps: float = 0.05
     max_gap_s: float = 0.3  # no factor for a state farther than this from any wheel sample
 
@@ -86,8 +88,6 @@ class EstimatorConfig:
     """Graph layout and solver settings shared by batch and online."""
 
     rate_hz: float = 10.0
-    init_distance_m: float = 1.0  # travel before the heading is fixed from GPS (online)
-    init_yaw_sigma_rad: float = 0.1
     init_velocity_sigma_mps: float = 0.5
     init_attitude_sigma_rad: float = 0.05
     lm_max_iterations: int = 50

@@ -1,7 +1,7 @@
 """Online estimator: iSAM2 with one update per state, IMU-rate prediction as /pose_estimate.
 
 Feed it the messages of a bag (or of the simulated car) in time order with :meth:`add`; read the
-current pose with :meth:`latest`. Before the car has moved ``estimator.init_distance_m`` the estimator
+current pose with :meth:`latest`. Before the car has moved ``sensors.gps.init_distance_m`` the estimator
 buffers: it then takes roll and pitch from gravity (mean specific force), yaw and position from a 2D
 fit of the wheel/gyro dead-reckoned path to the first GPS fixes, and replays the buffer.
 """
@@ -186,7 +186,7 @@ class OnlineEstimator:
         if len(fixes) < 3:
             return
         d = np.hypot(*(fixes[-1].enu[:2] - fixes[0].enu[:2]))
-        if d < self.model.estimator.init_distance_m:
+        if d < self.model.sensors.gps.init_distance_m:
             return
         imus = [s for s in self._buffer if isinstance(s, ImuSample)]
         wheels = [s for s in self._buffer if isinstance(s, WheelSample)]
@@ -256,7 +256,7 @@ class OnlineEstimator:
         shrink = 2.0 / math.sqrt(len(fixes))
         sig = np.maximum(np.mean([f.sigma for f in fixes], axis=0) * shrink, 0.01)
         pose_sigmas = np.r_[
-            [est.init_attitude_sigma_rad, est.init_attitude_sigma_rad, est.init_yaw_sigma_rad], sig
+            [est.init_attitude_sigma_rad, est.init_attitude_sigma_rad, m.sensors.gps.init_yaw_sigma_rad], sig
         ]
         imu = m.sensors.imu
         priors = [

@@ -163,8 +163,8 @@ def localize_samples(
         est.add_sample(s)
     if not est.initialised:
         raise TwopointError(
-            f"the car never moved {estimator.init_distance_m} m with GPS "
-            "(estimator.init_distance_m); cannot fix the heading"
+            f"the car never moved {sensors.gps.init_distance_m} m with GPS "
+            "(sensors.gps.init_distance_m); cannot fix the heading"
         )
     est.finish()
     if mode == "batch":

@@ -28,6 +28,9 @@ gps:
   gate_sigmas: 6.0
   gate_growth_mps: 0.1
   outage_s: 1.0
+  reacquire_s: 3.0
+  init_distance_m: 1.0
+  init_yaw_sigma_rad: 0.1
 wheel:
   wheels: [lbSpeed, rbSpeed]
   contact_p_m: [-0.23, 0.0, 0.0]

@@ -16,7 +16,7 @@ imu:
   accel_sigma: 0.1
   gyro_sigma: 0.005
   accel_bias_rw: 0.01
-  gyro_bias_rw: 0.0005
+  gyro_bias_rw: 0.00002
   accel_bias_prior_sigma: 0.3
   gyro_bias_prior_sigma: 0.02
 gps:
@@ -24,15 +24,17 @@ gps:
   sigma_m: 0.9
   vertical_sigma_m: 1.8
   use_covariance: true
-  huber_k: 2.0
+  huber_k: 4.0
   gate_m: 5.0
   gate_sigmas: 5.0
   gate_growth_mps: 0.5
   outage_s: 2.0
+  init_distance_m: 15.0
+  init_yaw_sigma_rad: 0.2
 wheel:
   contact_p_m: [0.0, 0.0, 0.0]
   sigma_forward_mps: 0.05
-  sigma_lateral_mps: 0.1
+  sigma_lateral_mps: 0.3
   sigma_vertical_mps: 0.1
   max_gap_s: 0.3
 enu_origin: first_fix

@@ -1,0 +1,89 @@
+"""``twopoint survey bag=<survey.bag> out=<centerline.csv>``: a surveyed lap -> track centerline.
+
+The bag is localised in batch mode; the base_link (or antenna) track while moving is cut to one lap
+where the path first closes on itself, resampled evenly in arc length, smoothed with a periodic
+Gaussian over ``smooth_window_m`` and handed to :class:`twopoint.sim.track.Track`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+
+from twopoint.app import hydra_command
+from twopoint.errors import TwopointError
+from twopoint.localization.config import SurveyConfig
+from twopoint.localization.pipeline import localize_samples, read_samples
+from twopoint.sim.track import Track
+
+MIN_SPEED_MPS = 0.3
+
+
+def one_lap(xy_m: np.ndarray, min_lap_m: float = 10.0, close_m: float = 1.0) -> np.ndarray:
+    """The points of the first lap: from the start to where the path comes back closest to it."""
+    seg = np.linalg.norm(np.diff(xy_m, axis=0), axis=1)
+    s = np.r_[0.0, np.cumsum(seg)]
+    d = np.linalg.norm(xy_m - xy_m[0], axis=1)
+    far = np.nonzero(s > min_lap_m)[0]
+    if len(far) == 0:
+        raise TwopointError(f"survey path is only {s[-1]:.1f} m long; drive one closed lap")
+    cand = far[d[far] < close_m]
+    if len(cand) == 0:
+        raise TwopointError(
+            f"survey path never comes back within {close_m} m of its start "
+            f"(closest {d[far].min():.2f} m); drive one closed lap"
+        )
+    # the first pass near the start: the closest point of the first run of candidates
+    run_end = cand[0]
+    while run_end + 1 < len(d) and d[run_end + 1] < close_m:
+        run_end += 1
+    j = cand[0] + int(np.argmin(d[cand[0] : run_end + 1]))
+    return xy_m[:j]
+
+
+def centerline_from_path(xy_m: np.ndarray, width_m: float, spacing_m: float, smooth_m: float) -> Track:
+    """Closed, evenly resampled, smoothed centerline from one lap of positions."""
+    seg = np.linalg.norm(np.diff(np.vstack([xy_m, xy_m[:1]]), axis=0), axis=1)
+    s = np.r_[0.0, np.cumsum(seg)]
+    length = float(s[-1])
+    n = max(16, round(length / spacing_m))
+    si = np.arange(n) * length / n
+    pts = np.vstack([xy_m, xy_m[:1]])
+    res = np.c_[np.interp(si, s, pts[:, 0]), np.interp(si, s, pts[:, 1])]
+    sigma = max(smooth_m / (length / n) / 2.0, 0.0)
+    if sigma > 0:
+        res = gaussian_filter1d(res, sigma, axis=0, mode="wrap")
+    return Track(res, width_m, name="survey", spacing_m=spacing_m)
+
+
+def survey_centerline(bag: str | Path, cfg: SurveyConfig | None = None) -> Track:
+    """Localise a survey lap and return its centerline as a Track."""
+    cfg = cfg or SurveyConfig()
+    samples, parser = read_samples(bag, cfg.sensors, cfg.estimator.progress)
+    res = localize_samples(samples, parser, cfg.sensors, cfg.estimator, "batch")
+    tr = res.trajectory
+    if cfg.track_from == "antenna":
+        lever = np.asarray(cfg.sensors.gps.base_p_antenna_m, dtype=float)
+        xy = (tr.world_T_base[:, :3, 3] + tr.world_T_base[:, :3, :3] @ lever)[:, :2]
+    elif cfg.track_from == "base_link":
+        xy = tr.world_T_base[:, :2, 3]
+    else:
+        raise TwopointError(f"track_from={cfg.track_from}: expected base_link or antenna")
+    moving = np.linalg.norm(tr.velocity_world[:, :2], axis=1) > MIN_SPEED_MPS
+    if moving.sum() < 10:
+        raise TwopointError(f"{bag}: the car hardly moves; nothing to survey")
+    first = int(np.argmax(moving))
+    last = len(moving) - int(np.argmax(moving[::-1]))
+    lap = one_lap(xy[first:last])
+    return centerline_from_path(lap, cfg.width_m, cfg.spacing_m, cfg.smooth_window_m)
+
+
+@hydra_command("survey", SurveyConfig)
+def main(cfg: SurveyConfig) -> None:
+    if cfg.out in ("", "???"):
+        raise TwopointError("out=<centerline.csv> is required")
+    track = survey_centerline(cfg.bag, cfg)
+    track.to_csv(cfg.out, step_m=cfg.spacing_m)
+    print(f"{track!r} -> {cfg.out}")

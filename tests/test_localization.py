@@ -1,0 +1,246 @@
+"""Localization: wheel-speed factor Jacobians, evaluation numbers, bad input, simulated and real bags."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import gtsam
+import numpy as np
+import pymap3d
+import pytest
+from hydra import compose, initialize_config_module
+from omegaconf import OmegaConf
+
+import twopoint.localization.localize as localize_cmd
+from twopoint.bags import IMU, NAVSATFIX, AtomicBagWriter, bag_topics, header, msg, read_messages
+from twopoint.errors import TwopointError
+from twopoint.localization.config import CCRF_ORIGIN_LLA, LocalizeConfig, SensorsConfig
+from twopoint.localization.evaluate import associate, errors, read_ground_truth
+from twopoint.localization.factors import body_velocity_factor
+from twopoint.localization.io import read_tum, write_tum
+from twopoint.localization.measurements import MessageParser
+from twopoint.localization.online import OnlineEstimator
+from twopoint.localization.pipeline import localize_samples, read_samples
+
+REAL_BAG = Path(__file__).resolve().parents[2] / "shared" / "data" / "robot_localization_test1.bag"
+
+
+def localize_cfg(*overrides: str) -> LocalizeConfig:
+    with initialize_config_module("twopoint.configs", version_base="1.3"):
+        c = compose("localize", overrides=["bag=x", "out=y", "estimator.progress=false", *overrides])
+    return OmegaConf.to_object(c)  # type: ignore[return-value]
+
+
+# ----- the wheel-speed factor -------------------------------------------------------------------
+def test_body_velocity_factor_jacobians_match_numerical() -> None:
+    rng = np.random.default_rng(3)
+    x, v = gtsam.symbol("x", 0), gtsam.symbol("v", 0)
+    f = body_velocity_factor(x, v, np.array([2.0, 0.1, -0.05]), np.array([0.1, 0.2, 0.3]))
+    for _ in range(5):
+        pose = gtsam.Pose3(gtsam.Rot3.Expmap(rng.normal(size=3)), rng.normal(size=3))
+        vel = rng.normal(size=3) * 3
+        vals = gtsam.Values()
+        vals.insert(x, pose)
+        vals.insert(v, vel)
+        lin = f.linearize(vals)
+        A, _ = lin.jacobian()  # whitened [H_pose (3x6) | H_vel (3x3)]
+        e0 = f.whitenedError(vals)
+        num = np.zeros((3, 9))
+        eps = 1e-6
+        for i in range(9):
+            d = np.zeros(9)
+            d[i] = eps
+            vp = gtsam.Values()
+            vp.insert(x, pose.retract(d[:6]))
+            vp.insert(v, vel + d[6:])
+            vm = gtsam.Values()
+            vm.insert(x, pose.retract(-d[:6]))
+            vm.insert(v, vel - d[6:])
+            num[:, i] = (f.whitenedError(vp) - f.whitenedError(vm)) / (2 * eps)
+        np.testing.assert_allclose(A, num, atol=1e-6)
+        # the error itself: R^T v - measured, whitened
+        expected = (pose.rotation().matrix().T @ vel - np.array([2.0, 0.1, -0.05])) / [0.1, 0.2, 0.3]
+        np.testing.assert_allclose(e0, expected, atol=1e-12)
+
+
+# ----- evaluation ---------------------------------------------------------------------------------
+def _circle(t: np.ndarray, yaw_off: float = 0.0, dx: float = 0.0) -> np.ndarray:
+    T = np.tile(np.eye(4), (len(t), 1, 1))
+    yaw = 0.3 * t + math.pi / 2 + yaw_off
+    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = np.cos(yaw), -np.sin(yaw), np.sin(yaw), np.cos(yaw)
+    T[:, 0, 3] = 10 * np.cos(0.3 * t) + dx
+    T[:, 1, 3] = 10 * np.sin(0.3 * t)
+    return T
+
+
+def test_evaluate_known_offsets(tmp_path: Path) -> None:
+    t_gt = 1.6e9 + np.arange(0, 20, 0.005)
+    t_est = 1.6e9 + np.arange(0, 20, 0.1) + 0.002  # nearest gt stamp is 2 ms away
+    gt = _circle(t_gt - 1.6e9)
+    est = _circle(t_est - 0.002 - 1.6e9, yaw_off=math.radians(1.0), dx=0.1)
+    write_tum(tmp_path / "est.tum", np.round(t_est * 1e9).astype(np.int64), est)
+    write_tum(tmp_path / "gt.tum", np.round(t_gt * 1e9).astype(np.int64), gt)
+    te, Te = read_tum(tmp_path / "est.tum")
+    tg, Tg = read_ground_truth(tmp_path / "gt.tum", "")
+    r = errors(te, Te, tg, Tg, max_diff_s=0.01)
+    assert r["pairs"] == len(t_est)
+    assert r["position_rmse_m"] == pytest.approx(0.1, abs=1e-5)
+    assert r["position_max_m"] == pytest.approx(0.1, abs=1e-5)
+    assert r["heading_rmse_deg"] == pytest.approx(1.0, abs=1e-4)
+    # evo -a: the constant offset disappears under SE(3) alignment
+    assert errors(te, Te, tg, Tg, align=True)["position_rmse_m"] < 1e-4
+    # too strict a max_diff leaves nothing
+    with pytest.raises(TwopointError):
+        errors(te, Te, tg, Tg, max_diff_s=0.001)
+
+
+def test_associate_pairs_shorter_to_longer() -> None:
+    a = np.array([0.0, 1.0, 2.0, 3.0])
+    b = np.array([0.004, 0.995, 2.5, 3.02, 10.0, 11.0])
+    ia, ib = associate(a, b, 0.01)
+    assert ia.tolist() == [0, 1] and ib.tolist() == [0, 1]
+
+
+# ----- bad input ----------------------------------------------------------------------------------
+def _imu_msg(t_ns: int) -> object:
+    v3 = msg("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=9.8)
+    return msg(
+        IMU,
+        header=header(t_ns, "imu_link"),
+        orientation=msg("geometry_msgs/msg/Quaternion", x=0.0, y=0.0, z=0.0, w=1.0),
+        orientation_covariance=np.r_[-1.0, np.zeros(8)],
+        angular_velocity=msg("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.0),
+        angular_velocity_covariance=np.zeros(9),
+        linear_acceleration=v3,
+        linear_acceleration_covariance=np.zeros(9),
+    )
+
+
+def _fix_msg(t_ns: int, status: int, lat: float, lon: float, alt: float) -> object:
+    return msg(
+        NAVSATFIX,
+        header=header(t_ns, "gps"),
+        status=msg("sensor_msgs/msg/NavSatStatus", status=status, service=1),
+        latitude=lat,
+        longitude=lon,
+        altitude=alt,
+        position_covariance=np.diag([4e-4, 4e-4, 1.6e-3]).ravel(),
+        position_covariance_type=2,
+    )
+
+
+def test_missing_gps_topic_lists_the_bag_topics(tmp_path: Path) -> None:
+    bag = tmp_path / "imu_only.bag"
+    with AtomicBagWriter(bag) as w:
+        for i in range(5):
+            w.write("/imu/imu", 1_600_000_000_000_000_000 + i * 5_000_000, _imu_msg(i))
+    with pytest.raises(TwopointError, match=r"missing topic\(s\) /gpsRoverStatus.*/imu/imu"):
+        read_samples(bag, SensorsConfig(), progress=False)
+
+
+def test_parser_counts_no_fix_and_out_of_order() -> None:
+    p = MessageParser(SensorsConfig())
+    t0 = 1_600_000_000_000_000_000
+    lat, lon, alt = CCRF_ORIGIN_LLA
+    assert p.parse("/gpsRoverStatus", t0, _fix_msg(t0, -1, math.nan, math.nan, math.nan)) is None
+    s = p.parse("/gpsRoverStatus", t0 + 1, _fix_msg(t0 + 1, 2, lat, lon, alt + 1.0))
+    assert s is not None and np.allclose(s.enu, [0, 0, 1.0], atol=1e-6)
+    assert p.parse("/imu/imu", t0 + 10, _imu_msg(t0 + 10)) is not None
+    assert p.parse("/imu/imu", t0 + 5, _imu_msg(t0 + 5)) is None  # older than the last one
+    assert p.stats.gps_no_fix == 1 and p.stats.out_of_order == {"/imu/imu": 1}
+
+
+def test_online_estimator_is_none_before_initialisation() -> None:
+    est = OnlineEstimator(LocalizeConfig())
+    t0 = 1_600_000_000_000_000_000
+    for i in range(50):
+        est.add("/imu/imu", t0 + i * 5_000_000, _imu_msg(t0 + i * 5_000_000))
+    assert est.latest() is None
+
+
+# ----- simulated bags -----------------------------------------------------------------------------
+def _gt(bag: Path) -> tuple[np.ndarray, np.ndarray]:
+    return read_ground_truth(bag, "/ground_truth/state")
+
+
+def _run(bag: Path, mode: str, *overrides: str):  # type: ignore[no-untyped-def]
+    cfg = localize_cfg(*overrides)
+    samples, parser = read_samples(bag, cfg.sensors, progress=False)
+    return localize_samples(samples, parser, cfg.sensors, cfg.estimator, mode, timing=True)
+
+
+def _err(res, bag: Path, window: tuple[float, float] | None = None) -> dict:  # type: ignore[no-untyped-def]
+    tg, Tg = _gt(bag)
+    tr = res.trajectory
+    return errors(tr.t_ns * 1e-9, tr.world_T_base, tg, Tg, 0.01, False, window)
+
+
+def test_sim_batch_and_online_accuracy(sim_bag) -> None:  # type: ignore[no-untyped-def]
+    bag = sim_bag("solo", 25.0, 0, camera__enabled=False)
+    batch = _run(bag, "batch")
+    e = _err(batch, bag)
+    assert e["position_rmse_m"] <= 0.02 and e["heading_rmse_deg"] <= 0.5, e
+    online = _run(bag, "online")
+    assert _err(online, bag)["position_rmse_m"] <= 0.05
+    assert online.update_latency_s and np.median(online.update_latency_s) < 0.05
+    assert batch.gps_rejected == 0 and batch.outages == []
+
+
+def test_sim_outliers_rejected_and_counted(sim_bag) -> None:  # type: ignore[no-untyped-def]
+    bag = sim_bag("solo", 25.0, 2, camera__enabled=False, gps__outlier_fraction=0.05)
+    # the true outliers: fixes more than 1 m from the true antenna position
+    tg, Tg = _gt(bag)
+    n_out = 0
+    for m in read_messages(bag, ["/gpsRoverStatus"]):
+        enu = np.array(pymap3d.geodetic2enu(m.msg.latitude, m.msg.longitude, m.msg.altitude, *CCRF_ORIGIN_LLA))
+        i = int(np.argmin(np.abs(tg - m.t_ns * 1e-9)))
+        ant = Tg[i, :3, 3] + Tg[i, :3, :3] @ np.array([-0.36, 0.0, 0.136])
+        n_out += int(np.hypot(*(enu[:2] - ant[:2])) > 1.0)
+    assert n_out >= 10
+    res = _run(bag, "batch")
+    assert res.gps_rejected == n_out
+    assert _err(res, bag)["position_rmse_m"] <= 0.03
+
+
+def test_sim_outage_carried_and_reported(sim_bag) -> None:  # type: ignore[no-untyped-def]
+    bag = sim_bag("solo", 25.0, 0, camera__enabled=False, gps__outages="[[12.0,20.0]]")
+    res = _run(bag, "batch")
+    assert len(res.outages) == 1
+    a, b = res.outages[0]
+    assert a == pytest.approx(12.0, abs=0.1) and b == pytest.approx(20.0, abs=0.1)
+    assert res.gps_no_fix == pytest.approx(8 * 20, abs=2)
+    assert _err(res, bag, (12.0, 20.0))["position_max_m"] <= 0.30
+
+
+def test_localize_command_writes_tum_json_bag(sim_bag, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    bag = sim_bag("solo", 25.0, 0, camera__enabled=False)
+    cfg = localize_cfg(f"bag={bag}", f"out={tmp_path / 'run'}", "mode=online")
+    rep = localize_cmd.run(cfg)
+    j = json.loads((tmp_path / "run.json").read_text())
+    assert j["mode"] == "online" and j["enu_origin_lla"] == list(CCRF_ORIGIN_LLA)
+    assert j["gps_fixes_used"] == rep["gps_fixes_used"] > 400
+    assert "run_time_s" in j and j["outages_s"] == []
+    t, T = read_tum(tmp_path / "run.tum")
+    assert len(t) == j["poses"] and np.all(np.diff(t) > 0)
+    assert bag_topics(tmp_path / "run.bag") == {"/pose_estimate": "nav_msgs/msg/Odometry"}
+
+
+# ----- the real bag -------------------------------------------------------------------------------
+@pytest.mark.skipif(not REAL_BAG.is_file(), reason=f"real data not present at {REAL_BAG}")
+def test_real_bag_end_to_end_within_gps() -> None:
+    res = _run(REAL_BAG, "batch", "localize=robot_localization")
+    tr = res.trajectory
+    assert res.origin_lla[0] == pytest.approx(42.375812, abs=1e-5)  # first_fix origin
+    fixes = []
+    for m in read_messages(REAL_BAG, ["/fix"]):
+        fixes.append((m.msg.header.stamp.sec + m.msg.header.stamp.nanosec * 1e-9,
+                      *pymap3d.geodetic2enu(m.msg.latitude, m.msg.longitude, m.msg.altitude, *res.origin_lla)))
+    g = np.array(fixes)
+    t = tr.t_ns * 1e-9
+    ok = (g[:, 0] >= t[0]) & (g[:, 0] <= t[-1])
+    px = np.interp(g[ok, 0], t, tr.world_T_base[:, 0, 3])
+    py = np.interp(g[ok, 0], t, tr.world_T_base[:, 1, 3])
+    rms = float(np.sqrt(np.mean((px - g[ok, 1]) ** 2 + (py - g[ok, 2]) ** 2)))
+    assert rms <= 1.5, rms
