@@ -249,6 +249,7 @@ def drive(cfg: DriveConfig) -> DriveOutcome:
         "speed_target_mps": cfg.speed,
         "rate_hz": cfg.timing.rate_hz,
         "steering_gain_rad_per_torque": result.gain_rad_per_torque,
+        "steering_gain_scale": cfg.steering.gain_scale,
         "pose_available_at_s": result.estimator_init_s,
         "pose_error_rms_m": float(np.sqrt(np.mean(est_err**2))),
         "yaw_error_rms_deg": float(np.degrees(np.sqrt(np.mean(yaw_err**2)))),

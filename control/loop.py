@@ -15,10 +15,10 @@ Each control tick at time t (a multiple of 1/rate_hz from the rig's t0):
 
 Latency compensation: the pose of step 1 is carried forward (:class:`PoseSource`) by the machine's
 share of the loop delay - the estimate's age (5 ms), then the actuation delay, half a control period
-(the hold), the servo's time constant and the online localizer's heading lag (``localizer_lag_s``:
-its heading error in this loop is about -0.014 s times the yaw rate), 0.0725 s - so that the delay the
-driver model sees is its own T_P, as for a human, and not T_P plus the robot's. Without it the
-loop needs a steering gain 30 % lower to stay out of a limit cycle (see control/steering.py).
+(the hold) and the servo's time constant, 0.0575 s (plus ``localizer_lag_s`` for a localizer whose
+heading lags its stamp; the online estimator's does not, measured in this loop) - so that the delay
+the driver model sees is its own T_P, as for a human, and not T_P plus the robot's. Without it the
+loop needs a steering gain 35 % lower to stay out of a limit cycle (see control/steering.py).
 
 The true track only scores the run (:mod:`twopoint.control.metrics`).
 """
@@ -37,7 +37,11 @@ from twopoint.control.features import CenterlineFeatureConfig, centerline_featur
 from twopoint.control.pursuit import PurePursuitConfig, pursuit_steer_rad
 from twopoint.control.speed import SpeedPid, SpeedPidConfig
 from twopoint.control.stanley import StanleyConfig, stanley_steer_rad
-from twopoint.control.steering import SteeringMap, SteeringMapConfig, steering_gain_rad
+from twopoint.control.steering import (
+    SteeringMap,
+    SteeringMapConfig,
+    steering_gain_rad,
+)
 from twopoint.control.tpvdcm import Tpvdcm, TpvdcmParams
 from twopoint.errors import TwopointError
 from twopoint.sim.rig import CarRig, InitialState
@@ -69,7 +73,9 @@ class LoopConfig:
     pose_source: str = "online"  # online | ground_truth (debugging only)
     actuation_delay_s: float = 0.005
     predict_s: float = -1.0  # latency compensation horizon (PoseSource); < 0: the machine's latency
-    localizer_lag_s: float = 0.0  # heading lag of the online pose (s), if it has one (added when online)
+    localizer_lag_s: float = (
+        0.0  # heading lag of the online pose (s), if it has one (added when online)
+    )
     rest_s: float = 1.5  # braked at rest first, as the simulated drivers (the localizer inits)
     start_s_m: float = -1.0  # arc length of the start on the true track; < 0: straightest part
     max_time_factor: float = 2.0  # give up after factor * laps * length / speed (+ 20 s)
@@ -299,7 +305,7 @@ def run_loop(
             v = wheel_speed if math.isfinite(wheel_speed) else 0.0
             if cfg.controller == "tpvdcm":
                 torque = model.step(hold_near, hold_far)
-                delta = gain * torque
+                delta = steer_map.torque_to_angle(torque)
             elif cfg.controller == "pure_pursuit":
                 delta = pursuit_steer_rad(centerline, ex, ey, eyaw, v, cfg.pure_pursuit)
             else:

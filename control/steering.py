@@ -22,13 +22,14 @@ lead-lag gives theta_near a high-frequency gain K_c T_L/T_I = 156, and with T_P,
 (0.04 s) and the 40 Hz hold, the linearised loop (kinematic bicycle, heading and lateral error fed
 back through both angles) has a gain margin of -2 dB; in the simulator it is a full-lock limit
 cycle at about 1.4 Hz. Two things bring it back: the drive loop compensates the machine's latency
-(actuation, hold, servo, localizer: the pose is predicted 0.0725 s ahead, control/loop.py), and
-``gain_scale`` (default 0.8) multiplies the derived G. With 0.8 the simulated car drives paper_oval
-smoothly and the tighter tight_peanut with a bounded, lightly damped 1.4 Hz ringing after each curve
-change (online pose, also with angle noise and dropped frames); at 0.9 it is a limit cycle; without
-the latency compensation the factor has to be 0.55. The price is a steady outward offset in
-curves: the missing fifth of the steering (and the car's small understeer) has to come from lateral
-error, at about 20 G rad per metre. The command is then
+(actuation, hold, servo: the pose is predicted 0.0575 s past its stamp, control/loop.py), and
+``gain_scale`` (default 0.85) multiplies the derived G: the largest factor, in steps of 0.05, at
+which the simulated car drives paper_oval and the tighter tight_peanut without a sustained
+oscillation (online pose; also with angle noise and dropped frames); at 0.9 it is a limit cycle;
+without the latency compensation the factor has to be 0.55. The price is a steady outward offset in
+curves: with the angles ``theta(l) ~ l k/2 - e/l`` the steady state is ``G (50 k - 20 e) = L k``,
+i.e. ``e = 2.5 (s - 1)/s * k`` metres for scale s at curvature k (about -0.09 m at R = 5 m for
+s = 0.85). The command is then
 ``steering = -delta / max_steer``, clipped to [-1, 1] and rate limited to what the servo can do
 (8 rad/s of wheel angle on AutoRally), so the command never asks for more than the car can give.
 """
@@ -50,7 +51,7 @@ class SteeringMapConfig:
     servo_rate_rps: float = 8.0  # wheel-angle rate the command may ask for; 0 disables the limit
     gain_radius_m: float = 0.0  # R of the derivation; 0 = small-curvature limit
     gain_rad_per_torque: float = 0.0  # explicit G; 0 = derive it
-    gain_scale: float = 0.8  # stability margin applied to the derived G (see module docstring)
+    gain_scale: float = 0.85  # stability margin applied to the derived G (see module docstring)
 
 
 def steering_gain_rad(
@@ -93,9 +94,13 @@ class SteeringMap:
         self.command += step
         return self.command
 
+    def torque_to_angle(self, torque: float) -> float:
+        """Driver torque -> wheel angle (rad, left positive), before saturation."""
+        return self.gain * torque
+
     def __call__(self, torque: float) -> float:
         """Driver torque -> command."""
-        return self.angle_to_command(self.gain * torque)
+        return self.angle_to_command(self.torque_to_angle(torque))
 
     def reset(self, command: float = 0.0) -> None:
         self.command = command

@@ -23,11 +23,16 @@ def _gps_residual_m(est: OnlineEstimator, values: gtsam.Values, rec: GpsRecord) 
     rot = pose.rotation().matrix()
     vel = values.atVector(gtsam.symbol("v", rec.k))
     ant = pose.translation() + rot @ m.lever
-    ant = ant + m.antenna_velocity(rot, vel, est._omega_at(rec.k)) * (rec.t_ns - m.state_time(rec.k)) * NS
+    ant = (
+        ant
+        + m.antenna_velocity(rot, vel, est._omega_at(rec.k)) * (rec.t_ns - m.state_time(rec.k)) * NS
+    )
     return float(np.hypot(*(rec.enu[:2] - ant[:2])))
 
 
-def _graph(est: OnlineEstimator, values: gtsam.Values, fixes: list[GpsRecord]) -> gtsam.NonlinearFactorGraph:
+def _graph(
+    est: OnlineEstimator, values: gtsam.Values, fixes: list[GpsRecord]
+) -> gtsam.NonlinearFactorGraph:
     m = est.model
     graph = gtsam.NonlinearFactorGraph()
     for f in est.log.priors:
@@ -40,7 +45,9 @@ def _graph(est: OnlineEstimator, values: gtsam.Values, fixes: list[GpsRecord]) -
     for rec in fixes:
         pose = values.atPose3(X(rec.k))
         vel = values.atVector(gtsam.symbol("v", rec.k))
-        graph.add(m.gps_factor(rec.k, est.shifted_fix(rec, pose.rotation().matrix(), vel), rec.sigma))
+        graph.add(
+            m.gps_factor(rec.k, est.shifted_fix(rec, pose.rotation().matrix(), vel), rec.sigma)
+        )
     return graph
 
 

@@ -30,6 +30,8 @@ class ImuConfig:
     base_p_imu_m: list[float] = field(default_factory=lambda: [-0.039, 0.0, 0.086])
     base_rpy_imu_rad: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     gravity_mps2: float = 9.80665
+    gyro_scale: float = 1.0  # readings are multiplied by these (scale-factor calibration)
+    accel_scale: float = 1.0
     accel_sigma: float = 0.003  # m/s^2/sqrt(Hz)
     gyro_sigma: float = 0.0004  # rad/s/sqrt(Hz)
     accel_bias_rw: float = 0.0002  # m/s^3/sqrt(Hz)
@@ -62,7 +64,9 @@ class WheelConfig:
     """Wheel speeds as a body-frame velocity measurement of base_link."""
 
     wheels: list[str] = field(default_factory=lambda: ["lbSpeed", "rbSpeed"])  # wheelSpeeds fields
-    contact_p_m: list[float] = field(default_factory=lambda: [-0.23, 0.0, 0.0])  # no-side-slip point
+    contact_p_m: list[float] = field(
+        default_factory=lambda: [-0.23, 0.0, 0.0]
+    )  # no-side-slip point
     scale: float = 1.0
     sigma_forward_mps: float = 0.05
     sigma_lateral_mps: float = 0.5
@@ -91,7 +95,7 @@ class EstimatorConfig:
     init_velocity_sigma_mps: float = 0.5
     init_attitude_sigma_rad: float = 0.05
     lm_max_iterations: int = 50
-    lag_s: float = 5.0  # online fixed-lag window (s)
+    lag_s: float = 3.0  # online fixed-lag window (s)
     isam_relinearize_threshold: float = 0.01
     isam_relinearize_skip: int = 1
     isam_factorization: str = "QR"  # QR copes with the stiff bias random walk; CHOLESKY is faster

@@ -16,7 +16,14 @@ from twopoint.localization.config import EstimatorConfig, SensorsConfig
 from twopoint.localization.factors import body_velocity_factor
 from twopoint.localization.measurements import rot_from_rpy
 
-__all__ = ["B", "V", "X", "GraphModel"]
+__all__ = ["B", "V", "X", "GraphModel", "cross3"]
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for 3-vectors (np.cross is slow on single vectors)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
 
 
 @dataclass
@@ -64,21 +71,27 @@ class GraphModel:
 
     def wheel_measurement(self, speed_mps: float, omega_base: np.ndarray) -> np.ndarray:
         """Body-frame velocity of base_link implied by the contact point's forward speed."""
-        return np.array([speed_mps, 0.0, 0.0]) - np.cross(omega_base, self.contact)
+        return np.array([speed_mps, 0.0, 0.0]) - cross3(omega_base, self.contact)
 
-    def antenna_velocity(self, rot: np.ndarray, vel: np.ndarray, omega_base: np.ndarray) -> np.ndarray:
+    def antenna_velocity(
+        self, rot: np.ndarray, vel: np.ndarray, omega_base: np.ndarray
+    ) -> np.ndarray:
         """World velocity of the antenna (m/s)."""
-        return vel + rot @ np.cross(omega_base, self.lever)
+        return vel + rot @ cross3(omega_base, self.lever)
 
     # ----- factors --------------------------------------------------------------------------
     def wheel_factor(self, k: int, measured: np.ndarray) -> gtsam.CustomFactor:
         return body_velocity_factor(X(k), V(k), measured, self.wheel_sigmas)
 
-    def gps_factor(self, k: int, antenna_enu: np.ndarray, sigma: np.ndarray) -> gtsam.NonlinearFactor:
+    def gps_factor(
+        self, k: int, antenna_enu: np.ndarray, sigma: np.ndarray
+    ) -> gtsam.NonlinearFactor:
         noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(sigma, dtype=float))
         k_huber = self.sensors.gps.huber_k
         if k_huber > 0:
-            noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(k_huber), noise)
+            noise = gtsam.noiseModel.Robust.Create(
+                gtsam.noiseModel.mEstimator.Huber.Create(k_huber), noise
+            )
         return gtsam.GPSFactorArm(X(k), np.asarray(antenna_enu, dtype=float), self.lever, noise)
 
     def gate_m(self, sigma: np.ndarray, since_accepted_s: float) -> float:

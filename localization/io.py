@@ -45,7 +45,9 @@ def read_tum(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
             continue
         parts = line.split()
         if len(parts) != 8:
-            raise TwopointError(f"{p}:{lineno}: expected 8 fields 't x y z qx qy qz qw', got {len(parts)}")
+            raise TwopointError(
+                f"{p}:{lineno}: expected 8 fields 't x y z qx qy qz qw', got {len(parts)}"
+            )
         try:
             rows.append([float(v) for v in parts])
         except ValueError:
@@ -88,12 +90,18 @@ def write_pose_bag(
             pose = msg(
                 "geometry_msgs/msg/Pose",
                 position=msg("geometry_msgs/msg/Point", x=float(x), y=float(y), z=float(z)),
-                orientation=msg("geometry_msgs/msg/Quaternion", x=q[i, 0], y=q[i, 1], z=q[i, 2], w=q[i, 3]),
+                orientation=msg(
+                    "geometry_msgs/msg/Quaternion", x=q[i, 0], y=q[i, 1], z=q[i, 2], w=q[i, 3]
+                ),
             )
             twist = msg(
                 "geometry_msgs/msg/Twist",
-                linear=msg("geometry_msgs/msg/Vector3", x=v_body[i, 0], y=v_body[i, 1], z=v_body[i, 2]),
-                angular=msg("geometry_msgs/msg/Vector3", x=omega[i, 0], y=omega[i, 1], z=omega[i, 2]),
+                linear=msg(
+                    "geometry_msgs/msg/Vector3", x=v_body[i, 0], y=v_body[i, 1], z=v_body[i, 2]
+                ),
+                angular=msg(
+                    "geometry_msgs/msg/Vector3", x=omega[i, 0], y=omega[i, 1], z=omega[i, 2]
+                ),
             )
             odom = msg(
                 "nav_msgs/msg/Odometry",

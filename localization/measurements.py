@@ -107,7 +107,9 @@ class MessageParser:
                 return None
             self.stats.imu += 1
             w, a = msg.angular_velocity, msg.linear_acceleration
-            return ImuSample(t, np.array([w.x, w.y, w.z]), np.array([a.x, a.y, a.z]))
+            imu = self.sensors.imu
+            gyro = np.array([w.x, w.y, w.z]) * imu.gyro_scale
+            return ImuSample(t, gyro, np.array([a.x, a.y, a.z]) * imu.accel_scale)
         if kind == "wheel":
             if not self._in_order(topic, t):
                 return None
@@ -140,7 +142,11 @@ class MessageParser:
         g = self.sensors.gps
         sigma = np.array([g.sigma_m, g.sigma_m, g.vertical_sigma_m])
         cov = np.asarray(msg.position_covariance, dtype=float)
-        if g.use_covariance and int(msg.position_covariance_type) > 0 and np.all(cov[[0, 4, 8]] > 0):
+        if (
+            g.use_covariance
+            and int(msg.position_covariance_type) > 0
+            and np.all(cov[[0, 4, 8]] > 0)
+        ):
             sigma = np.sqrt(cov[[0, 4, 8]])
         return GpsSample(t, enu, sigma)
 
@@ -148,7 +154,14 @@ class MessageParser:
 def rot_from_rpy(rpy: list[float] | np.ndarray) -> np.ndarray:
     """R = Rz(yaw) Ry(pitch) Rx(roll) from [roll, pitch, yaw] (rad)."""
     r, p, y = (float(v) for v in rpy)
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
     rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
     ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
     rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])

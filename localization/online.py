@@ -83,7 +83,9 @@ def _fit_2d(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.nda
     """Rotation angle, 2x2 rotation and translation minimising |R src + t - dst|^2."""
     a0 = src - src.mean(axis=0)
     g0 = dst - dst.mean(axis=0)
-    psi = math.atan2(float(np.sum(a0[:, 0] * g0[:, 1] - a0[:, 1] * g0[:, 0])), float(np.sum(a0 * g0)))
+    psi = math.atan2(
+        float(np.sum(a0[:, 0] * g0[:, 1] - a0[:, 1] * g0[:, 0])), float(np.sum(a0 * g0))
+    )
     rz = np.array([[math.cos(psi), -math.sin(psi)], [math.sin(psi), math.cos(psi)]])
     return psi, rz, dst.mean(axis=0) - rz @ src.mean(axis=0)
 
@@ -106,7 +108,9 @@ class OnlineEstimator:
         record_predictions: bool = False,
         timing: bool = False,
     ) -> None:
-        sensors, est = _sensors_and_estimator(cfg if cfg is not None else LocalizeConfig(), estimator)
+        sensors, est = _sensors_and_estimator(
+            cfg if cfg is not None else LocalizeConfig(), estimator
+        )
         self.model = GraphModel(sensors, est)
         self.parser = MessageParser(sensors)
         self.log = OnlineLog()
@@ -130,6 +134,7 @@ class OnlineEstimator:
         self._last_accepted_ns: int | None = None
         self._rejecting_since_ns: int | None = None
         self._latest: EstimatedPose | None = None
+        self._pub_t_ns: int | None = None
         # current state (newest optimised) and its estimates
         self.k = -1
         self._nav: gtsam.NavState | None = None
@@ -161,6 +166,8 @@ class OnlineEstimator:
 
     def latest(self) -> EstimatedPose | None:
         """IMU-rate prediction from the last optimised state, or None before initialisation."""
+        if self._latest is None and self._pub_t_ns is not None:
+            self._latest = self._predict(self._pub_t_ns)
         return self._latest
 
     @property
@@ -177,7 +184,9 @@ class OnlineEstimator:
         return values
 
     def _update(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> None:
-        stamps = {key: self.model.state_time(gtsam.Symbol(key).index()) * NS for key in values.keys()}
+        stamps = {
+            key: self.model.state_time(gtsam.Symbol(key).index()) * NS for key in values.keys()
+        }
         self.smoother.update(graph, values, stamps)
 
     # ----- initialisation ---------------------------------------------------------------------
@@ -194,7 +203,9 @@ class OnlineEstimator:
             return
         self._initialise(fixes, imus, wheels)
 
-    def _initialise(self, fixes: list[GpsSample], imus: list[ImuSample], wheels: list[WheelSample]) -> None:
+    def _initialise(
+        self, fixes: list[GpsSample], imus: list[ImuSample], wheels: list[WheelSample]
+    ) -> None:
         m = self.model
         t_first = fixes[0].t_ns
         # roll, pitch from gravity: mean specific force over the first second
@@ -220,7 +231,10 @@ class OnlineEstimator:
         def dr_at(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             tf = t.astype(float)
             yw = np.interp(tf, t_imu.astype(float), yaw)
-            p = np.c_[np.interp(tf, t_imu.astype(float), pos[:, 0]), np.interp(tf, t_imu.astype(float), pos[:, 1])]
+            p = np.c_[
+                np.interp(tf, t_imu.astype(float), pos[:, 0]),
+                np.interp(tf, t_imu.astype(float), pos[:, 1]),
+            ]
             return p, yw
 
         tg = np.array([f.t_ns for f in fixes], dtype=np.int64)
@@ -228,12 +242,19 @@ class OnlineEstimator:
         p_dr, yaw_dr = dr_at(tg)
         c, s_ = np.cos(yaw_dr), np.sin(yaw_dr)
         ant = p_dr + np.c_[c * lever[0] - s_ * lever[1], s_ * lever[0] + c * lever[1]]
-        inl = np.ones(len(g), dtype=bool)
-        for _ in range(3):  # fit, drop the fixes beyond the gate (outliers), refit
+        # outliers first: a fix far from the running median of its neighbours is a jump
+        gate = np.array([m.gate_m(f.sigma, 0.0) for f in fixes])
+        med = np.array([np.median(g[max(0, i - 3) : i + 4, :2], axis=0) for i in range(len(g))])
+        inl = np.linalg.norm(g[:, :2] - med, axis=1) <= gate
+        if inl.sum() < 3:
+            return
+        gi = g[inl, :2]
+        if np.hypot(*(gi[-1] - gi[0])) < m.sensors.gps.init_distance_m:
+            return  # the distance came from an outlier: wait
+        for _ in range(3):  # fit, drop the fixes beyond the gate, refit
             psi, rz, trans = _fit_2d(ant[inl], g[inl, :2])
             res = np.linalg.norm(ant @ rz.T + trans - g[:, :2], axis=1)
-            gate = np.array([m.gate_m(f.sigma, 0.0) for f in fixes])
-            new_inl = res <= np.maximum(gate, 3.0 * np.median(res))
+            new_inl = res <= gate
             if new_inl.sum() < 3 or np.array_equal(new_inl, inl):
                 break
             inl = new_inl
@@ -256,7 +277,12 @@ class OnlineEstimator:
         shrink = 2.0 / math.sqrt(len(fixes))
         sig = np.maximum(np.mean([f.sigma for f in fixes], axis=0) * shrink, 0.01)
         pose_sigmas = np.r_[
-            [est.init_attitude_sigma_rad, est.init_attitude_sigma_rad, m.sensors.gps.init_yaw_sigma_rad], sig
+            [
+                est.init_attitude_sigma_rad,
+                est.init_attitude_sigma_rad,
+                m.sensors.gps.init_yaw_sigma_rad,
+            ],
+            sig,
         ]
         imu = m.sensors.imu
         priors = [
@@ -326,12 +352,19 @@ class OnlineEstimator:
         self._last_imu = s
         self._publish(s.t_ns)
 
-    def _publish(self, t_ns: int) -> None:
+    def _predict(self, t_ns: int) -> EstimatedPose:
         nav = self.pim.predict(self._nav, self._bias) if self.pim.deltaTij() > 0 else self._nav
-        pose = nav.pose()
-        self._latest = EstimatedPose(int(t_ns), pose.matrix(), np.asarray(nav.velocity()))
+        return EstimatedPose(int(t_ns), nav.pose().matrix(), np.asarray(nav.velocity()))
+
+    def _publish(self, t_ns: int) -> None:
+        """A new prediction is due at ``t_ns`` (computed now when recorded, else on demand)."""
+        self._pub_t_ns = int(t_ns)
+        self._latest = None
         if self._record:
-            self.predictions.append((int(t_ns), self._latest.world_T_base, self._latest.velocity_world))
+            self._latest = self._predict(t_ns)
+            self.predictions.append(
+                (int(t_ns), self._latest.world_T_base, self._latest.velocity_world)
+            )
 
     def _close_state(self) -> None:
         """The IMU reached the next grid time: add the state, its IMU factor, and update iSAM2."""
@@ -347,7 +380,9 @@ class OnlineEstimator:
         omega = self._omega_sum / max(self._omega_dt, 1e-9)
         self._omega_sum, self._omega_dt = np.zeros(3), 0.0
         self.log.states.append(
-            StateRecord(k1, m.state_time(k1), omega, nav1.pose(), np.asarray(nav1.velocity()), self._bias)
+            StateRecord(
+                k1, m.state_time(k1), omega, nav1.pose(), np.asarray(nav1.velocity()), self._bias
+            )
         )
         self.k = k1
         self._est[k1] = (nav1.pose().rotation().matrix(), np.asarray(nav1.velocity()))
@@ -412,7 +447,7 @@ class OnlineEstimator:
     def _on_gps(self, s: GpsSample) -> None:
         m = self.model
         k = m.state_index(s.t_ns)
-        pred = self._latest
+        pred = self.latest()
         innov = float("nan")
         accepted = True
         if pred is not None:

@@ -67,7 +67,10 @@ def read_samples(
         )
     wanted = [t.imu, t.gps] + ([t.wheel] if t.wheel in topics else [])
     if t.wheel not in topics:
-        print(f"warning: {bag}: no wheel topic {t.wheel}; running without wheel speeds", file=sys.stderr)
+        print(
+            f"warning: {bag}: no wheel topic {t.wheel}; running without wheel speeds",
+            file=sys.stderr,
+        )
     with open_bag(bag) as reader:
         total = sum(c.msgcount for c in reader.connections if c.topic in wanted)
     parser = MessageParser(sensors)
@@ -82,11 +85,15 @@ def read_samples(
     if not any(isinstance(s, ImuSample) for s in samples):
         raise TwopointError(f"{bag}: no IMU messages on {t.imu}")
     if not any(isinstance(s, GpsSample) for s in samples):
-        raise TwopointError(f"{bag}: no valid GPS fix on {t.gps} ({parser.stats.gps_no_fix} without fix)")
+        raise TwopointError(
+            f"{bag}: no valid GPS fix on {t.gps} ({parser.stats.gps_no_fix} without fix)"
+        )
     return samples, parser
 
 
-def dense_from_states(est: OnlineEstimator, values: gtsam.Values, samples: list[Sample]) -> Trajectory:
+def dense_from_states(
+    est: OnlineEstimator, values: gtsam.Values, samples: list[Sample]
+) -> Trajectory:
     """IMU-rate poses: each IMU sample predicted from the preceding state with its bias."""
     m = est.model
     ks = [s.k for s in est.log.states]
@@ -128,7 +135,9 @@ def dense_from_states(est: OnlineEstimator, values: gtsam.Values, samples: list[
     return Trajectory(np.array(ts, dtype=np.int64), np.array(poses), np.array(vels))
 
 
-def _outages(t_used_ns: list[int], t_first_ns: int, t_last_ns: int, gap_s: float) -> list[tuple[float, float]]:
+def _outages(
+    t_used_ns: list[int], t_first_ns: int, t_last_ns: int, gap_s: float
+) -> list[tuple[float, float]]:
     pts = [t_first_ns, *sorted(t_used_ns), t_last_ns]
     out = []
     for a, b in zip(pts[:-1], pts[1:], strict=True):

@@ -43,7 +43,9 @@ def one_lap(xy_m: np.ndarray, min_lap_m: float = 10.0, close_m: float = 1.0) -> 
     return xy_m[:j]
 
 
-def centerline_from_path(xy_m: np.ndarray, width_m: float, spacing_m: float, smooth_m: float) -> Track:
+def centerline_from_path(
+    xy_m: np.ndarray, width_m: float, spacing_m: float, smooth_m: float
+) -> Track:
     """Closed, evenly resampled, smoothed centerline from one lap of positions."""
     seg = np.linalg.norm(np.diff(np.vstack([xy_m, xy_m[:1]]), axis=0), axis=1)
     s = np.r_[0.0, np.cumsum(seg)]

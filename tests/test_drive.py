@@ -131,3 +131,15 @@ def test_bad_mode_is_a_one_line_error(tmp_path: Path) -> None:
     )
     assert r.returncode == 2
     assert "mode=costmap" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_without_a_centerline_the_drive_surveys_one_first(tmp_path: Path) -> None:
+    """centerline= empty: a survey lap is simulated and localised; the features use its CSV."""
+    o = drive(
+        DriveConfig(duration_s=12.0, out=str(tmp_path / "s"), progress=False, write_bag=False)
+    )
+    csv_path = tmp_path / "s" / "survey" / "centerline.csv"
+    assert o.centerline_source == str(csv_path) and csv_path.stat().st_size > 1000
+    surveyed = Track.from_csv(csv_path)
+    assert np.abs(paper_oval().project(surveyed.xy_m).lateral_m).mean() < 0.05
+    assert o.metrics.boundary_contacts == 0 and o.metrics.mean_abs_lateral_error_m < 0.3

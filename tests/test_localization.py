@@ -29,7 +29,9 @@ REAL_BAG = Path(__file__).resolve().parents[2] / "shared" / "data" / "robot_loca
 
 def localize_cfg(*overrides: str) -> LocalizeConfig:
     with initialize_config_module("twopoint.configs", version_base="1.3"):
-        c = compose("localize", overrides=["bag=x", "out=y", "estimator.progress=false", *overrides])
+        c = compose(
+            "localize", overrides=["bag=x", "out=y", "estimator.progress=false", *overrides]
+        )
     return OmegaConf.to_object(c)  # type: ignore[return-value]
 
 
@@ -61,7 +63,11 @@ def test_body_velocity_factor_jacobians_match_numerical() -> None:
             num[:, i] = (f.whitenedError(vp) - f.whitenedError(vm)) / (2 * eps)
         np.testing.assert_allclose(A, num, atol=1e-6)
         # the error itself: R^T v - measured, whitened
-        expected = (pose.rotation().matrix().T @ vel - np.array([2.0, 0.1, -0.05])) / [0.1, 0.2, 0.3]
+        expected = (pose.rotation().matrix().T @ vel - np.array([2.0, 0.1, -0.05])) / [
+            0.1,
+            0.2,
+            0.3,
+        ]
         np.testing.assert_allclose(e0, expected, atol=1e-12)
 
 
@@ -69,7 +75,12 @@ def test_body_velocity_factor_jacobians_match_numerical() -> None:
 def _circle(t: np.ndarray, yaw_off: float = 0.0, dx: float = 0.0) -> np.ndarray:
     T = np.tile(np.eye(4), (len(t), 1, 1))
     yaw = 0.3 * t + math.pi / 2 + yaw_off
-    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = np.cos(yaw), -np.sin(yaw), np.sin(yaw), np.cos(yaw)
+    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = (
+        np.cos(yaw),
+        -np.sin(yaw),
+        np.sin(yaw),
+        np.cos(yaw),
+    )
     T[:, 0, 3] = 10 * np.cos(0.3 * t) + dx
     T[:, 1, 3] = 10 * np.sin(0.3 * t)
     return T
@@ -194,7 +205,9 @@ def test_sim_outliers_rejected_and_counted(sim_bag) -> None:  # type: ignore[no-
     tg, Tg = _gt(bag)
     n_out = 0
     for m in read_messages(bag, ["/gpsRoverStatus"]):
-        enu = np.array(pymap3d.geodetic2enu(m.msg.latitude, m.msg.longitude, m.msg.altitude, *CCRF_ORIGIN_LLA))
+        enu = np.array(
+            pymap3d.geodetic2enu(m.msg.latitude, m.msg.longitude, m.msg.altitude, *CCRF_ORIGIN_LLA)
+        )
         i = int(np.argmin(np.abs(tg - m.t_ns * 1e-9)))
         ant = Tg[i, :3, 3] + Tg[i, :3, :3] @ np.array([-0.36, 0.0, 0.136])
         n_out += int(np.hypot(*(enu[:2] - ant[:2])) > 1.0)
@@ -235,8 +248,14 @@ def test_real_bag_end_to_end_within_gps() -> None:
     assert res.origin_lla[0] == pytest.approx(42.375812, abs=1e-5)  # first_fix origin
     fixes = []
     for m in read_messages(REAL_BAG, ["/fix"]):
-        fixes.append((m.msg.header.stamp.sec + m.msg.header.stamp.nanosec * 1e-9,
-                      *pymap3d.geodetic2enu(m.msg.latitude, m.msg.longitude, m.msg.altitude, *res.origin_lla)))
+        fixes.append(
+            (
+                m.msg.header.stamp.sec + m.msg.header.stamp.nanosec * 1e-9,
+                *pymap3d.geodetic2enu(
+                    m.msg.latitude, m.msg.longitude, m.msg.altitude, *res.origin_lla
+                ),
+            )
+        )
     g = np.array(fixes)
     t = tr.t_ns * 1e-9
     ok = (g[:, 0] >= t[0]) & (g[:, 0] <= t[-1])

@@ -181,6 +181,13 @@ def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
     if d:
         L += [
             "",
+            "How it steers: wheel angle = G x torque, with G = "
+            f"{d['steering_gain_scale']:.2f} of the gain that gives a steady "
+            "circle its kinematic angle (the full gain puts this fast, short car into a 1.4 Hz limit "
+            f"cycle); the pose is predicted {d['predict_s']:.4f} s ahead to compensate the machine's "
+            "latency (actuation, the 40 Hz hold, the servo), so that the only delay in the loop the "
+            "driver model sees is its own T_P. See control/steering.py and control/loop.py.",
+            "",
             f"Lap times [s]: {', '.join(f'{v:.2f}' for v in d['lap_times_s'])}; mean speed "
             f"{d['mean_speed_mps']:.2f} m/s; min clearance of the body to the edge "
             f"{d['min_clearance_m']:.2f} m. Steering gain {d['steering_gain_rad_per_torque']:.5f} rad "
