@@ -70,7 +70,7 @@ class DriveConfig:
     progress: bool = True
     timing: TimingConfig = field(default_factory=TimingConfig)
     tpvdcm: TpvdcmParams = field(default_factory=TpvdcmParams)
-    discretization: str = "zoh"
+    discretization: str = "foh"
     features: CenterlineFeatureConfig = field(default_factory=CenterlineFeatureConfig)
     steering: SteeringMapConfig = field(default_factory=SteeringMapConfig)
     speed_pid: SpeedPidConfig = field(default_factory=SpeedPidConfig)

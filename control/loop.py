@@ -38,9 +38,11 @@ from twopoint.control.pursuit import PurePursuitConfig, pursuit_steer_rad
 from twopoint.control.speed import SpeedPid, SpeedPidConfig
 from twopoint.control.stanley import StanleyConfig, stanley_steer_rad
 from twopoint.control.steering import (
+    ServoPrecomp,
     SteeringMap,
     SteeringMapConfig,
     steering_gain_rad,
+    yaw_response,
 )
 from twopoint.control.tpvdcm import Tpvdcm, TpvdcmParams
 from twopoint.errors import TwopointError
@@ -79,7 +81,7 @@ class LoopConfig:
     rest_s: float = 1.5  # braked at rest first, as the simulated drivers (the localizer inits)
     start_s_m: float = -1.0  # arc length of the start on the true track; < 0: straightest part
     max_time_factor: float = 2.0  # give up after factor * laps * length / speed (+ 20 s)
-    discretization: str = "zoh"
+    discretization: str = "foh"
     tpvdcm: TpvdcmParams = field(default_factory=TpvdcmParams)
     features: CenterlineFeatureConfig = field(default_factory=CenterlineFeatureConfig)
     steering: SteeringMapConfig = field(default_factory=SteeringMapConfig)
@@ -179,6 +181,7 @@ class PoseSource:
         self.kind, self.rig, self.est = kind, rig, estimator
         self.predict_s = predict_s
         self.gyro_z = 0.0
+        self.steer_model: Callable[[float], tuple[float, float]] | None = None
 
     def feed(self, messages: list[tuple[str, int, Any]]) -> None:
         for topic, t_ns, m in messages:
@@ -202,6 +205,11 @@ class PoseSource:
             t_ns, r = int(p.t_ns), self.gyro_z
             vxw, vyw = float(p.velocity_world[0]), float(p.velocity_world[1])
         h = self.predict_s + (self.rig.t_ns - t_ns) * 1e-9 if self.predict_s > 0 else 0.0
+        if self.steer_model is not None and h > 0.0:
+            # through the commanded steering: the yaw rate relaxes (lag T) from the measured one to
+            # the steady rate of the modelled wheel angle; r is its mean over the horizon
+            r_ss, lag = self.steer_model(math.hypot(vxw, vyw))
+            r = r_ss + (r - r_ss) * lag / h * (1.0 - math.exp(-h / lag)) if lag > 0 else r_ss
         # constant speed and turn rate over the horizon (second order)
         px = x + vxw * h - 0.5 * r * vyw * h * h
         py = y + vyw * h + 0.5 * r * vxw * h * h
@@ -241,21 +249,40 @@ def run_loop(
     # on average), the steering servo's lag and the online pose's heading lag; the TPVDCM's own
     # delay T_P is not compensated
     lag = cfg.localizer_lag_s if cfg.pose_source == "online" else 0.0
-    machine = cfg.actuation_delay_s + 0.5 * dt + vehicle.servo_tau_s + lag
+    yr = yaw_response(vehicle, cfg.speed_mps)
+    precompensated = cfg.steering.servo_precomp and cfg.controller == "tpvdcm"
+    servo = 0.0 if precompensated else vehicle.servo_tau_s
+    chassis = yr.lag_s if cfg.steering.chassis_lag else 0.0
+    machine = cfg.actuation_delay_s + 0.5 * dt + servo + chassis + lag
     predict = cfg.predict_s if cfg.predict_s >= 0 else machine
     pose_src = PoseSource(cfg.pose_source, rig, est, predict)
 
     model = Tpvdcm(cfg.tpvdcm, dt, cfg.discretization)
     fc = cfg.features
-    gain = cfg.steering.gain_rad_per_torque or cfg.steering.gain_scale * steering_gain_rad(
-        vehicle.wheelbase_m,
-        fc.near_m,
-        fc.far_m,
-        cfg.tpvdcm.K_a,
-        cfg.tpvdcm.K_c,
-        cfg.steering.gain_radius_m,
+    understeer = yr.understeer_factor if cfg.steering.understeer else 1.0
+    gain = cfg.steering.gain_rad_per_torque or cfg.steering.gain_scale * understeer * (
+        steering_gain_rad(
+            vehicle.wheelbase_m,
+            fc.near_m,
+            fc.far_m,
+            cfg.tpvdcm.K_a,
+            cfg.tpvdcm.K_c,
+            cfg.steering.gain_radius_m,
+        )
     )
     steer_map = SteeringMap(cfg.steering, gain, dt)
+    precomp = (
+        ServoPrecomp(vehicle.servo_tau_s, dt, cfg.actuation_delay_s, vehicle.servo_rate_rps)
+        if precompensated
+        else None
+    )
+    if precomp is not None and cfg.steering.predict_through_steering:
+        wb = vehicle.wheelbase_m
+
+        def _steer_model(v: float) -> tuple[float, float]:
+            return v * math.tan(precomp.wheel_at_command()) / (wb * yr.understeer_factor), yr.lag_s
+
+        pose_src.steer_model = _steer_model
     pid = SpeedPid(cfg.speed)
     sender = cfg.controller
     noise = math.radians(cfg.perturb.noise_deg)
@@ -306,11 +333,15 @@ def run_loop(
             if cfg.controller == "tpvdcm":
                 torque = model.step(hold_near, hold_far)
                 delta = steer_map.torque_to_angle(torque)
+                if precomp is not None:
+                    delta = precomp.angle(delta)
             elif cfg.controller == "pure_pursuit":
                 delta = pursuit_steer_rad(centerline, ex, ey, eyaw, v, cfg.pure_pursuit)
             else:
                 delta = stanley_steer_rad(centerline, ex, ey, eyaw, v, cfg.stanley)
             steering = steer_map.angle_to_command(delta)
+            if precomp is not None:
+                precomp.sent(-steering * steer_map.max_steer_rad)
             throttle = pid.step(wheel_speed, dt, cfg.speed_mps)
             cmd = ChassisCommand(steering=steering, throttle=throttle, sender=sender)
         elif resting or pose is None and t_s < cfg.rest_s + 0.5:

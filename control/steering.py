@@ -39,7 +39,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from twopoint.errors import TwopointError
+from twopoint.sim.vehicle import VehicleParams
 
 
 @dataclass
@@ -51,7 +54,101 @@ class SteeringMapConfig:
     servo_rate_rps: float = 8.0  # wheel-angle rate the command may ask for; 0 disables the limit
     gain_radius_m: float = 0.0  # R of the derivation; 0 = small-curvature limit
     gain_rad_per_torque: float = 0.0  # explicit G; 0 = derive it
-    gain_scale: float = 0.85  # stability margin applied to the derived G (see module docstring)
+    gain_scale: float = 1.0  # extra factor on the derived G (1: the derivation as it stands)
+    servo_precomp: bool = True  # command the servo model so the wheel reaches delta by the next tick
+    understeer: bool = True  # scale G by the chassis's 1 + K_us v^2 at the target speed
+    predict_through_steering: bool = False  # latency compensation: yaw rate from the wheel model
+    chassis_lag: bool = True  # the latency compensation includes the chassis's yaw lag
+
+
+@dataclass(frozen=True)
+class YawResponse:
+    """Linear single-track yaw response of the chassis at one speed (small angles)."""
+
+    understeer_factor: float  # (v/L) / (r_ss/delta) = 1 + K_us v^2: extra wheel angle per curvature
+    lag_s: float  # low-frequency phase lag of r/delta as a time (tyre and yaw dynamics), s
+
+
+def yaw_response(vehicle: VehicleParams, speed_mps: float) -> YawResponse:
+    """The chassis's yaw-rate response to the wheel angle, linearised about straight running.
+
+    Cornering stiffness per axle is the magic formula's slope ``mu D C B Fz`` (sim/tyres.py) with the
+    static loads; the lateral/yaw state (vy, r) obeys the usual linear bicycle. The steady gain
+    against the kinematic ``v/L`` gives the understeer factor; the phase of ``r/delta`` at 0.5 Hz,
+    divided by the frequency, the lag (nearly constant below 2 Hz: 37-38 ms at 4 m/s).
+    """
+    p, v = vehicle, max(speed_mps, 0.5)
+    L = p.lf_m + p.lr_m
+    g = 9.80665 * p.mass_kg / L
+    tf, tr = p.tyre_front, p.tyre_rear
+    cf = tf.mu * tf.D * tf.C * tf.B * g * p.lr_m
+    cr = tr.mu * tr.D * tr.C * tr.B * g * p.lf_m
+    m, iz, a, b = p.mass_kg, p.yaw_inertia_kgm2, p.lf_m, p.lr_m
+    A = np.array(
+        [
+            [-(cf + cr) / (m * v), -(a * cf - b * cr) / (m * v) - v],
+            [-(a * cf - b * cr) / (iz * v), -(a * a * cf + b * b * cr) / (iz * v)],
+        ]
+    )
+    B = np.array([cf / m, a * cf / iz])
+    r_ss = float(-np.linalg.solve(A, B)[1])
+    w = 2.0 * math.pi * 0.5
+    r_w = np.linalg.solve(1j * w * np.eye(2) - A, B)[1]
+    return YawResponse((v / L) / r_ss, float(-np.angle(r_w) / w))
+
+
+class ServoPrecomp:
+    """Inverse of the steering servo: the command that brings the modelled wheel to ``delta``.
+
+    The servo is a first-order lag ``tau_s`` with a rate limit (sim/vehicle.py, AutoRally's figures);
+    a command issued at a tick acts ``actuation_delay_s`` later and holds for the rest of the period
+    ``dt_s`` (the previous command holds until then). Without compensation the wheel follows the
+    driver's angle with a lag ``tau_s`` on top of the hold - phase the TPVDCM loop does not have to
+    lose. This keeps a model of the wheel angle (run with the commands really sent) and returns the
+    angle to command now so that, in the linear range, the modelled wheel is at ``delta`` at the next
+    tick (deadbeat)::
+
+        d_a = c_prev + (d - c_prev) e^(-t_a/tau)          (wheel when the new command arrives)
+        u   = (delta - d_a e^(-(dt - t_a)/tau)) / (1 - e^(-(dt - t_a)/tau))
+
+    The saturation and rate limit of :class:`SteeringMap` still apply to ``u``; :meth:`sent` feeds
+    the model the command actually sent, so the model does not wind up at full lock.
+    """
+
+    def __init__(
+        self, tau_s: float, dt_s: float, actuation_delay_s: float, rate_rps: float, substeps: int = 20
+    ) -> None:
+        if not (tau_s > 0.0 and dt_s > actuation_delay_s >= 0.0):
+            raise TwopointError(f"servo precompensation: tau_s={tau_s}, dt_s={dt_s} out of range")
+        self.tau_s, self.dt_s, self.t_a = tau_s, dt_s, actuation_delay_s
+        self.rate = rate_rps if rate_rps > 0.0 else math.inf
+        self.n = substeps
+        self.wheel_rad = 0.0  # modelled wheel angle at the current tick
+        self.prev_rad = 0.0  # wheel angle the previous command asked for
+
+    def wheel_at_command(self) -> float:
+        """Modelled wheel angle when the command issued now takes effect (rad)."""
+        a = math.exp(-self.t_a / self.tau_s)
+        return self.prev_rad + (self.wheel_rad - self.prev_rad) * a
+
+    def angle(self, delta_rad: float) -> float:
+        """The wheel angle to command now (before saturation) for ``delta_rad`` at the next tick."""
+        a = math.exp(-self.t_a / self.tau_s)
+        d_a = self.prev_rad + (self.wheel_rad - self.prev_rad) * a
+        b = math.exp(-(self.dt_s - self.t_a) / self.tau_s)
+        return (delta_rad - d_a * b) / (1.0 - b)
+
+    def _run(self, d: float, target: float, t_s: float) -> float:
+        h = t_s / self.n
+        for _ in range(self.n):  # the servo ODE of sim/vehicle.py, rate limit included
+            d += h * min(max((target - d) / self.tau_s, -self.rate), self.rate)
+        return d
+
+    def sent(self, commanded_rad: float) -> None:
+        """Advance the wheel model over one period with the angle actually commanded."""
+        d = self._run(self.wheel_rad, self.prev_rad, self.t_a)
+        self.wheel_rad = self._run(d, commanded_rad, self.dt_s - self.t_a)
+        self.prev_rad = commanded_rad
 
 
 def steering_gain_rad(

@@ -15,10 +15,15 @@ from twopoint.app import hydra_command
 from twopoint.errors import TwopointError
 from twopoint.localization.config import LocalizeConfig
 from twopoint.localization.io import write_json, write_pose_bag, write_tum
-from twopoint.localization.pipeline import LocalizationResult, localize_samples, read_samples
+from twopoint.localization.pipeline import (
+    LocalizationResult,
+    localize_samples,
+    read_samples,
+    withheld_fix_errors,
+)
 
 
-def report(res: LocalizationResult, bag: str) -> dict[str, Any]:
+def report(res: LocalizationResult, bag: str, lever_m: list[float] | None = None) -> dict[str, Any]:
     """The JSON summary of a run."""
     lat = np.array(res.update_latency_s) * 1e3
     out: dict[str, Any] = {
@@ -37,6 +42,9 @@ def report(res: LocalizationResult, bag: str) -> dict[str, Any]:
         "t_start_ns": res.t_start_ns,
         "run_time_s": round(res.run_time_s, 3),
     }
+    wh = withheld_fix_errors(res, np.asarray(lever_m or [0.0, 0.0, 0.0]))
+    if wh is not None:
+        out["withheld_fix_error_horizontal"] = wh
     if len(lat):
         out["update_latency_ms"] = {
             "median": float(np.median(lat)),
@@ -49,6 +57,8 @@ def run(cfg: LocalizeConfig) -> dict[str, Any]:
     """Localise ``cfg.bag`` and write the three outputs; returns the JSON report."""
     if cfg.out in ("", "???"):
         raise TwopointError("out=<stem> is required")
+    if cfg.mode not in ("batch", "online"):
+        raise TwopointError(f"mode={cfg.mode}: expected batch or online")
     stem = Path(cfg.out)
     samples, parser = read_samples(cfg.bag, cfg.sensors, cfg.estimator.progress)
     res = localize_samples(
@@ -63,7 +73,7 @@ def run(cfg: LocalizeConfig) -> dict[str, Any]:
             raise TwopointError(f"{p}: exists; pass overwrite=true")
     write_tum(stem.with_name(stem.name + ".tum"), tr.t_ns, tr.world_T_base)
     write_pose_bag(stem.with_name(stem.name + ".bag"), tr.t_ns, tr.world_T_base, tr.velocity_world)
-    rep = report(res, cfg.bag)
+    rep = report(res, cfg.bag, cfg.sensors.gps.base_p_antenna_m)
     write_json(stem.with_name(stem.name + ".json"), rep)
     return rep
 
@@ -76,5 +86,10 @@ def main(cfg: LocalizeConfig) -> None:
         f"rejected {rep['gps_fixes_rejected']}, no-fix {rep['gps_fixes_no_fix']}, "
         f"outages {rep['outages_s']}, {rep['run_time_s']} s -> {cfg.out}.tum/.json/.bag"
     )
+    if "withheld_fix_error_horizontal" in rep:
+        w = rep["withheld_fix_error_horizontal"]
+        print(
+            f"withheld fixes: final error {w['final_m']:.2f} m, RMS {w['rms_m']:.2f} m, max {w['max_m']:.2f} m"
+        )
     if rep["out_of_order_stamps"]:
         print(f"out-of-order stamps dropped: {rep['out_of_order_stamps']}")

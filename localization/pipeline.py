@@ -50,6 +50,7 @@ class LocalizationResult:
     run_time_s: float
     states: int
     update_latency_s: list[float] = field(default_factory=list)
+    withheld_fixes: list[GpsSample] = field(default_factory=list)
     estimator: OnlineEstimator | None = None
 
 
@@ -146,6 +147,29 @@ def _outages(
     return out
 
 
+def withheld_fix_errors(res: LocalizationResult, lever_m: np.ndarray) -> dict[str, float] | None:
+    """Horizontal distance (m) of the estimated antenna from each withheld fix: final, RMS, max."""
+    fixes = res.withheld_fixes
+    tr = res.trajectory
+    if not fixes or len(tr) == 0:
+        return None
+    ant = tr.world_T_base[:, :3, 3] + tr.world_T_base[:, :3, :3] @ np.asarray(lever_m, dtype=float)
+    t = tr.t_ns.astype(float)
+    tf = np.array([f.t_ns for f in fixes], dtype=float)
+    keep = (tf >= t[0]) & (tf <= t[-1])
+    if not keep.any():
+        return None
+    enu = np.array([f.enu for f in fixes])[keep]
+    ex = np.interp(tf[keep], t, ant[:, 0]) - enu[:, 0]
+    ey = np.interp(tf[keep], t, ant[:, 1]) - enu[:, 1]
+    d = np.hypot(ex, ey)
+    return {
+        "final_m": float(d[-1]),
+        "rms_m": float(np.sqrt(np.mean(d**2))),
+        "max_m": float(d.max()),
+    }
+
+
 def localize_samples(
     samples: list[Sample],
     parser: MessageParser,
@@ -162,12 +186,12 @@ def localize_samples(
     est = OnlineEstimator(sensors, estimator, record_predictions=(mode == "online"), timing=timing)
     est.parser = parser
     t_first = samples[0].t_ns
-    withheld = 0
+    withheld: list[GpsSample] = []
     cut = t_first + int(withhold_gps_after_s * 1e9) if withhold_gps_after_s >= 0 else None
     bar = tqdm(samples, desc=mode, unit="msg", disable=not estimator.progress, mininterval=1.0)
     for s in bar:
         if cut is not None and isinstance(s, GpsSample) and s.t_ns > cut:
-            withheld += 1
+            withheld.append(s)
             continue
         est.add_sample(s)
     if not est.initialised:
@@ -201,8 +225,9 @@ def localize_samples(
         gps_used=len(used),
         gps_rejected=sum(not r.accepted for r in in_graph),
         gps_no_fix=parser.stats.gps_no_fix,
-        gps_before_first_state=parser.stats.gps - withheld - len(in_graph),
-        gps_withheld=withheld,
+        gps_before_first_state=parser.stats.gps - len(withheld) - len(in_graph),
+        gps_withheld=len(withheld),
+        withheld_fixes=withheld,
         out_of_order=dict(parser.stats.out_of_order),
         outages=outages,
         t_start_ns=t0_ns,
