@@ -28,3 +28,10 @@ tpvdcm:
 features:
   near_m: 1.0
   far_m: 3.0
+# lag removal that lets the derived gain run unscaled (control/steering.py)
+discretization: foh
+steering:
+  gain_scale: 1.0
+  understeer: true
+  servo_precomp: true
+  predict_through_steering: true

@@ -13,12 +13,24 @@ Each control tick at time t (a multiple of 1/rate_hz from the rig's t0):
 4. the command reaches the chassis ``actuation_delay_s`` after t (compute + serial link; the
    previous command holds until then) and is applied until the next tick.
 
-Latency compensation: the pose of step 1 is carried forward (:class:`PoseSource`) by the machine's
-share of the loop delay - the estimate's age (5 ms), then the actuation delay, half a control period
-(the hold) and the servo's time constant, 0.0575 s (plus ``localizer_lag_s`` for a localizer whose
-heading lags its stamp; the online estimator's does not, measured in this loop) - so that the delay
-the driver model sees is its own T_P, as for a human, and not T_P plus the robot's. Without it the
-loop needs a steering gain 35 % lower to stay out of a limit cycle (see control/steering.py).
+Latency compensation: the driver model should see only its own delay T_P, as a human does, not
+T_P plus the robot's. The machine's lag is removed in three places (see control/steering.py for the
+margin they buy):
+
+- the servo's first-order lag is inverted by :class:`~twopoint.control.steering.ServoPrecomp`
+  (TPVDCM only): the command is chosen so that the modelled wheel is at the driver's angle at the
+  next tick;
+- the pose of step 1 is carried forward (:class:`PoseSource`) from its stamp (its age, <= 5 ms)
+  past the tick by the rest of the machine's delay: the actuation delay, half a control period
+  (the hold) and the chassis's yaw lag (tyres and yaw inertia, ``yaw_response``: 38 ms at 4 m/s),
+  0.0555 s at the defaults (``predict_s`` < 0), plus ``localizer_lag_s`` for a localizer whose heading lags its stamp (the online
+  estimator's does not, measured in this loop);
+- over that horizon the yaw rate is predicted THROUGH THE COMMANDED STEERING: it relaxes with the
+  chassis's lag from the gyro's rate to the steady rate ``v tan(delta) / (L (1 + K_us v^2))`` of the
+  modelled wheel angle, instead of being held constant.
+
+Pure pursuit and Stanley keep the simpler compensation (no servo inversion: the horizon includes
+the servo's 40 ms instead of the chassis's lag, at constant yaw rate).
 
 The true track only scores the run (:mod:`twopoint.control.metrics`).
 """
@@ -166,9 +178,12 @@ class PoseSource:
     """The pose the controller sees: the online localizer's latest estimate, or ground truth.
 
     With ``predict_s > 0`` the pose is carried forward from its own stamp to ``t + predict_s``
-    (the time the command takes effect) at the estimate's velocity and the gyro's last yaw rate:
-    latency compensation for the machine's part of the loop delay (sensing, actuation, servo), so
-    that the delay the driver model sees is its own T_P.
+    (the time the command takes effect) at the estimate's velocity and a yaw rate ``r``: the gyro's
+    last one, or, with ``steer_model`` set (a function of the speed returning the steady yaw rate of
+    the modelled wheel angle and the chassis's yaw lag T), the mean over the horizon h of a rate
+    relaxing from the gyro's r0 to that r_ss: ``r_ss + (r0 - r_ss) T/h (1 - exp(-h/T))``. Latency
+    compensation for the machine's part of the loop delay, so that the delay the driver model sees
+    is its own T_P.
     """
 
     def __init__(
@@ -251,8 +266,9 @@ def run_loop(
     lag = cfg.localizer_lag_s if cfg.pose_source == "online" else 0.0
     yr = yaw_response(vehicle, cfg.speed_mps)
     precompensated = cfg.steering.servo_precomp and cfg.controller == "tpvdcm"
+    through_steering = precompensated and cfg.steering.predict_through_steering
     servo = 0.0 if precompensated else vehicle.servo_tau_s
-    chassis = yr.lag_s if cfg.steering.chassis_lag else 0.0
+    chassis = yr.lag_s if through_steering else 0.0  # the yaw model predicts over it
     machine = cfg.actuation_delay_s + 0.5 * dt + servo + chassis + lag
     predict = cfg.predict_s if cfg.predict_s >= 0 else machine
     pose_src = PoseSource(cfg.pose_source, rig, est, predict)
@@ -276,7 +292,7 @@ def run_loop(
         if precompensated
         else None
     )
-    if precomp is not None and cfg.steering.predict_through_steering:
+    if precomp is not None and through_steering:
         wb = vehicle.wheelbase_m
 
         def _steer_model(v: float) -> tuple[float, float]:
@@ -423,6 +439,9 @@ def run_loop(
             "pose_age_mean_s": float(np.mean(ages)),
             "pose_age_max_s": float(np.max(ages)),
             "predict_s": predict,
+            "understeer_factor": understeer,
+            "servo_precomp": precomp is not None,
+            "predict_through_steering": pose_src.steer_model is not None,
         },
     )
 

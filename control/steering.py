@@ -17,21 +17,35 @@ steady state every lag and the delay are at their DC gain, the lead-lag's is ``K
 and, for gentle curves (R -> inf), ``G = 2 L / (K_a l_f + K_c l_n)`` (0.0114 rad per unit torque for
 L = 0.57 m and Table I). ``gain_radius_m`` picks R (0 for that limit).
 
-Stability margin. That G is consistent at DC but, on this car at 4 m/s, too high for the loop: the
-lead-lag gives theta_near a high-frequency gain K_c T_L/T_I = 156, and with T_P, T_N, the servo lag
-(0.04 s) and the 40 Hz hold, the linearised loop (kinematic bicycle, heading and lateral error fed
-back through both angles) has a gain margin of -2 dB; in the simulator it is a full-lock limit
-cycle at about 1.4 Hz. Two things bring it back: the drive loop compensates the machine's latency
-(actuation, hold, servo: the pose is predicted 0.0575 s past its stamp, control/loop.py), and
-``gain_scale`` (default 0.85) multiplies the derived G: the largest factor, in steps of 0.05, at
-which the simulated car drives paper_oval and the tighter tight_peanut without a sustained
-oscillation (online pose; also with angle noise and dropped frames); at 0.9 it is a limit cycle;
-without the latency compensation the factor has to be 0.55. The price is a steady outward offset in
-curves: with the angles ``theta(l) ~ l k/2 - e/l`` the steady state is ``G (50 k - 20 e) = L k``,
-i.e. ``e = 2.5 (s - 1)/s * k`` metres for scale s at curvature k (about -0.09 m at R = 5 m for
-s = 0.85). The command is then
-``steering = -delta / max_steer``, clipped to [-1, 1] and rate limited to what the servo can do
-(8 rad/s of wheel angle on AutoRally), so the command never asks for more than the car can give.
+Understeer. The derivation assumes the kinematic angle; the simulated chassis (linear single
+track with the magic formula's cornering stiffness ``mu D C B Fz`` per axle, :func:`yaw_response`)
+needs ``delta = (L/R)(1 + K_us v^2)``, 4.6 % more at 4 m/s. With ``understeer`` (default) G is
+multiplied by that factor at the target speed, so the steady state is again on the centerline.
+
+Stability (why no extra scale is needed any more). With the angles linearised about a curve,
+``theta(l) ~ l k/2 - e/l - psi``, a factor ``s`` on G leaves a steady offset
+``e = 2.5 (s - 1)/s * k`` m at curvature k, so G must not be scaled down. The lead-lag gives
+theta_near a high-frequency gain ``K_c T_L/T_I = 156``; what the loop can afford on top of the
+model's own T_P and T_N is set by the machine's lag, which is removed where it is avoidable:
+
+- discretisation: the loop runs the model with ``discretization=foh`` (triangle hold): the angles are
+  samples of a continuously changing pose, and the zero-order hold treats them as steps, which is
+  half a period (12.5 ms) of extra delay; FOH removes it (the model's own ZOH default is kept for
+  held inputs);
+- the servo's 40 ms lag: :class:`ServoPrecomp` inverts the servo model (deadbeat to the next tick);
+- the actuation delay, the hold and the chassis's yaw lag (38 ms at 4 m/s, tyres and yaw inertia,
+  from :func:`yaw_response`): the pose is predicted past its stamp through the commanded steering
+  (control/loop.py, :class:`~twopoint.control.loop.PoseSource`).
+
+Measured in the simulator (online pose, surveyed centerline, seed 0, tight_peanut, 4 m/s), with all
+three the loop holds without a limit cycle up to a factor ~1.4 on G and cycles at 1.6 (gain margin
+about 3 dB at s = 1), against 0.85-0.9 before (zero-order hold, constant-rate prediction, no servo
+compensation: G had to be scaled to 0.85, whose offset was most of the error on tight_peanut).
+``gain_scale`` (default 1) is kept only as a knob for such margin scans.
+
+The command is then ``steering = -delta / max_steer``, clipped to [-1, 1] and rate limited to what
+the servo can do (8 rad/s of wheel angle on AutoRally), so the command never asks for more than the
+car can give.
 """
 
 from __future__ import annotations
@@ -55,10 +69,9 @@ class SteeringMapConfig:
     gain_radius_m: float = 0.0  # R of the derivation; 0 = small-curvature limit
     gain_rad_per_torque: float = 0.0  # explicit G; 0 = derive it
     gain_scale: float = 1.0  # extra factor on the derived G (1: the derivation as it stands)
-    servo_precomp: bool = True  # command the servo model so the wheel reaches delta by the next tick
+    servo_precomp: bool = True  # invert the servo lag (TPVDCM): wheel at delta by the next tick
     understeer: bool = True  # scale G by the chassis's 1 + K_us v^2 at the target speed
-    predict_through_steering: bool = False  # latency compensation: yaw rate from the wheel model
-    chassis_lag: bool = True  # the latency compensation includes the chassis's yaw lag
+    predict_through_steering: bool = True  # latency compensation: yaw rate from the wheel model
 
 
 @dataclass(frozen=True)
@@ -116,7 +129,12 @@ class ServoPrecomp:
     """
 
     def __init__(
-        self, tau_s: float, dt_s: float, actuation_delay_s: float, rate_rps: float, substeps: int = 20
+        self,
+        tau_s: float,
+        dt_s: float,
+        actuation_delay_s: float,
+        rate_rps: float,
+        substeps: int = 20,
     ) -> None:
         if not (tau_s > 0.0 and dt_s > actuation_delay_s >= 0.0):
             raise TwopointError(f"servo precompensation: tau_s={tau_s}, dt_s={dt_s} out of range")

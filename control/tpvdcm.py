@@ -8,8 +8,9 @@ Continuous model (Sentouh et al. 2009 as used in the paper, Table I defaults)::
 
 Discrete form at the control period ``dt_s``: each input path (``K_a G_nm`` on theta_far, the
 lead-lag times ``G_nm`` on theta_near) is discretised with :func:`scipy.signal.cont2discrete`
-(zero-order hold by default: exact at the samples for inputs held between samples, which is what
-a 40 Hz feature stream is) and run as a section whose state persists across :meth:`Tpvdcm.step`
+(zero-order hold by default: exact at the samples for inputs held between samples; the closed
+loop uses ``foh``, the triangle hold, because its angles are samples of a continuously changing
+pose, for which ZOH costs half a period of extra lag - see control/steering.py) and run as a section whose state persists across :meth:`Tpvdcm.step`
 calls. The model is linear, so the delay ``T_P`` may sit at the output, where the signal is smooth
 (after the lag): a ring of past samples read with linear interpolation between the samples that
 surround ``k - T_P/dt`` (see :class:`FractionalDelay`).

@@ -49,6 +49,11 @@ class GpsConfig:
     sigma_m: float = 0.02  # horizontal, per axis
     vertical_sigma_m: float = 0.04
     use_covariance: bool = False  # take sigma from NavSatFix position_covariance when it has one
+    # floor on the vertical sigma (m): SBAS altitude wanders by tens of metres over minutes
+    vertical_sigma_min_m: float = 0.0
+    # factor sigma = fix sigma * sigma_scale: fixes whose errors are correlated over tau seconds at
+    # rate f carry about 1 / (tau f) independent samples each, so scale by sqrt(tau f); gates unchanged
+    sigma_scale: float = 1.0
     huber_k: float = 3.0  # robust kernel threshold in sigmas (0 = plain Gaussian)
     gate_m: float = 0.5  # reject a fix this far (horizontal) from the prediction ...
     gate_sigmas: float = 6.0  # ... or this many of its sigmas, whichever is larger

@@ -86,7 +86,8 @@ class GraphModel:
     def gps_factor(
         self, k: int, antenna_enu: np.ndarray, sigma: np.ndarray
     ) -> gtsam.NonlinearFactor:
-        noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(sigma, dtype=float))
+        scale = self.sensors.gps.sigma_scale
+        noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(sigma, dtype=float) * scale)
         k_huber = self.sensors.gps.huber_k
         if k_huber > 0:
             noise = gtsam.noiseModel.Robust.Create(

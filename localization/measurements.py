@@ -148,6 +148,7 @@ class MessageParser:
             and np.all(cov[[0, 4, 8]] > 0)
         ):
             sigma = np.sqrt(cov[[0, 4, 8]])
+        sigma[2] = max(sigma[2], g.vertical_sigma_min_m)
         return GpsSample(t, enu, sigma)
 
 
