@@ -422,6 +422,8 @@ def run_loop(
         bar.update(1)
         if cfg.duration_s <= 0 and laps_done >= cfg.laps:
             break
+    bar.total = bar.n  # the loop stops when the laps are done, before the time cap
+    bar.refresh()
     bar.close()
     if cfg.duration_s <= 0 and laps_done < cfg.laps:
         raise TwopointError(

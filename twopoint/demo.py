@@ -182,10 +182,12 @@ def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
         L += [
             "",
             "How it steers: wheel angle = G x torque, with G = "
-            f"{d['steering_gain_scale']:.2f} of the gain that gives a steady "
-            "circle its kinematic angle (the full gain puts this fast, short car into a 1.4 Hz limit "
-            f"cycle); the pose is predicted {d['predict_s']:.4f} s ahead to compensate the machine's "
-            "latency (actuation, the 40 Hz hold, the servo), so that the only delay in the loop the "
+            f"{d['steering_gain_scale']:.2f} x the gain that gives a steady circle its steering "
+            f"angle (kinematic angle x understeer factor {d['understeer_factor']:.3f}); the loop "
+            "runs the model's lead-lag with a first-order hold, pre-compensates the servo lag, and "
+            f"predicts the pose {d['predict_s']:.4f} s ahead through the commanded steering "
+            "(actuation, half the 40 Hz period, the chassis yaw lag), so that the only delay in the "
+            "loop the "
             "driver model sees is its own T_P. See control/steering.py and control/loop.py.",
             "",
             f"Lap times [s]: {', '.join(f'{v:.2f}' for v in d['lap_times_s'])}; mean speed "

@@ -14,7 +14,8 @@ imu:
   base_rpy_imu_rad: [1.5707963267948966, 0.0, -1.5707963267948966]
   gravity_mps2: 9.80665
   accel_sigma: 0.1
-  gyro_sigma: 0.005
+  # z-axis white noise measured on this bag (robust std of successive differences at 30 Hz): 0.001
+  gyro_sigma: 0.001
   accel_bias_rw: 0.01
   gyro_bias_rw: 0.00002
   accel_bias_prior_sigma: 0.3
@@ -24,6 +25,12 @@ gps:
   sigma_m: 0.9
   vertical_sigma_m: 1.8
   use_covariance: true
+  # the SBAS altitude drops ~35 m in the first 100 s of a flat parking lot (covariance says 1.8 m):
+  # followed, it pitched the track ~15 deg; height comes from the IMU and zero vertical body speed
+  vertical_sigma_min_m: 50.0
+  # fix residuals are correlated over ~5 s at 2.5 Hz (autocorrelation 0.63 at 4 s, ~0 at 10 s, GPS
+  # part of the bag): ~12 fixes per independent sample, so sigma * sqrt(12)
+  sigma_scale: 3.5
   huber_k: 4.0
   gate_m: 5.0
   gate_sigmas: 5.0
@@ -32,9 +39,13 @@ gps:
   init_distance_m: 15.0
   init_yaw_sigma_rad: 0.2
 wheel:
+  # odometry distance / GPS distance: similarity fit of wheel + gyro dead reckoning to the fixes
+  # of the first 335 s (the part that keeps its GPS in the withheld run): 0.989
+  scale: 0.989
   contact_p_m: [0.0, 0.0, 0.0]
   sigma_forward_mps: 0.05
-  sigma_lateral_mps: 0.3
+  # skid steer: the centre's lateral speed is omega * (ICR offset, a few cm): ~0.1 m/s at most
+  sigma_lateral_mps: 0.1
   sigma_vertical_mps: 0.1
   max_gap_s: 0.3
 enu_origin: first_fix
