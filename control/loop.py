@@ -450,24 +450,9 @@ def run_loop(
 
 def _pose_msg(pose: PoseReading) -> Any:
     """nav_msgs/Odometry of the estimate the controller used, at its own stamp (/pose_estimate)."""
-    from twopoint.bags import header, msg
+    from twopoint.bags import odometry
 
-    t_ns, x, y, yaw = pose.t_ns, pose.x_m, pose.y_m, pose.yaw_rad
-    q = msg("geometry_msgs/msg/Quaternion", x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
-    p = msg(
-        "geometry_msgs/msg/Pose",
-        position=msg("geometry_msgs/msg/Point", x=x, y=y, z=0.095),
-        orientation=q,
-    )
-    zero = msg("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.0)
-    return msg(
-        "nav_msgs/msg/Odometry",
-        header=header(t_ns, "odom"),
-        child_frame_id="base_link",
-        pose=msg("geometry_msgs/msg/PoseWithCovariance", pose=p, covariance=np.zeros(36)),
-        twist=msg(
-            "geometry_msgs/msg/TwistWithCovariance",
-            twist=msg("geometry_msgs/msg/Twist", linear=zero, angular=zero),
-            covariance=np.zeros(36),
-        ),
+    half = 0.5 * pose.yaw_rad
+    return odometry(
+        pose.t_ns, (pose.x_m, pose.y_m, 0.095), (0.0, 0.0, math.sin(half), math.cos(half))
     )

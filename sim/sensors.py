@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import pymap3d
 
-from twopoint.bags import typestore
+from twopoint.bags import odometry, typestore
 from twopoint.errors import TwopointError
 from twopoint.sim.vehicle import AXLE_HEIGHT_M, GRAVITY_MPS2, ChassisCommand, VehicleState
 
@@ -317,22 +317,13 @@ def chassis_command_message(t_ns: int, cmd: ChassisCommand) -> Any:
 
 def ground_truth_message(t_ns: int, st: VehicleState) -> Any:
     """nav_msgs/Odometry odom -> base_link: pose in ENU, twist in base_link."""
-    t = _types()
     half = 0.5 * st.yaw_rad
-    pose = t["geometry_msgs/msg/Pose"](
-        position=t["geometry_msgs/msg/Point"](x=st.x_m, y=st.y_m, z=AXLE_HEIGHT_M),
-        orientation=t["geometry_msgs/msg/Quaternion"](
-            x=0.0, y=0.0, z=math.sin(half), w=math.cos(half)
-        ),
-    )
-    twist = t["geometry_msgs/msg/Twist"](
-        linear=_vec3(st.vx_mps, st.vy_mps, 0.0), angular=_vec3(0.0, 0.0, st.yaw_rate_rps)
-    )
-    return t["nav_msgs/msg/Odometry"](
-        header=_header(t_ns, "odom"),
-        child_frame_id="base_link",
-        pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
-        twist=t["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)),
+    return odometry(
+        t_ns,
+        (st.x_m, st.y_m, AXLE_HEIGHT_M),
+        (0.0, 0.0, math.sin(half), math.cos(half)),
+        (st.vx_mps, st.vy_mps, 0.0),
+        (0.0, 0.0, st.yaw_rate_rps),
     )
 
 

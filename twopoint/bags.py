@@ -14,6 +14,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -64,6 +65,46 @@ def time_msg(t_ns: int) -> Any:
 def header(t_ns: int, frame_id: str, seq: int = 0) -> Any:
     """std_msgs/Header at ``t_ns`` nanoseconds in ``frame_id``."""
     return msg("std_msgs/msg/Header", seq=seq, stamp=time_msg(t_ns), frame_id=frame_id)
+
+
+def vector3(x: float, y: float, z: float) -> Any:
+    """geometry_msgs/Vector3."""
+    return msg("geometry_msgs/msg/Vector3", x=float(x), y=float(y), z=float(z))
+
+
+def odometry(
+    t_ns: int,
+    position_m: Sequence[float],
+    quat_xyzw: Sequence[float],
+    linear_body_mps: Sequence[float] = (0.0, 0.0, 0.0),
+    angular_body_rps: Sequence[float] = (0.0, 0.0, 0.0),
+    frame_id: str = "odom",
+    child_frame_id: str = "base_link",
+    seq: int = 0,
+) -> Any:
+    """nav_msgs/Odometry: pose of ``child_frame_id`` in ``frame_id``, twist in ``child_frame_id``."""
+    x, y, z = position_m
+    qx, qy, qz, qw = quat_xyzw
+    pose = msg(
+        "geometry_msgs/msg/Pose",
+        position=msg("geometry_msgs/msg/Point", x=float(x), y=float(y), z=float(z)),
+        orientation=msg(
+            "geometry_msgs/msg/Quaternion", x=float(qx), y=float(qy), z=float(qz), w=float(qw)
+        ),
+    )
+    twist = msg(
+        "geometry_msgs/msg/Twist",
+        linear=vector3(*linear_body_mps),
+        angular=vector3(*angular_body_rps),
+    )
+    cov = np.zeros(36)
+    return msg(
+        ODOMETRY,
+        header=header(t_ns, frame_id, seq=seq),
+        child_frame_id=child_frame_id,
+        pose=msg("geometry_msgs/msg/PoseWithCovariance", pose=pose, covariance=cov),
+        twist=msg("geometry_msgs/msg/TwistWithCovariance", twist=twist, covariance=cov),
+    )
 
 
 def stamp_ns(hdr: Any) -> int:
