@@ -163,6 +163,24 @@ def test_parser_counts_no_fix_and_out_of_order() -> None:
     assert p.stats.gps_no_fix == 1 and p.stats.out_of_order == {"/imu/imu": 1}
 
 
+def test_gps_vertical_floor_and_sigma_scale() -> None:
+    sensors = SensorsConfig()
+    sensors.gps.use_covariance = True
+    sensors.gps.vertical_sigma_min_m = 30.0
+    sensors.gps.sigma_scale = 3.0
+    sensors.gps.huber_k = 0.0
+    sensors.gps.base_p_antenna_m = [0.0, 0.0, 0.0]
+    t0 = 1_600_000_000_000_000_000
+    s = MessageParser(sensors).parse("/gpsRoverStatus", t0, _fix_msg(t0, 2, *CCRF_ORIGIN_LLA))
+    assert s is not None and np.allclose(s.sigma, [0.02, 0.02, 30.0])  # covariance, then floor
+    model = OnlineEstimator(sensors).model
+    f = model.gps_factor(0, np.array([1.0, 0.0, 0.0]), s.sigma)
+    vals = gtsam.Values()
+    vals.insert(gtsam.symbol("x", 0), gtsam.Pose3())
+    # a 1 m east miss, whitened by 0.02 m * 3 (plain Gaussian)
+    assert f.error(vals) == pytest.approx(0.5 * (1.0 / 0.06) ** 2, rel=1e-6)
+
+
 def test_online_estimator_is_none_before_initialisation() -> None:
     est = OnlineEstimator(LocalizeConfig())
     t0 = 1_600_000_000_000_000_000
@@ -263,3 +281,20 @@ def test_real_bag_end_to_end_within_gps() -> None:
     py = np.interp(g[ok, 0], t, tr.world_T_base[:, 1, 3])
     rms = float(np.sqrt(np.mean((px - g[ok, 1]) ** 2 + (py - g[ok, 2]) ** 2)))
     assert rms <= 1.5, rms
+    # the SBAS altitude drifts ~35 m on a flat lot: followed, it used to pitch the track ~15 deg
+    pitch = np.arcsin(np.clip(-tr.world_T_base[:, 2, 0], -1.0, 1.0))
+    assert np.degrees(np.abs(pitch)).max() <= 6.0
+
+
+@pytest.mark.skipif(not REAL_BAG.is_file(), reason=f"real data not present at {REAL_BAG}")
+def test_real_bag_last_minute_without_gps_is_reported() -> None:
+    cfg = localize_cfg("localize=robot_localization")
+    samples, parser = read_samples(REAL_BAG, cfg.sensors, progress=False)
+    res = localize_samples(samples, parser, cfg.sensors, cfg.estimator, "batch", 335.0)
+    assert res.gps_withheld > 140 and res.outages[-1][1] - res.outages[-1][0] >= 60.0
+    rep = localize_cmd.report(res, str(REAL_BAG), cfg.sensors.gps.base_p_antenna_m)
+    w = rep["withheld_fix_error_horizontal"]
+    assert w["rms_m"] <= w["max_m"] and w["final_m"] <= w["max_m"]
+    # 60 s (~50 m) of odometry + gyro dead reckoning: 8.7 m at the last fix (was 10.1 m); the goal
+    # of 5 m is not reached (see configs/localize/robot_localization.yaml)
+    assert w["final_m"] <= 9.5, w

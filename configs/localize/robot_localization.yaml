@@ -29,8 +29,10 @@ gps:
   # followed, it pitched the track ~15 deg; height comes from the IMU and zero vertical body speed
   vertical_sigma_min_m: 50.0
   # fix residuals are correlated over ~5 s at 2.5 Hz (autocorrelation 0.63 at 4 s, ~0 at 10 s, GPS
-  # part of the bag): ~12 fixes per independent sample, so sigma * sqrt(12)
-  sigma_scale: 3.5
+  # part of the bag): ~12 fixes per independent sample would say sigma * 3.5, which brings the last
+  # minute without GPS from 8.7 m to 6.8 m (with sigma_lateral_mps 0.1) but leaves the track 2.1 m
+  # RMS from the fixes it smooths (> the 1.5 m asked), so the fixes keep their own sigma here
+  sigma_scale: 1.0
   huber_k: 4.0
   gate_m: 5.0
   gate_sigmas: 5.0
@@ -44,8 +46,8 @@ wheel:
   scale: 0.989
   contact_p_m: [0.0, 0.0, 0.0]
   sigma_forward_mps: 0.05
-  # skid steer: the centre's lateral speed is omega * (ICR offset, a few cm): ~0.1 m/s at most
-  sigma_lateral_mps: 0.1
+  # skid steer: the centre's lateral speed is omega * (ICR offset) plus sliding in turns
+  sigma_lateral_mps: 0.2
   sigma_vertical_mps: 0.1
   max_gap_s: 0.3
 enu_origin: first_fix
