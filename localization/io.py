@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from twopoint.bags import AtomicBagWriter, header, msg
+from twopoint.bags import AtomicBagWriter, odometry
 from twopoint.errors import TwopointError
 
 
@@ -83,31 +83,7 @@ def write_pose_bag(
         omega[1:] = rel / np.maximum(dt, 1e-9)[:, None]
         omega[0] = omega[1]
     v_body = np.einsum("nji,nj->ni", world_T_base[:, :3, :3], velocity_world)
-    cov = np.zeros(36)
     with AtomicBagWriter(path, overwrite=True) as w:
         for i, t in enumerate(t_ns.tolist()):
-            x, y, z = world_T_base[i, :3, 3]
-            pose = msg(
-                "geometry_msgs/msg/Pose",
-                position=msg("geometry_msgs/msg/Point", x=float(x), y=float(y), z=float(z)),
-                orientation=msg(
-                    "geometry_msgs/msg/Quaternion", x=q[i, 0], y=q[i, 1], z=q[i, 2], w=q[i, 3]
-                ),
-            )
-            twist = msg(
-                "geometry_msgs/msg/Twist",
-                linear=msg(
-                    "geometry_msgs/msg/Vector3", x=v_body[i, 0], y=v_body[i, 1], z=v_body[i, 2]
-                ),
-                angular=msg(
-                    "geometry_msgs/msg/Vector3", x=omega[i, 0], y=omega[i, 1], z=omega[i, 2]
-                ),
-            )
-            odom = msg(
-                "nav_msgs/msg/Odometry",
-                header=header(t, "odom", seq=i),
-                child_frame_id="base_link",
-                pose=msg("geometry_msgs/msg/PoseWithCovariance", pose=pose, covariance=cov),
-                twist=msg("geometry_msgs/msg/TwistWithCovariance", twist=twist, covariance=cov),
-            )
+            odom = odometry(t, world_T_base[i, :3, 3], q[i], v_body[i], omega[i], seq=i)
             w.write(topic, t, odom)
