@@ -14,7 +14,16 @@ from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
 
 import twopoint.localization.localize as localize_cmd
-from twopoint.bags import IMU, NAVSATFIX, AtomicBagWriter, bag_topics, header, msg, read_messages
+from twopoint.bags import (
+    IMU,
+    NAVSATFIX,
+    AtomicBagWriter,
+    bag_topics,
+    header,
+    msg,
+    read_messages,
+    stamp_ns,
+)
 from twopoint.errors import TwopointError
 from twopoint.localization.config import CCRF_ORIGIN_LLA, LocalizeConfig, SensorsConfig
 from twopoint.localization.evaluate import associate, errors, read_ground_truth
@@ -256,6 +265,13 @@ def test_localize_command_writes_tum_json_bag(sim_bag, tmp_path: Path) -> None: 
     t, T = read_tum(tmp_path / "run.tum")
     assert len(t) == j["poses"] and np.all(np.diff(t) > 0)
     assert bag_topics(tmp_path / "run.bag") == {"/pose_estimate": "nav_msgs/msg/Odometry"}
+    # /pose_estimate carries the same poses as the TUM file
+    odoms = [m.msg for m in read_messages(tmp_path / "run.bag", ["/pose_estimate"])]
+    assert len(odoms) == len(t)
+    mid = len(t) // 2
+    p = odoms[mid].pose.pose.position
+    np.testing.assert_allclose([p.x, p.y, p.z], T[mid, :3, 3], atol=1e-4)
+    assert stamp_ns(odoms[mid].header) * 1e-9 == pytest.approx(t[mid], abs=1e-6)
 
 
 # ----- the real bag -------------------------------------------------------------------------------
