@@ -24,15 +24,9 @@ from typing import Any
 import numpy as np
 
 from twopoint.app import hydra_command
-from twopoint.control.features import CenterlineFeatureConfig
-from twopoint.control.loop import LoopConfig, LoopResult, PerturbConfig, run_loop
+from twopoint.control.loop import LoopConfig, LoopResult, run_loop
 from twopoint.control.metrics import RunMetrics, score_run
 from twopoint.control.plots import plot_signals, plot_trajectory
-from twopoint.control.pursuit import PurePursuitConfig
-from twopoint.control.speed import SpeedPidConfig
-from twopoint.control.stanley import StanleyConfig
-from twopoint.control.steering import SteeringMapConfig
-from twopoint.control.tpvdcm import TpvdcmParams
 from twopoint.errors import TwopointError
 from twopoint.localization.config import EstimatorConfig, SensorsConfig
 from twopoint.sim.sensors import SensorConfig
@@ -43,48 +37,23 @@ MODES = ("centerline",)
 
 
 @dataclass
-class TimingConfig:
-    rate_hz: float = 40.0
-    actuation_delay_s: float = 0.005  # command reaches the chassis this long after the tick
-    rest_s: float = 1.5  # braked at rest first (the localizer initialises)
-    predict_s: float = -1.0  # latency compensation past the tick (s); < 0: the machine's latency
-    localizer_lag_s: float = 0.0  # the online pose's heading lag (s), part of that latency
-    start_s_m: float = -1.0  # start arc length on the true track; < 0: its straightest part
-
-
-@dataclass
-class DriveConfig:
-    """``twopoint drive`` (see module docstring)."""
+class DriveConfig(LoopConfig):
+    """``twopoint drive`` (see module docstring): the loop settings plus the world it runs in."""
 
     mode: str = "centerline"
-    controller: str = "tpvdcm"  # tpvdcm | pure_pursuit | stanley
-    laps: int = 5
-    speed: float = 4.0  # m/s
     track: str = "paper_oval"  # the TRUE track (built-in name or CSV): scores the run
     centerline: str = ""  # surveyed CSV the features use; "" = survey first; "truth" = debug
     seed: int = 0
     out: str = "drive_out"
-    duration_s: float = 0.0  # > 0: drive this long instead of ``laps``
-    pose_source: str = "online"  # online | ground_truth (debugging)
     write_bag: bool = True
-    progress: bool = True
-    timing: TimingConfig = field(default_factory=TimingConfig)
-    tpvdcm: TpvdcmParams = field(default_factory=TpvdcmParams)
-    discretization: str = "foh"
-    features: CenterlineFeatureConfig = field(default_factory=CenterlineFeatureConfig)
-    steering: SteeringMapConfig = field(default_factory=SteeringMapConfig)
-    speed_pid: SpeedPidConfig = field(default_factory=SpeedPidConfig)
-    stanley: StanleyConfig = field(default_factory=StanleyConfig)
-    pure_pursuit: PurePursuitConfig = field(default_factory=PurePursuitConfig)
-    perturb: PerturbConfig = field(default_factory=PerturbConfig)
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     sensors: SensorConfig = field(default_factory=SensorConfig)
     localizer: SensorsConfig = field(default_factory=SensorsConfig)
     estimator: EstimatorConfig = field(default_factory=lambda: EstimatorConfig(progress=False))
 
 
-def loop_config(cfg: DriveConfig) -> LoopConfig:
-    """The closed-loop settings of a drive config."""
+def check_drive_config(cfg: DriveConfig) -> None:
+    """Reject settings the loop cannot run, naming the field."""
     if cfg.mode not in MODES:
         raise TwopointError(
             f"mode={cfg.mode}: drive supports {', '.join(MODES)} (cost-map and detection features "
@@ -94,29 +63,6 @@ def loop_config(cfg: DriveConfig) -> LoopConfig:
         raise TwopointError(f"laps={cfg.laps}: must be >= 1 (or set duration_s)")
     if not (cfg.speed > 0 and math.isfinite(cfg.speed)):
         raise TwopointError(f"speed={cfg.speed}: must be a positive speed in m/s")
-    t = cfg.timing
-    return LoopConfig(
-        controller=cfg.controller,
-        laps=cfg.laps,
-        speed_mps=cfg.speed,
-        duration_s=cfg.duration_s,
-        rate_hz=t.rate_hz,
-        pose_source=cfg.pose_source,
-        actuation_delay_s=t.actuation_delay_s,
-        predict_s=t.predict_s,
-        localizer_lag_s=t.localizer_lag_s,
-        rest_s=t.rest_s,
-        start_s_m=t.start_s_m,
-        discretization=cfg.discretization,
-        tpvdcm=cfg.tpvdcm,
-        features=cfg.features,
-        steering=cfg.steering,
-        speed=cfg.speed_pid,
-        stanley=cfg.stanley,
-        pure_pursuit=cfg.pure_pursuit,
-        perturb=cfg.perturb,
-        progress=cfg.progress,
-    )
 
 
 def resolve_centerline(cfg: DriveConfig, true_track: Track, out: Path) -> tuple[Track, str]:
@@ -175,7 +121,7 @@ def _write_trace(path: Path, result: LoopResult) -> None:
 
 def drive(cfg: DriveConfig) -> DriveOutcome:
     """Run the drive and write its outputs; returns the metrics and the trace."""
-    lc = loop_config(cfg)
+    check_drive_config(cfg)
     out = Path(cfg.out)
     if out.exists() and not out.is_dir():
         raise TwopointError(f"out={out}: exists and is not a directory")
@@ -196,7 +142,7 @@ def drive(cfg: DriveConfig) -> DriveOutcome:
             result = run_loop(
                 true_track,
                 centerline,
-                lc,
+                cfg,
                 cfg.seed,
                 cfg.vehicle,
                 cfg.sensors,
@@ -205,7 +151,7 @@ def drive(cfg: DriveConfig) -> DriveOutcome:
             )
     else:
         result = run_loop(
-            true_track, centerline, lc, cfg.seed, cfg.vehicle, cfg.sensors, make_estimator
+            true_track, centerline, cfg, cfg.seed, cfg.vehicle, cfg.sensors, make_estimator
         )
     metrics, drv = score(result, true_track)
     tr = result.trace

@@ -76,32 +76,37 @@ class PerturbConfig:
 
 
 @dataclass
-class LoopConfig:
-    """Everything the closed loop needs beyond the two tracks."""
+class TimingConfig:
+    """When things happen in the loop (s)."""
 
-    controller: str = "tpvdcm"
-    laps: int = 5
-    speed_mps: float = 4.0
-    duration_s: float = 0.0  # > 0: stop after this much sim time instead of after ``laps``
     rate_hz: float = 40.0
-    pose_source: str = "online"  # online | ground_truth (debugging only)
-    actuation_delay_s: float = 0.005
-    predict_s: float = -1.0  # latency compensation horizon (PoseSource); < 0: the machine's latency
-    localizer_lag_s: float = (
-        0.0  # heading lag of the online pose (s), if it has one (added when online)
-    )
+    actuation_delay_s: float = 0.005  # command reaches the chassis this long after the tick
     rest_s: float = 1.5  # braked at rest first, as the simulated drivers (the localizer inits)
+    predict_s: float = -1.0  # latency compensation past the tick (PoseSource); < 0: the machine's
+    localizer_lag_s: float = 0.0  # heading lag of the online pose (s), if it has one (online only)
     start_s_m: float = -1.0  # arc length of the start on the true track; < 0: straightest part
+
+
+@dataclass
+class LoopConfig:
+    """Everything the closed loop needs beyond the two tracks (``twopoint drive`` extends it)."""
+
+    controller: str = "tpvdcm"  # tpvdcm | pure_pursuit | stanley
+    laps: int = 5
+    speed: float = 4.0  # target speed, m/s
+    duration_s: float = 0.0  # > 0: stop after this much sim time instead of after ``laps``
+    pose_source: str = "online"  # online | ground_truth (debugging only)
     max_time_factor: float = 2.0  # give up after factor * laps * length / speed (+ 20 s)
+    progress: bool = True
+    timing: TimingConfig = field(default_factory=TimingConfig)
     discretization: str = "foh"
     tpvdcm: TpvdcmParams = field(default_factory=TpvdcmParams)
     features: CenterlineFeatureConfig = field(default_factory=CenterlineFeatureConfig)
     steering: SteeringMapConfig = field(default_factory=SteeringMapConfig)
-    speed: SpeedPidConfig = field(default_factory=SpeedPidConfig)
+    speed_pid: SpeedPidConfig = field(default_factory=SpeedPidConfig)
     stanley: StanleyConfig = field(default_factory=StanleyConfig)
     pure_pursuit: PurePursuitConfig = field(default_factory=PurePursuitConfig)
     perturb: PerturbConfig = field(default_factory=PerturbConfig)
-    progress: bool = True
 
 
 @dataclass
@@ -248,29 +253,31 @@ def run_loop(
         raise TwopointError(
             f"controller={cfg.controller}: expected one of {', '.join(CONTROLLERS)}"
         )
-    if cfg.rate_hz <= 0:
-        raise TwopointError(f"rate_hz={cfg.rate_hz}: must be positive")
+    if cfg.timing.rate_hz <= 0:
+        raise TwopointError(f"rate_hz={cfg.timing.rate_hz}: must be positive")
     vehicle = vehicle or VehicleParams()
     sensors = sensors or SensorConfig()
-    dt = 1.0 / cfg.rate_hz
-    if not 0.0 <= cfg.actuation_delay_s < dt:
-        raise TwopointError(f"actuation_delay_s={cfg.actuation_delay_s}: must be in [0, {dt})")
+    dt = 1.0 / cfg.timing.rate_hz
+    if not 0.0 <= cfg.timing.actuation_delay_s < dt:
+        raise TwopointError(
+            f"actuation_delay_s={cfg.timing.actuation_delay_s}: must be in [0, {dt})"
+        )
     root = np.random.default_rng(seed)
     g_sim, g_noise = root.spawn(2)
-    s0 = straightest_s(true_track) if cfg.start_s_m < 0 else float(cfg.start_s_m)
+    s0 = straightest_s(true_track) if cfg.timing.start_s_m < 0 else float(cfg.timing.start_s_m)
     rig = CarRig(true_track, vehicle, sensors, g_sim, InitialState.on_track(true_track, s0))
     est = estimator_factory() if (cfg.pose_source == "online" and estimator_factory) else None
     # the machine's share of the loop delay: actuation, the hold of a 40 Hz command (half a period
     # on average), the steering servo's lag and the online pose's heading lag; the TPVDCM's own
     # delay T_P is not compensated
-    lag = cfg.localizer_lag_s if cfg.pose_source == "online" else 0.0
-    yr = yaw_response(vehicle, cfg.speed_mps)
+    lag = cfg.timing.localizer_lag_s if cfg.pose_source == "online" else 0.0
+    yr = yaw_response(vehicle, cfg.speed)
     precompensated = cfg.steering.servo_precomp and cfg.controller == "tpvdcm"
     through_steering = precompensated and cfg.steering.predict_through_steering
     servo = 0.0 if precompensated else vehicle.servo_tau_s
     chassis = yr.lag_s if through_steering else 0.0  # the yaw model predicts over it
-    machine = cfg.actuation_delay_s + 0.5 * dt + servo + chassis + lag
-    predict = cfg.predict_s if cfg.predict_s >= 0 else machine
+    machine = cfg.timing.actuation_delay_s + 0.5 * dt + servo + chassis + lag
+    predict = cfg.timing.predict_s if cfg.timing.predict_s >= 0 else machine
     pose_src = PoseSource(cfg.pose_source, rig, est, predict)
 
     model = Tpvdcm(cfg.tpvdcm, dt, cfg.discretization)
@@ -288,7 +295,7 @@ def run_loop(
     )
     steer_map = SteeringMap(cfg.steering, gain, dt)
     precomp = (
-        ServoPrecomp(vehicle.servo_tau_s, dt, cfg.actuation_delay_s, vehicle.servo_rate_rps)
+        ServoPrecomp(vehicle.servo_tau_s, dt, cfg.timing.actuation_delay_s, vehicle.servo_rate_rps)
         if precompensated
         else None
     )
@@ -299,7 +306,7 @@ def run_loop(
             return v * math.tan(precomp.wheel_at_command()) / (wb * yr.understeer_factor), yr.lag_s
 
         pose_src.steer_model = _steer_model
-    pid = SpeedPid(cfg.speed)
+    pid = SpeedPid(cfg.speed_pid)
     sender = cfg.controller
     noise = math.radians(cfg.perturb.noise_deg)
 
@@ -307,7 +314,7 @@ def run_loop(
     t_max = (
         cfg.duration_s
         if cfg.duration_s > 0
-        else (cfg.rest_s + 20.0 + cfg.max_time_factor * cfg.laps * L / max(cfg.speed_mps, 0.1))
+        else (cfg.timing.rest_s + 20.0 + cfg.max_time_factor * cfg.laps * L / max(cfg.speed, 0.1))
     )
     n_ticks = int(math.ceil(t_max / dt))
     trace = Trace()
@@ -325,7 +332,7 @@ def run_loop(
         t_s = rig.step_i * rig.dt_ns * 1e-9
         st = rig.vehicle.s
         pose = pose_src.latest()
-        resting = t_s < cfg.rest_s
+        resting = t_s < cfg.timing.rest_s
         driving = pose is not None and not resting
         if pose is not None and math.isnan(init_s):
             init_s = t_s
@@ -358,18 +365,18 @@ def run_loop(
             steering = steer_map.angle_to_command(delta)
             if precomp is not None:
                 precomp.sent(-steering * steer_map.max_steer_rad)
-            throttle = pid.step(wheel_speed, dt, cfg.speed_mps)
+            throttle = pid.step(wheel_speed, dt, cfg.speed)
             cmd = ChassisCommand(steering=steering, throttle=throttle, sender=sender)
-        elif resting or pose is None and t_s < cfg.rest_s + 0.5:
+        elif resting or pose is None and t_s < cfg.timing.rest_s + 0.5:
             cmd = ChassisCommand(sender=sender, front_brake=1.0)
         else:  # rolling straight and slowly until the localizer has a heading
-            throttle = pid.step(wheel_speed, dt, min(1.5, cfg.speed_mps))
+            throttle = pid.step(wheel_speed, dt, min(1.5, cfg.speed))
             cmd = ChassisCommand(steering=0.0, throttle=throttle, sender=sender)
         msgs: list[tuple[str, int, Any]] = []
-        if cfg.actuation_delay_s > 0:
-            early = rig.step(prev_cmd, cfg.actuation_delay_s)
+        if cfg.timing.actuation_delay_s > 0:
+            early = rig.step(prev_cmd, cfg.timing.actuation_delay_s)
             msgs.extend(m for m in early if not m[0].endswith("/chassisCommand"))
-            msgs.extend(rig.step(cmd, dt - cfg.actuation_delay_s))
+            msgs.extend(rig.step(cmd, dt - cfg.timing.actuation_delay_s))
         else:
             msgs.extend(rig.step(cmd, dt))
         prev_cmd = cmd
