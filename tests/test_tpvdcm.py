@@ -42,6 +42,29 @@ def test_step_response_matches_lsim_within_2_percent(which: str) -> None:
         assert y.max() > 5 * p.K_c
 
 
+@pytest.mark.parametrize("which", ["near", "far"])
+def test_loop_discretisation_matches_lsim_on_sampled_smooth_input(which: str) -> None:
+    """The drive loop runs the model with a first-order hold (its angles are samples of a smooth
+    signal): on a sampled raised-cosine step it matches lsim of the continuous input within 2%,
+    where the zero-order hold, exact only for held inputs, is several percent off."""
+    p = TpvdcmParams()
+    t = np.arange(200) * DT
+    t_fine = np.linspace(0.0, t[-1], 8001)
+
+    def u(tt: np.ndarray) -> np.ndarray:
+        return 0.5 * (1.0 - np.cos(np.pi * np.clip(tt / 0.5, 0.0, 1.0)))
+
+    yc = _continuous(p, which, t, u(t_fine), t_fine)
+    errs = {}
+    for method in ("foh", "zoh"):
+        m = Tpvdcm(p, DT, method=method)
+        us = u(t)
+        y = m.simulate(us, 0 * us) if which == "near" else m.simulate(0 * us, us)
+        errs[method] = np.abs(y - yc).max() / np.abs(yc).max()
+    assert errs["foh"] < 0.02, errs
+    assert errs["zoh"] > 1.5 * errs["foh"], errs
+
+
 def test_delay_is_T_P() -> None:
     """Fit the shift that best aligns the discrete output with the UNDELAYED continuous one."""
     p = TpvdcmParams()
