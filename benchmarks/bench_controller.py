@@ -7,7 +7,6 @@ extractor on it; a synthetic 160x128 quadratic cost map for the cost-map extract
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import platform
@@ -17,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from twopoint.atomic import write_json
 from twopoint.control.features import (
     CenterlineFeatureConfig,
     CostMapFeatureConfig,
@@ -118,9 +118,7 @@ def main() -> None:
         "rows": rows,
         "finite": all(math.isfinite(r["median_us"]) for r in rows),
     }
-    tmp = out.with_name(f".{out.name}.partial")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    os.replace(tmp, out)
+    write_json(out, result)
     print(f"wrote {out}")
 
 

@@ -7,7 +7,6 @@ and writes benchmarks/results/bench_localize.json.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -19,6 +18,7 @@ from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
 
 import twopoint.localization.localize  # noqa: F401  (registers the schema)
+from twopoint.atomic import write_json
 from twopoint.localization.evaluate import errors, read_ground_truth
 from twopoint.localization.pipeline import localize_samples, read_samples
 from twopoint.sim.simulate import simulate
@@ -85,10 +85,7 @@ def main() -> None:
         "modes": rows,
     }
     dest = Path(__file__).resolve().parent / "results" / "bench_localize.json"
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dest.with_name(".bench_localize.json.partial")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    os.replace(tmp, dest)
+    write_json(dest, result)
     print(f"-> {dest}")
 
 

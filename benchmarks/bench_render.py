@@ -11,7 +11,6 @@ at 40 Hz. Prints a table and writes benchmarks/results/render.json (atomically).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -20,6 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from twopoint.atomic import write_json
 from twopoint.sim.camera import CameraModel, CameraRenderer, encode_compressed
 from twopoint.sim.lighting import Lighting
 from twopoint.sim.track import load_track
@@ -120,10 +120,7 @@ def main() -> None:
         "machine": platform.processor() or platform.machine(),
         "results": rows,
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    tmp = RESULTS.with_name(f".{RESULTS.name}.partial")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    os.replace(tmp, RESULTS)
+    write_json(RESULTS, result)
     print(f"wrote {RESULTS}")
 
 

@@ -12,7 +12,6 @@ uncontended core would give when the machine is shared. Prints a table, writes b
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import tempfile
@@ -21,6 +20,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from twopoint.atomic import write_json
 from twopoint.sim.scenario import build_cars
 from twopoint.sim.simulate import SimulateConfig, sensor_config, simulate
 from twopoint.sim.track import load_track
@@ -103,10 +103,7 @@ def main() -> None:
         "load_average_1min": os.getloadavg()[0],
         "runs": rows,
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    tmp = RESULTS.with_name(f".{RESULTS.name}.partial")
-    tmp.write_text(json.dumps(info, indent=2) + "\n")
-    os.replace(tmp, RESULTS)
+    write_json(RESULTS, info)
     print(f"wrote {RESULTS}")
 
 

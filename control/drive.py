@@ -14,9 +14,7 @@ like ``pose_source=ground_truth``).
 from __future__ import annotations
 
 import csv
-import json
 import math
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from twopoint.app import hydra_command
+from twopoint.atomic import atomic_path, write_json
 from twopoint.control.loop import LoopConfig, LoopResult, run_loop
 from twopoint.control.metrics import RunMetrics, score_run
 from twopoint.control.plots import plot_signals, plot_trajectory
@@ -103,20 +102,12 @@ def score(result: LoopResult, true_track: Track) -> tuple[RunMetrics, np.ndarray
     return m, drv
 
 
-def _write_json(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(data, indent=2, default=float) + "\n")
-    os.replace(tmp, path)
-
-
 def _write_trace(path: Path, result: LoopResult) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    with tmp.open("w", newline="") as fh:
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(result.trace.columns)
         for r in result.trace.rows:
             w.writerow([f"{v:.6g}" for v in r])
-    os.replace(tmp, path)
 
 
 def drive(cfg: DriveConfig) -> DriveOutcome:
@@ -206,7 +197,7 @@ def drive(cfg: DriveConfig) -> DriveOutcome:
         **metrics.to_dict(),
         "files": files,
     }
-    _write_json(out / "metrics.json", report)
+    write_json(out / "metrics.json", report)
     return DriveOutcome(metrics, result, source, out, files)
 
 

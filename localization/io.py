@@ -10,15 +10,9 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from twopoint.atomic import write_text
 from twopoint.bags import AtomicBagWriter, odometry
 from twopoint.errors import TwopointError
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def write_tum(path: str | os.PathLike[str], t_ns: np.ndarray, world_T_base: np.ndarray) -> None:
@@ -30,7 +24,7 @@ def write_tum(path: str | os.PathLike[str], t_ns: np.ndarray, world_T_base: np.n
         f"{a:.9f} {b:.9f} {c:.9f} {d:.9f}"
         for t, (x, y, z), (a, b, c, d) in zip(t_ns.tolist(), p, q, strict=True)
     ]
-    _atomic_text(Path(path), "\n".join(lines) + "\n")
+    write_text(path, "\n".join(lines) + "\n")
 
 
 def read_tum(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -62,7 +56,7 @@ def read_tum(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def write_json(path: str | os.PathLike[str], data: dict[str, Any]) -> None:
-    _atomic_text(Path(path), json.dumps(data, indent=2) + "\n")
+    write_text(path, json.dumps(data, indent=2) + "\n")
 
 
 def write_pose_bag(

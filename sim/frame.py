@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from twopoint.app import hydra_command
+from twopoint.atomic import write_bytes
 from twopoint.bags import bag_topics, open_bag, read_messages, stamp_ns
 from twopoint.errors import TwopointError
 from twopoint.sim.camera import (
@@ -163,10 +164,7 @@ def write_png(img: np.ndarray, out: Path) -> None:
     ok, buf = cv2.imencode(".png", img)
     if not ok:
         raise TwopointError(f"{out}: PNG encoding failed")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.partial")
-    tmp.write_bytes(buf.tobytes())
-    os.replace(tmp, out)
+    write_bytes(out, buf.tobytes())
 
 
 def select_frame(cfg: FrameConfig) -> tuple[np.ndarray, int, float, str]:

@@ -16,6 +16,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
+from twopoint.atomic import atomic_path
 from twopoint.errors import TwopointError
 
 DEFAULT_SPACING_M = 0.05
@@ -131,12 +132,10 @@ class Track:
         s = np.arange(n) * self.length_m / n
         xy = self.position(s)
         w = self.width_at(s)
-        tmp = p.with_name(f".{p.name}.partial")
-        with tmp.open("w", newline="") as fh:
+        with atomic_path(p) as tmp, tmp.open("w", newline="") as fh:
             fh.write("x_m,y_m,width_m\n")
             for (x, y), wi in zip(xy, w, strict=True):
                 fh.write(f"{x:.4f},{y:.4f},{wi:.4f}\n")
-        os.replace(tmp, p)
 
     # ----- queries ------------------------------------------------------------------------------
     def wrap_s(self, s_m: np.ndarray | float) -> np.ndarray:

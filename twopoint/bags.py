@@ -20,6 +20,7 @@ from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from twopoint.atomic import partial_path
 from twopoint.errors import TwopointError
 
 AUTORALLY_MSGS = ("wheelSpeeds", "chassisCommand", "chassisState")
@@ -112,10 +113,6 @@ def stamp_ns(hdr: Any) -> int:
     return int(hdr.stamp.sec) * 1_000_000_000 + int(hdr.stamp.nanosec)
 
 
-def _tmp_path(path: Path) -> Path:
-    return path.with_name(f".{path.name}.partial")
-
-
 class AtomicBagWriter:
     """ROS1 bag writer that writes ``<dir>/.<name>.partial`` and renames it to ``path`` on success.
 
@@ -126,7 +123,7 @@ class AtomicBagWriter:
         self.path = Path(path)
         if self.path.exists() and not overwrite:
             raise TwopointError(f"{self.path}: output exists; remove it or choose another out=")
-        self._tmp = _tmp_path(self.path)
+        self._tmp = partial_path(self.path)
         self._writer: Writer | None = None
         self._connections: dict[str, Any] = {}
         self._types: dict[str, str] = {}

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
 import time
@@ -29,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from twopoint.app import hydra_command
+from twopoint.atomic import write_text
 from twopoint.errors import TwopointError
 
 PAPER_MEAN_M = 0.2429
@@ -221,9 +221,7 @@ def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
         L.append(f"| {s.name} | {status} | {s.seconds:.1f} | {note} |")
     L.append("")
     path = out / "report.md"
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text("\n".join(L) + "\n")
-    os.replace(tmp, path)
+    write_text(path, "\n".join(L) + "\n")
     return path
 
 
