@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import pymap3d
 
-from twopoint.bags import odometry, typestore
+from twopoint.bags import header, odometry, typestore, vector3
 from twopoint.errors import TwopointError
 from twopoint.sim.vehicle import AXLE_HEIGHT_M, GRAVITY_MPS2, ChassisCommand, VehicleState
 
@@ -135,21 +135,6 @@ def _types() -> dict[str, Any]:
     return typestore().types
 
 
-def _header(t_ns: int, frame_id: str) -> Any:
-    t = _types()
-    return t["std_msgs/msg/Header"](
-        seq=0,
-        stamp=t["builtin_interfaces/msg/Time"](
-            sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000
-        ),
-        frame_id=frame_id,
-    )
-
-
-def _vec3(x: float, y: float, z: float) -> Any:
-    return _types()["geometry_msgs/msg/Vector3"](x=x, y=y, z=z)
-
-
 def _diag3(a: float, b: float, c: float) -> np.ndarray:
     return np.array([a, 0.0, 0.0, 0.0, b, 0.0, 0.0, 0.0, c])
 
@@ -191,12 +176,12 @@ class Imu:
             bg[i] += self.rwg * n()
         t = _types()
         return t["sensor_msgs/msg/Imu"](
-            header=_header(t_ns, "imu_link"),
+            header=header(t_ns, "imu_link"),
             orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
             orientation_covariance=self._ocov.copy(),
-            angular_velocity=_vec3(*gyr),
+            angular_velocity=vector3(*gyr),
             angular_velocity_covariance=self._gcov.copy(),
-            linear_acceleration=_vec3(*acc),
+            linear_acceleration=vector3(*acc),
             linear_acceleration_covariance=self._acov.copy(),
         )
 
@@ -257,7 +242,7 @@ class Gps:
             lat, lon, alt = pymap3d.enu2geodetic(e, nn, u, *GPS_ORIGIN)
             status, ctype = 2, 2
         return t["sensor_msgs/msg/NavSatFix"](
-            header=_header(t_ns, "gps"),
+            header=header(t_ns, "gps"),
             status=t["sensor_msgs/msg/NavSatStatus"](status=status, service=1),
             latitude=float(lat),
             longitude=float(lon),
@@ -281,7 +266,7 @@ class WheelSpeeds:
             noise = (cfg.sigma_mps + cfg.sigma_rel * abs(v)) * self.n()
             out.append(0.0 if abs(v) < 1e-3 else max(v + noise, 0.0))
         return _types()["autorally_msgs/msg/wheelSpeeds"](
-            header=_header(t_ns, "base_link"),
+            header=header(t_ns, "base_link"),
             lfSpeed=out[0],
             rfSpeed=out[1],
             lbSpeed=out[2],
@@ -292,7 +277,7 @@ class WheelSpeeds:
 def chassis_state_message(t_ns: int, cmd: ChassisCommand) -> Any:
     """The chassis' report of the commands it applies (all relays enabled)."""
     return _types()["autorally_msgs/msg/chassisState"](
-        header=_header(t_ns, "base_link"),
+        header=header(t_ns, "base_link"),
         throttleRelayEnabled=True,
         autonomousEnabled=True,
         runstopMotionEnabled=True,
@@ -307,7 +292,7 @@ def chassis_state_message(t_ns: int, cmd: ChassisCommand) -> Any:
 
 def chassis_command_message(t_ns: int, cmd: ChassisCommand) -> Any:
     return _types()["autorally_msgs/msg/chassisCommand"](
-        header=_header(t_ns, cmd.sender),
+        header=header(t_ns, cmd.sender),
         sender=cmd.sender,
         throttle=float(cmd.throttle),
         steering=float(cmd.steering),
