@@ -27,7 +27,7 @@ from twopoint.control.pursuit import PurePursuitConfig, pursuit_steer_rad
 from twopoint.control.stanley import StanleyConfig, stanley_steer_rad
 from twopoint.control.steering import SteeringMap, SteeringMapConfig, steering_gain_rad
 from twopoint.control.tpvdcm import Tpvdcm, TpvdcmParams
-from twopoint.sim.track import paper_oval
+from twopoint.sim.tracks import paper_oval
 
 DT = 1.0 / 40.0
 

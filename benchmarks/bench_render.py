@@ -22,7 +22,7 @@ import numpy as np
 from twopoint.atomic import write_json
 from twopoint.sim.camera import CameraModel, CameraRenderer, encode_compressed
 from twopoint.sim.lighting import Lighting
-from twopoint.sim.track import load_track
+from twopoint.sim.tracks import load_track
 
 RESULTS = Path(__file__).resolve().parent / "results" / "render.json"
 

@@ -23,7 +23,7 @@ from omegaconf import OmegaConf
 from twopoint.atomic import write_json
 from twopoint.sim.scenario import build_cars
 from twopoint.sim.simulate import SimulateConfig, sensor_config, simulate
-from twopoint.sim.track import load_track
+from twopoint.sim.tracks import load_track
 
 RESULTS = Path(__file__).parent / "results" / "sim.json"
 

@@ -1,9 +1,5 @@
+# twopoint frame: defaults in twopoint.sim.frame.FrameConfig
 defaults:
   - frame_schema
+  - hydra: default
   - _self_
-  - override hydra/job_logging: stdout
-  - override hydra/hydra_logging: none
-hydra:
-  run:
-    dir: .
-  output_subdir: null

@@ -1,10 +1,7 @@
+# twopoint localize: defaults in twopoint.localization.config.LocalizeConfig; the sensor set is a
+# group (configs/sensors/): sensors=autorally | robot_localization
 defaults:
   - localize_schema
-  - localize: autorally
+  - sensors: autorally
+  - hydra: default
   - _self_
-  - override hydra/job_logging: stdout
-  - override hydra/hydra_logging: none
-hydra:
-  run:
-    dir: .
-  output_subdir: null

@@ -1,9 +1,5 @@
+# twopoint localize evaluate: defaults in twopoint.localization.config.EvaluateConfig
 defaults:
   - localize_evaluate_schema
+  - hydra: default
   - _self_
-  - override hydra/job_logging: stdout
-  - override hydra/hydra_logging: none
-hydra:
-  run:
-    dir: .
-  output_subdir: null

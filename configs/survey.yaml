@@ -1,10 +1,6 @@
+# twopoint survey: defaults in twopoint.localization.config.SurveyConfig
 defaults:
   - survey_schema
-  - localize: autorally
+  - sensors: autorally
+  - hydra: default
   - _self_
-  - override hydra/job_logging: stdout
-  - override hydra/hydra_logging: none
-hydra:
-  run:
-    dir: .
-  output_subdir: null

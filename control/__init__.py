@@ -1,1 +1,1 @@
-"""twopoint.control."""
+"""twopoint.control: what runs on the car: TPVDCM, steering map, speed PID, feature extractors, baselines."""

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from twopoint.errors import TwopointError
-from twopoint.sim.track import Track
+from twopoint.track import Track
 
 INVALID = float("nan")
 
@@ -36,6 +36,21 @@ class Feature:
     @staticmethod
     def invalid() -> Feature:
         return Feature(INVALID, False)
+
+
+@dataclass(frozen=True)
+class Features:
+    """What a feature source hands the controller at one tick.
+
+    ``near``/``far``: the two angles (invalid when the source had none). ``pose``/``path``: the
+    predicted base_link pose (x_m, y_m, yaw_rad) in the path's frame and the path itself, for the
+    geometric baselines; sources that see only images leave them ``None``.
+    """
+
+    near: Feature
+    far: Feature
+    pose: tuple[float, float, float] | None = None
+    path: Track | None = None
 
 
 def wrap_pi(a: float) -> float:

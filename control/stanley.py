@@ -14,22 +14,28 @@ from dataclasses import dataclass
 import numpy as np
 
 from twopoint.control.features import wrap_pi
-from twopoint.sim.track import Track
+from twopoint.track import Track
 
 
 @dataclass
 class StanleyConfig:
     gain: float = 1.5  # k, 1/s
     soft_mps: float = 1.0  # k_soft, keeps the term finite at low speed
-    front_axle_m: float = 0.34  # CoG to front axle (AutoRally)
 
 
 def stanley_steer_rad(
-    track: Track, x_m: float, y_m: float, yaw_rad: float, speed_mps: float, cfg: StanleyConfig
+    track: Track,
+    x_m: float,
+    y_m: float,
+    yaw_rad: float,
+    speed_mps: float,
+    cfg: StanleyConfig,
+    lf_m: float,
 ) -> float:
-    """Front-wheel angle (rad, left positive) for base_link at (x, y, yaw) in the track frame."""
-    fx = x_m + cfg.front_axle_m * math.cos(yaw_rad)
-    fy = y_m + cfg.front_axle_m * math.sin(yaw_rad)
+    """Front-wheel angle (rad, left positive) for base_link at (x, y, yaw) in the track frame;
+    ``lf_m`` is base_link (CoG) to the front axle."""
+    fx = x_m + lf_m * math.cos(yaw_rad)
+    fy = y_m + lf_m * math.sin(yaw_rad)
     pr = track.project(np.array([[fx, fy]]))
     psi_e = wrap_pi(float(track.heading(pr.s_m[0])) - yaw_rad)
     e_path_left = -float(pr.lateral_m[0])  # car left of the path -> path is to the right

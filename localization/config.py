@@ -77,6 +77,17 @@ class WheelConfig:
     sigma_lateral_mps: float = 0.5
     sigma_vertical_mps: float = 0.05
     max_gap_s: float = 0.3  # no factor for a state farther than this from any wheel sample
+    # a bag without the wheel topic is refused unless this is true; then the estimator runs on
+    # IMU + GPS alone: yaw from the GPS course, and the non-holonomic constraint below
+    optional: bool = False
+    # without wheel speeds: the car-like robot's non-holonomic pseudo-measurement, zero lateral and
+    # vertical velocity (m/s, base_link axes) of the point nhc_p_m (base_link, m), a velocity factor
+    # on every state with no information on the forward speed; sigma_lateral 0 turns it off. The
+    # point is where the tyres' side slip averages out: on the simulated car base_link (the CoG;
+    # lateral speed there 0.03 m/s RMS on the oval, 0.11 m/s at the rear axle)
+    nhc_p_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    nhc_sigma_lateral_mps: float = 0.1
+    nhc_sigma_vertical_mps: float = 0.1
 
 
 @dataclass
@@ -132,6 +143,9 @@ class EvaluateConfig:
     json_out: str = ""  # default <est stem>_eval.json
     t_from_s: float = -1.0  # evaluate only stamps in [t_from, t_to] (s since the first gt stamp)
     t_to_s: float = -1.0
+    # fail (after printing and writing the figures) when the associated pairs span less than this
+    # fraction of the ground truth's time span (of the window when t_from_s/t_to_s are set)
+    min_coverage: float = 0.5
 
 
 @dataclass

@@ -5,6 +5,11 @@ the nearest stamp of the longer one if they are at most ``max_diff_s`` apart. No
 default (both trajectories are in the same ENU frame; ``align=true`` applies evo's ``-a``: the
 least-squares SE(3) Umeyama fit). Position error = |p_est - p_gt| (evo_ape translation part);
 heading error = wrapped yaw difference; ``rotation_rmse_deg`` is evo's ``angle_deg`` on full SO(3).
+
+Coverage: the errors describe only the associated pairs, so the report says how much of the ground
+truth they span (``covered_s`` of ``ground_truth_s``, ``coverage`` as a fraction; within the
+``t_from_s``/``t_to_s`` window when one is given). Below ``min_coverage`` the command prints the
+figures, writes the JSON and then fails.
 """
 
 from __future__ import annotations
@@ -82,15 +87,29 @@ def errors(
     max_diff_s: float = 0.01,
     align: bool = False,
     window_s: tuple[float, float] | None = None,
+    names: tuple[str, str] = ("the estimate", "the ground truth"),
 ) -> dict[str, Any]:
-    """Position ATE (RMSE, max, mean), heading and rotation RMSE of an estimate against ground truth."""
+    """Position ATE (RMSE, max, mean), heading and rotation RMSE of an estimate against ground truth.
+
+    Stamps in s; ``window_s`` (s since the first ground-truth stamp) limits the evaluation; ``names``
+    (estimate, ground truth) name the inputs in the error raised when no stamp associates.
+    """
     ie, ig = associate(t_est, t_gt, max_diff_s)
+    in_window = np.ones(len(t_gt), dtype=bool)
     if window_s is not None:
-        rel = t_gt[ig] - t_gt.min()
-        keep = (rel >= window_s[0]) & (rel <= window_s[1])
+        rel_all = t_gt - t_gt.min()
+        in_window = (rel_all >= window_s[0]) & (rel_all <= window_s[1])
+        keep = in_window[ig]
         ie, ig = ie[keep], ig[keep]
     if len(ie) == 0:
-        raise TwopointError(f"no stamps of the estimate within {max_diff_s} s of the ground truth")
+        where = "" if window_s is None else f" in the window {list(window_s)} s"
+        raise TwopointError(
+            f"{names[0]} vs {names[1]}: no pose within {max_diff_s} s (max_diff_s) of a "
+            f"ground-truth stamp{where} (estimate {t_est.min():.3f}..{t_est.max():.3f} s, "
+            f"ground truth {t_gt.min():.3f}..{t_gt.max():.3f} s)"
+        )
+    covered = float(t_gt[ig].max() - t_gt[ig].min())
+    span = float(np.ptp(t_gt[in_window])) if in_window.any() else 0.0
     E, G = T_est[ie].copy(), T_gt[ig]
     if align:
         A = umeyama_se3(E[:, :3, 3], G[:, :3, 3])
@@ -103,6 +122,9 @@ def errors(
     ang = np.linalg.norm(Rotation.from_matrix(rel).as_rotvec(), axis=1)
     return {
         "pairs": int(len(ie)),
+        "covered_s": covered,  # first to last associated ground-truth stamp
+        "ground_truth_s": span,  # first to last ground-truth stamp (in the window)
+        "coverage": covered / span if span > 0 else 1.0,
         "max_diff_s": max_diff_s,
         "aligned": align,
         "position_rmse_m": float(np.sqrt(np.mean(dist**2))),
@@ -127,17 +149,38 @@ def table(res: dict[str, Any]) -> str:
         ("rotation RMSE (deg)", f"{res['rotation_rmse_deg']:.3f}"),
     ]
     w = max(len(a) for a, _ in rows)
-    return "\n".join(f"{a:<{w}}  {b:>10}" for a, b in rows)
+    return "\n".join(f"{a:<{w}}  {b:>10}" for a, b in rows) + "\n" + coverage_line(res)
+
+
+def coverage_line(res: dict[str, Any]) -> str:
+    """``covers 12.34 s of 40.0 s (30.9%) of the ground truth`` for an :func:`errors` result."""
+    return (
+        f"covers {res['covered_s']:.2f} s of {res['ground_truth_s']:.1f} s "
+        f"({100 * res['coverage']:.1f}%) of the ground truth"
+    )
+
+
+def check_coverage(res: dict[str, Any], min_coverage: float) -> None:
+    """Raise a :class:`TwopointError` when the pairs cover less than ``min_coverage`` (fraction)."""
+    if res["coverage"] < min_coverage:
+        raise TwopointError(
+            f"{res['est']}: covers only {100 * res['coverage']:.1f}% of the ground truth {res['gt']} "
+            f"({res['covered_s']:.2f} s of {res['ground_truth_s']:.1f} s, {res['pairs']} pairs); "
+            f"min_coverage={min_coverage}"
+        )
 
 
 def run(cfg: EvaluateConfig) -> dict[str, Any]:
+    """Evaluate, write the JSON report (coverage included, whatever it is) and return it."""
     t_est, T_est = read_tum(cfg.est)
     t_gt, T_gt = read_ground_truth(cfg.gt, cfg.gt_topic)
     window = None
     if cfg.t_from_s >= 0 or cfg.t_to_s >= 0:
         window = (max(cfg.t_from_s, 0.0), cfg.t_to_s if cfg.t_to_s >= 0 else np.inf)
-    res = errors(t_est, T_est, t_gt, T_gt, cfg.max_diff_s, cfg.align, window)
-    res.update({"est": str(cfg.est), "gt": str(cfg.gt)})
+    res = errors(
+        t_est, T_est, t_gt, T_gt, cfg.max_diff_s, cfg.align, window, (str(cfg.est), str(cfg.gt))
+    )
+    res.update({"est": str(cfg.est), "gt": str(cfg.gt), "min_coverage": cfg.min_coverage})
     if window is not None:
         res["window_s"] = [window[0], None if np.isinf(window[1]) else window[1]]
     out = cfg.json_out or str(Path(cfg.est).with_suffix("")) + "_eval.json"
@@ -149,3 +192,4 @@ def run(cfg: EvaluateConfig) -> dict[str, Any]:
 def main(cfg: EvaluateConfig) -> None:
     res = run(cfg)
     print(table(res))
+    check_coverage(res, cfg.min_coverage)

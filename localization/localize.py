@@ -1,4 +1,4 @@
-"""``twopoint localize bag=<in.bag> out=<stem> mode=<batch|online> [localize=robot_localization]``.
+"""Localise a bag and write its outputs (``twopoint localize bag=<in.bag> out=<stem> mode=<batch|online>``).
 
 Writes ``<stem>.tum`` (base_link in ENU, IMU rate), ``<stem>.json`` (origin, counts, outages, run
 time) and ``<stem>.bag`` (/pose_estimate nav_msgs/Odometry).
@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 
-from twopoint.app import hydra_command
 from twopoint.errors import TwopointError
 from twopoint.localization.config import LocalizeConfig
 from twopoint.localization.io import write_json, write_pose_bag, write_tum
@@ -76,20 +75,3 @@ def run(cfg: LocalizeConfig) -> dict[str, Any]:
     rep = report(res, cfg.bag, cfg.sensors.gps.base_p_antenna_m)
     write_json(stem.with_name(stem.name + ".json"), rep)
     return rep
-
-
-@hydra_command("localize", LocalizeConfig)
-def main(cfg: LocalizeConfig) -> None:
-    rep = run(cfg)
-    print(
-        f"{rep['mode']}: {rep['poses']} poses, {rep['states']} states, GPS used {rep['gps_fixes_used']}, "
-        f"rejected {rep['gps_fixes_rejected']}, no-fix {rep['gps_fixes_no_fix']}, "
-        f"outages {rep['outages_s']}, {rep['run_time_s']} s -> {cfg.out}.tum/.json/.bag"
-    )
-    if "withheld_fix_error_horizontal" in rep:
-        w = rep["withheld_fix_error_horizontal"]
-        print(
-            f"withheld fixes: final error {w['final_m']:.2f} m, RMS {w['rms_m']:.2f} m, max {w['max_m']:.2f} m"
-        )
-    if rep["out_of_order_stamps"]:
-        print(f"out-of-order stamps dropped: {rep['out_of_order_stamps']}")

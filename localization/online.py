@@ -4,6 +4,13 @@ Feed it the messages of a bag (or of the simulated car) in time order with :meth
 current pose with :meth:`latest`. Before the car has moved ``sensors.gps.init_distance_m`` the estimator
 buffers: it then takes roll and pitch from gravity (mean specific force), yaw and position from a 2D
 fit of the wheel/gyro dead-reckoned path to the first GPS fixes, and replays the buffer.
+
+Without wheel speeds (none buffered by then) that path has no length, so the fit says nothing about
+yaw: the estimator then takes yaw from the GPS course instead (the travel direction of the
+no-side-slip point ``sensors.wheel.nhc_p_m``, the antenna track corrected for the lever arm and the
+gyro-integrated yaw change, the car driving forwards), and replaces each state's wheel factor by the
+non-holonomic pseudo-measurement (zero lateral and vertical velocity of that point), which keeps yaw
+observable from the GPS track while driving. Wheel samples arriving after such a start are ignored.
 """
 
 from __future__ import annotations
@@ -17,7 +24,7 @@ import gtsam
 import numpy as np
 
 from twopoint.localization.config import EstimatorConfig, LocalizeConfig, SensorsConfig
-from twopoint.localization.graph import B, GraphModel, V, X
+from twopoint.localization.graph import B, GraphModel, V, X, cross3
 from twopoint.localization.measurements import (
     GpsSample,
     ImuSample,
@@ -27,6 +34,7 @@ from twopoint.localization.measurements import (
 )
 
 NS = 1e-9
+COURSE_CHORD_S = 1.0  # span (s) of the GPS chords the wheel-less start takes its yaw from
 
 
 @dataclass(frozen=True)
@@ -90,6 +98,29 @@ def _fit_2d(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.nda
     return psi, rz, dst.mean(axis=0) - rz @ src.mean(axis=0)
 
 
+def _course_yaw(ant: np.ndarray, yaw_gyro: np.ndarray, offset: np.ndarray, lag: int = 1) -> float:
+    """Yaw offset (rad) between the world (ENU) and the gyro-integrated yaw, from the GPS course.
+
+    ``ant`` (N, 2): antenna ENU positions (m) of successive fixes; ``yaw_gyro`` (N,): gyro-integrated
+    yaw at their times (rad); ``offset`` (2,): antenna minus no-side-slip point, base_link (m). That
+    point moves along base_link +x (driving forwards), so each chord of its track, rotated back by
+    the gyro yaw at the chord's middle, points along the offset (exactly so on an arc of constant
+    curvature and speed): the sum of the chords, weighted by their length, gives it. Chords span
+    ``lag`` fixes: the sum then telescopes (while the yaw holds) to the difference of the means of
+    the last and the first ``lag`` fixes, noise / sqrt(lag). The point's track depends on the
+    offset itself through the lever arm: a few fixed-point passes.
+    """
+    lag = int(np.clip(lag, 1, len(ant) - 1))
+    back = np.exp(-0.5j * (yaw_gyro[lag:] + yaw_gyro[:-lag]))
+    a = ant[:, 0] + 1j * ant[:, 1]
+    lever = complex(offset[0], offset[1])
+    psi = 0.0
+    for i in range(4):
+        c = a if i == 0 else a - np.exp(1j * (psi + yaw_gyro)) * lever
+        psi = float(np.angle(np.sum((c[lag:] - c[:-lag]) * back)))
+    return psi
+
+
 def _sensors_and_estimator(
     cfg: LocalizeConfig | SensorsConfig | Any, estimator: EstimatorConfig | None
 ) -> tuple[SensorsConfig, EstimatorConfig]:
@@ -135,6 +166,8 @@ class OnlineEstimator:
         self._rejecting_since_ns: int | None = None
         self._latest: EstimatedPose | None = None
         self._pub_t_ns: int | None = None
+        self._no_wheels = False  # set at initialisation when no wheel speed was buffered
+        self._nhc_p: np.ndarray | None = None  # no-side-slip point (base_link, m) of the NHC
         # current state (newest optimised) and its estimates
         self.k = -1
         self._nav: gtsam.NavState | None = None
@@ -159,8 +192,9 @@ class OnlineEstimator:
         if isinstance(s, ImuSample):
             self._on_imu(s)
         elif isinstance(s, WheelSample):
-            self._wheels.append(s)
-            self._finish_wheels(s.t_ns)
+            if not self._no_wheels:  # an IMU + GPS start stays so
+                self._wheels.append(s)
+                self._finish_wheels(s.t_ns)
         else:
             self._on_gps(s)
 
@@ -213,17 +247,29 @@ class OnlineEstimator:
         u = m.base_R_imu @ acc.mean(axis=0)
         roll = math.atan2(u[1], u[2])
         pitch = math.atan2(-u[0], math.hypot(u[1], u[2]))
-        # 2D dead reckoning (yaw 0 at the first IMU sample) on the IMU time grid
+        # gyro-integrated yaw (0 at the first IMU sample) on the IMU time grid
         t_imu = np.array([s.t_ns for s in imus], dtype=np.int64)
         wz = np.array([(m.base_R_imu @ s.gyro)[2] for s in imus])
-        if wheels:
-            tw = np.array([w.t_ns for w in wheels], dtype=float)
-            vw = np.array([w.speed_mps for w in wheels])
-            speed = np.interp(t_imu.astype(float), tw, vw)
-        else:
-            speed = np.zeros(len(t_imu))
         dt = np.diff(t_imu) * NS
         yaw = np.r_[0.0, np.cumsum(0.5 * (wz[1:] + wz[:-1]) * dt)]
+        tg = np.array([f.t_ns for f in fixes], dtype=np.int64)
+        g = np.array([f.enu for f in fixes])
+        # outliers first: a fix far from the running median of its neighbours is a jump
+        gate = np.array([m.gate_m(f.sigma, 0.0) for f in fixes])
+        med = np.array([np.median(g[max(0, i - 3) : i + 4, :2], axis=0) for i in range(len(g))])
+        inl = np.linalg.norm(g[:, :2] - med, axis=1) <= gate
+        if inl.sum() < 3:
+            return
+        gi = g[inl, :2]
+        if np.hypot(*(gi[-1] - gi[0])) < m.sensors.gps.init_distance_m:
+            return  # the distance came from an outlier: wait
+        if not wheels:
+            self._initialise_without_wheels(fixes, imus, inl, roll, pitch, t_imu, yaw)
+            return
+        # 2D wheel/gyro dead reckoning
+        tw = np.array([w.t_ns for w in wheels], dtype=float)
+        vw = np.array([w.speed_mps for w in wheels])
+        speed = np.interp(t_imu.astype(float), tw, vw)
         vel = np.c_[speed * np.cos(yaw), speed * np.sin(yaw)]
         pos = np.vstack([np.zeros(2), np.cumsum(0.5 * (vel[1:] + vel[:-1]) * dt[:, None], axis=0)])
         lever = m.lever[:2]
@@ -237,20 +283,9 @@ class OnlineEstimator:
             ]
             return p, yw
 
-        tg = np.array([f.t_ns for f in fixes], dtype=np.int64)
-        g = np.array([f.enu for f in fixes])
         p_dr, yaw_dr = dr_at(tg)
         c, s_ = np.cos(yaw_dr), np.sin(yaw_dr)
         ant = p_dr + np.c_[c * lever[0] - s_ * lever[1], s_ * lever[0] + c * lever[1]]
-        # outliers first: a fix far from the running median of its neighbours is a jump
-        gate = np.array([m.gate_m(f.sigma, 0.0) for f in fixes])
-        med = np.array([np.median(g[max(0, i - 3) : i + 4, :2], axis=0) for i in range(len(g))])
-        inl = np.linalg.norm(g[:, :2] - med, axis=1) <= gate
-        if inl.sum() < 3:
-            return
-        gi = g[inl, :2]
-        if np.hypot(*(gi[-1] - gi[0])) < m.sensors.gps.init_distance_m:
-            return  # the distance came from an outlier: wait
         for _ in range(3):  # fit, drop the fixes beyond the gate, refit
             psi, rz, trans = _fit_2d(ant[inl], g[inl, :2])
             res = np.linalg.norm(ant @ rz.T + trans - g[:, :2], axis=1)
@@ -269,23 +304,82 @@ class OnlineEstimator:
         xy = rz @ p_s[0] + trans
         z = float(np.mean(g[:, 2])) - float((rot.matrix() @ m.lever)[2])
         pose = gtsam.Pose3(rot, np.array([xy[0], xy[1], z]))
-        v0 = float(np.interp(float(t0), tw, vw)) if wheels else 0.0
+        v0 = float(np.interp(float(t0), tw, vw))
         omega0 = m.base_gyro(imus[-1].gyro)
         vel0 = rot.matrix() @ m.wheel_measurement(v0, omega0)
-        est = m.estimator
         # the position comes from a fit to all the buffered fixes: sigma / sqrt(n), doubled
         shrink = 2.0 / math.sqrt(len(fixes))
         sig = np.maximum(np.mean([f.sigma for f in fixes], axis=0) * shrink, 0.01)
+        self._start(k0, t0, pose, vel0, omega0, self._priors(k0, pose, vel0, sig))
+
+    def _initialise_without_wheels(
+        self,
+        fixes: list[GpsSample],
+        imus: list[ImuSample],
+        inl: np.ndarray,
+        roll: float,
+        pitch: float,
+        t_imu: np.ndarray,
+        yaw_gyro: np.ndarray,
+    ) -> None:
+        """First state from IMU + GPS alone: yaw from the GPS course, position from the fixes.
+
+        ``inl`` flags the fixes that passed the outlier test; ``yaw_gyro`` is the gyro-integrated
+        yaw (rad) at the IMU stamps ``t_imu`` (ns). Every state gets the non-holonomic factor.
+        """
+        m = self.model
+        w = m.sensors.wheel
+        k0 = -(-fixes[0].t_ns // m.period_ns)  # the first grid time at or after the first fix
+        t0 = m.state_time(k0)
+        tg = np.array([f.t_ns for f in fixes], dtype=np.int64)[inl]
+        g = np.array([f.enu for f in fixes])[inl]
+        fixes = [f for f, ok in zip(fixes, inl, strict=True) if ok]
+        ti = t_imu.astype(float)
+        yaw_fix = np.interp(tg.astype(float), ti, yaw_gyro)
+        nhc_p = np.asarray(w.nhc_p_m, dtype=float)
+        lag = round(COURSE_CHORD_S / max(float(np.median(np.diff(tg))) * NS, 1e-3))
+        psi = _course_yaw(g[:, :2], yaw_fix, (m.lever - nhc_p)[:2], lag)
+        rot = gtsam.Rot3.Ypr(psi + float(np.interp(float(t0), ti, yaw_gyro)), pitch, roll)
+        # base_link under each fix (horizontal lever arm), interpolated to t0; velocity: a straight
+        # line through the fixes of the second around t0
+        c, s_ = np.cos(psi + yaw_fix), np.sin(psi + yaw_fix)
+        lx, ly = m.lever[0], m.lever[1]
+        base = g[:, :2] - np.c_[c * lx - s_ * ly, s_ * lx + c * ly]
+        tf = (tg - t0) * NS
+        xy = [float(np.interp(0.0, tf, base[:, 0])), float(np.interp(0.0, tf, base[:, 1]))]
+        z = float(np.mean(g[:, 2])) - float((rot.matrix() @ m.lever)[2])
+        pose = gtsam.Pose3(rot, np.array([xy[0], xy[1], z]))
+        near = np.abs(tf) <= 0.5
+        vel0 = np.zeros(3)
+        if near.sum() >= 3:
+            vel0[:2] = np.polyfit(tf[near], base[near], 1)[0]
+        omega0 = m.base_gyro(imus[int(np.clip(np.searchsorted(t_imu, t0), 0, len(imus) - 1))].gyro)
+        sig = np.maximum(np.mean([f.sigma for f in fixes], axis=0), 0.01)  # about one fix's worth
+        self._no_wheels = True
+        if w.nhc_sigma_lateral_mps > 0:
+            # the pseudo-measurement takes the wheel factor's place (the batch smoother rebuilds it
+            # from StateRecord.wheel with these sigmas); infinite forward sigma: speed unconstrained
+            self._nhc_p = nhc_p
+            vert = w.nhc_sigma_vertical_mps if w.nhc_sigma_vertical_mps > 0 else math.inf
+            m.wheel_sigmas = np.array([math.inf, w.nhc_sigma_lateral_mps, vert])
+        self._start(k0, t0, pose, vel0, omega0, self._priors(k0, pose, vel0, sig))
+
+    def _priors(
+        self, k0: int, pose: gtsam.Pose3, vel0: np.ndarray, position_sigma_m: np.ndarray
+    ) -> list[gtsam.NonlinearFactor]:
+        """Priors on the first state: pose (attitude rad, position m), velocity (m/s), zero bias."""
+        m = self.model
+        est = m.estimator
         pose_sigmas = np.r_[
             [
                 est.init_attitude_sigma_rad,
                 est.init_attitude_sigma_rad,
                 m.sensors.gps.init_yaw_sigma_rad,
             ],
-            sig,
+            position_sigma_m,
         ]
         imu = m.sensors.imu
-        priors = [
+        return [
             gtsam.PriorFactorPose3(X(k0), pose, gtsam.noiseModel.Diagonal.Sigmas(pose_sigmas)),
             gtsam.PriorFactorVector(
                 V(k0), vel0, gtsam.noiseModel.Isotropic.Sigma(3, est.init_velocity_sigma_mps)
@@ -298,6 +392,19 @@ class OnlineEstimator:
                 ),
             ),
         ]
+
+    def _start(
+        self,
+        k0: int,
+        t0: int,
+        pose: gtsam.Pose3,
+        vel0: np.ndarray,
+        omega0: np.ndarray,
+        priors: list[gtsam.NonlinearFactor],
+    ) -> None:
+        """Insert the first state with its priors and replay the buffer from ``t0`` (ns) on."""
+        m = self.model
+        rot = pose.rotation()
         self.log.priors = priors
         graph = gtsam.NonlinearFactorGraph()
         for f in priors:
@@ -320,7 +427,8 @@ class OnlineEstimator:
         self._publish(t0)
         for s in buffered:
             if isinstance(s, WheelSample):
-                self._wheels.append(s)
+                if not self._no_wheels:
+                    self._wheels.append(s)
             elif isinstance(s, ImuSample):
                 if s.t_ns > t0:
                     self._on_imu(s)
@@ -413,6 +521,9 @@ class OnlineEstimator:
     def _finish_wheels(self, t_now_ns: int) -> None:
         """Turn the wheel samples around each state into its body-velocity factor when complete."""
         m = self.model
+        if self._no_wheels:
+            self._add_nonholonomic()
+            return
         half = m.period_ns // 2
         max_gap = int(m.sensors.wheel.max_gap_s * 1e9)
         t_imu = self._last_imu.t_ns if self._last_imu is not None else t_now_ns
@@ -442,6 +553,21 @@ class OnlineEstimator:
         keep_from = self.log.states[-1].t_ns - 2 * max_gap - m.period_ns
         while len(self._wheels) > 2 and self._wheels[1].t_ns < keep_from:
             self._wheels.popleft()
+
+    def _add_nonholonomic(self) -> None:
+        """Without wheel speeds: zero lateral and vertical velocity of the no-side-slip point.
+
+        A state's body velocity then is ``-omega x p`` across (p = ``sensors.wheel.nhc_p_m``); its
+        forward row has infinite sigma, so the factor says nothing about the speed.
+        """
+        for r in self.log.states[-60:]:
+            if r.wheel_done:
+                continue
+            r.wheel_done = True
+            if self._nhc_p is None:  # sensors.wheel.nhc_sigma_lateral_mps <= 0: off
+                continue
+            r.wheel = -cross3(r.omega_base, self._nhc_p)
+            self._pending_factors.add(self.model.wheel_factor(r.k, r.wheel))
 
     # ----- GPS ----------------------------------------------------------------------------------
     def _on_gps(self, s: GpsSample) -> None:

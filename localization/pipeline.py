@@ -57,7 +57,11 @@ class LocalizationResult:
 def read_samples(
     bag: str | Path, sensors: SensorsConfig, progress: bool = True
 ) -> tuple[list[Sample], MessageParser]:
-    """All IMU, GPS and wheel samples of ``bag`` in stamp order, and the parser (counts, origin)."""
+    """All IMU, GPS and wheel samples of ``bag`` in stamp order, and the parser (counts, origin).
+
+    A bag without wheel speeds (no ``sensors.topics.wheel`` topic, or no message on it) is refused
+    unless ``sensors.wheel.optional``; then the estimator runs on IMU + GPS alone.
+    """
     topics = bag_topics(bag)
     t = sensors.topics
     missing = [name for name in (t.imu, t.gps) if name not in topics]
@@ -66,12 +70,10 @@ def read_samples(
         raise TwopointError(
             f"{bag}: missing topic(s) {', '.join(missing)} (sensors.topics); the bag has: {have}"
         )
+    allow = "set sensors.wheel.optional=true to localise from IMU + GPS alone"
+    if t.wheel not in topics and not sensors.wheel.optional:
+        raise TwopointError(f"{bag}: no wheel topic {t.wheel} (sensors.topics.wheel); {allow}")
     wanted = [t.imu, t.gps] + ([t.wheel] if t.wheel in topics else [])
-    if t.wheel not in topics:
-        print(
-            f"warning: {bag}: no wheel topic {t.wheel}; running without wheel speeds",
-            file=sys.stderr,
-        )
     with open_bag(bag) as reader:
         total = sum(c.msgcount for c in reader.connections if c.topic in wanted)
     parser = MessageParser(sensors)
@@ -88,6 +90,14 @@ def read_samples(
     if not any(isinstance(s, GpsSample) for s in samples):
         raise TwopointError(
             f"{bag}: no valid GPS fix on {t.gps} ({parser.stats.gps_no_fix} without fix)"
+        )
+    if parser.stats.wheel == 0:
+        if not sensors.wheel.optional:
+            raise TwopointError(f"{bag}: no messages on wheel topic {t.wheel}; {allow}")
+        print(
+            f"{bag}: no wheel speeds on {t.wheel}; localising from IMU + GPS alone "
+            "(sensors.wheel.optional=true)",
+            file=sys.stderr,
         )
     return samples, parser
 

@@ -1,8 +1,8 @@
-"""``twopoint survey bag=<survey.bag> out=<centerline.csv>``: a surveyed lap -> track centerline.
+"""A surveyed lap -> track centerline (``twopoint survey bag=<survey.bag> out=<centerline.csv>``).
 
 The bag is localised in batch mode; the base_link (or antenna) track while moving is cut to one lap
 where the path first closes on itself, resampled evenly in arc length, smoothed with a periodic
-Gaussian over ``smooth_window_m`` and handed to :class:`twopoint.sim.track.Track`.
+Gaussian over ``smooth_window_m`` and handed to :class:`twopoint.track.Track`.
 """
 
 from __future__ import annotations
@@ -12,11 +12,10 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from twopoint.app import hydra_command
 from twopoint.errors import TwopointError
 from twopoint.localization.config import SurveyConfig
 from twopoint.localization.pipeline import localize_samples, read_samples
-from twopoint.sim.track import Track
+from twopoint.track import Track
 
 MIN_SPEED_MPS = 0.3
 
@@ -80,12 +79,3 @@ def survey_centerline(bag: str | Path, cfg: SurveyConfig | None = None) -> Track
     last = len(moving) - int(np.argmax(moving[::-1]))
     lap = one_lap(xy[first:last])
     return centerline_from_path(lap, cfg.width_m, cfg.spacing_m, cfg.smooth_window_m)
-
-
-@hydra_command("survey", SurveyConfig)
-def main(cfg: SurveyConfig) -> None:
-    if cfg.out in ("", "???"):
-        raise TwopointError("out=<centerline.csv> is required")
-    track = survey_centerline(cfg.bag, cfg)
-    track.to_csv(cfg.out, step_m=cfg.spacing_m)
-    print(f"{track!r} -> {cfg.out}")

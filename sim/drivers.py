@@ -19,9 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twopoint.control.pure_pursuit import pure_pursuit_steer_rad
-from twopoint.sim.track import Track
-from twopoint.sim.vehicle import GRAVITY_MPS2, ChassisCommand, VehicleParams, VehicleState
+from twopoint.pursuit import pure_pursuit_steer_rad
+from twopoint.track import Track
+from twopoint.autorally import GRAVITY_MPS2, ChassisCommand
+from twopoint.sim.vehicle import VehicleParams, VehicleState
 
 
 @dataclass

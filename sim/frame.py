@@ -1,4 +1,4 @@
-"""``twopoint frame``: save one camera frame of a bag as PNG.
+"""Pick one camera frame of a bag and save it as PNG (``twopoint frame``).
 
     twopoint frame bag=<bag> out=<png> [t=<s from start> | index=<n>] [lead_visible=true]
 
@@ -7,34 +7,26 @@ Image), whichever the bag has (``topic=`` picks another). ``lead_visible=true`` 
 (``<dir>/follow.bag`` next to ``<dir>/follow_lead.bag``) picks the first frame, at or after ``t``,
 in which the leading car is in view: the lead's ground truth (/ground_truth/state of the lead bag)
 is projected with the trailing car's ground truth and the camera intrinsics of
-/left_camera/camera_info (mount: :class:`~twopoint.sim.camera.CameraModel` default).
+/left_camera/camera_info with the extrinsics of configs/camera/autorally.yaml (``extrinsics=``).
 """
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from twopoint.app import hydra_command
 from twopoint.atomic import write_bytes
-from twopoint.bags import bag_topics, open_bag, read_messages, stamp_ns
+from twopoint.autorally import TOPIC_IMAGE_COMPRESSED, TOPIC_IMAGE_RAW, car_box_corners_base
+from twopoint.bags import bag_topics, open_bag
+from twopoint.camera import CameraModel, camera_from_bag, project_world_points
 from twopoint.errors import TwopointError
-from twopoint.sim.camera import (
-    CAMERA_INFO_TOPIC,
-    CAMERA_TOPIC,
-    NEAR_M,
-    RAW_CAMERA_TOPIC,
-    CameraModel,
-    car_box_corners_base,
-    decode_image,
-    project_world_points,
-)
+from twopoint.images import decode_image
+from twopoint.poses import read_ground_truth
 
-GROUND_TRUTH_TOPIC = "/ground_truth/state"
+MIN_DEPTH_M = 0.05  # every box corner at least this far in front of the camera
 
 
 @dataclass
@@ -50,61 +42,8 @@ class FrameConfig:
     topic: str = ""  # default: the compressed camera topic, else the raw one
     min_box_px: float = 12.0  # lead "in view": projected box at least this tall (pixels) ...
     min_inside: float = 0.9  # ... and at least this fraction of its 2D box inside the image
+    extrinsics: str = ""  # camera extrinsics YAML; "" = configs/camera/autorally.yaml
     overwrite: bool = False
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """Planar ground-truth poses: t_ns (N,), x_m, y_m, yaw_rad (unwrapped)."""
-
-    t_ns: np.ndarray
-    x_m: np.ndarray
-    y_m: np.ndarray
-    yaw_rad: np.ndarray
-
-    def world_T_base(self, t_ns: int) -> np.ndarray:
-        """Pose at ``t_ns`` (linear interpolation, clamped at the ends)."""
-        t = float(t_ns)
-        tt = self.t_ns.astype(float)
-        x, y = np.interp(t, tt, self.x_m), np.interp(t, tt, self.y_m)
-        yaw = np.interp(t, tt, self.yaw_rad)
-        c, s = np.cos(yaw), np.sin(yaw)
-        return np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, 0.095], [0, 0, 0, 1.0]])
-
-
-def read_ground_truth(path: str | os.PathLike[str]) -> Trajectory:
-    """The /ground_truth/state poses of a bag."""
-    t, x, y, yaw = [], [], [], []
-    for m in read_messages(path, [GROUND_TRUTH_TOPIC]):
-        p = m.msg.pose.pose
-        q = p.orientation
-        t.append(stamp_ns(m.msg.header))
-        x.append(p.position.x)
-        y.append(p.position.y)
-        yaw.append(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
-    if not t:
-        raise TwopointError(f"{path}: no messages on {GROUND_TRUTH_TOPIC}")
-    order = np.argsort(np.asarray(t), kind="stable")
-    return Trajectory(
-        np.asarray(t, dtype=np.int64)[order],
-        np.asarray(x)[order],
-        np.asarray(y)[order],
-        np.unwrap(np.asarray(yaw)[order]),
-    )
-
-
-def camera_from_info(path: str | os.PathLike[str]) -> CameraModel:
-    """Camera model with the intrinsics of the bag's first CameraInfo and the AutoRally mount."""
-    for m in read_messages(path, [CAMERA_INFO_TOPIC]):
-        info = m.msg
-        default = CameraModel.autorally(int(info.width), int(info.height))
-        return CameraModel(
-            K=np.asarray(info.K, dtype=float).reshape(3, 3),
-            width=int(info.width),
-            height=int(info.height),
-            base_T_cam=default.base_T_cam,
-        )
-    raise TwopointError(f"{path}: no messages on {CAMERA_INFO_TOPIC}")
 
 
 def lead_in_view(
@@ -117,7 +56,7 @@ def lead_in_view(
     """Whether the lead's 1.0 x 0.6 x 0.4 m box is in front of the camera and in the image."""
     corners = car_box_corners_base() @ world_T_lead[:3, :3].T + world_T_lead[:3, 3]
     uv, z = project_world_points(camera, world_T_base, corners)
-    if np.any(z <= NEAR_M):
+    if np.any(z <= MIN_DEPTH_M):
         return False
     lo, hi = uv.min(axis=0), uv.max(axis=0)
     area = float(np.prod(hi - lo))
@@ -137,11 +76,11 @@ def _camera_topic(cfg: FrameConfig) -> str:
                 f"{cfg.bag}: no topic {cfg.topic}; the bag has: {', '.join(sorted(topics))}"
             )
         return cfg.topic
-    for t in (CAMERA_TOPIC, RAW_CAMERA_TOPIC):
+    for t in (TOPIC_IMAGE_COMPRESSED, TOPIC_IMAGE_RAW):
         if t in topics:
             return t
     raise TwopointError(
-        f"{cfg.bag}: no camera topic ({CAMERA_TOPIC} or {RAW_CAMERA_TOPIC}); "
+        f"{cfg.bag}: no camera topic ({TOPIC_IMAGE_COMPRESSED} or {TOPIC_IMAGE_RAW}); "
         f"the bag has: {', '.join(sorted(topics)) or 'no topics'}"
     )
 
@@ -184,15 +123,13 @@ def select_frame(cfg: FrameConfig) -> tuple[np.ndarray, int, float, str]:
             )
         lead = read_ground_truth(_lead_bag(cfg))
         ego = read_ground_truth(cfg.bag)
-        camera = camera_from_info(cfg.bag)
+        camera = camera_from_bag(cfg.bag, cfg.extrinsics or None)
 
         def check(t_ns: int) -> bool:
+            if not (ego.covers(t_ns) and lead.covers(t_ns)):
+                return False
             return lead_in_view(
-                camera,
-                ego.world_T_base(t_ns),
-                lead.world_T_base(t_ns),
-                cfg.min_box_px,
-                cfg.min_inside,
+                camera, ego.at(t_ns), lead.at(t_ns), cfg.min_box_px, cfg.min_inside
             )
 
     with open_bag(cfg.bag) as reader:
@@ -221,9 +158,8 @@ def select_frame(cfg: FrameConfig) -> tuple[np.ndarray, int, float, str]:
     )
 
 
-@hydra_command("frame", FrameConfig)
-def main(cfg: FrameConfig) -> None:
-    """Save the selected camera frame of ``cfg.bag`` as PNG at ``cfg.out``."""
+def save_frame(cfg: FrameConfig) -> str:
+    """Write the selected frame of ``cfg.bag`` as PNG at ``cfg.out``; a one-line summary."""
     if not cfg.bag:
         raise TwopointError("bag= is required (a ROS1 bag with a camera topic)")
     if not cfg.out:
@@ -237,8 +173,4 @@ def main(cfg: FrameConfig) -> None:
         )
     img, i, t_s, topic = select_frame(cfg)
     write_png(img, out)
-    print(f"{out}: frame {i} of {topic} at t={t_s:.3f} s ({img.shape[1]}x{img.shape[0]})")
-
-
-if __name__ == "__main__":
-    main()
+    return f"{out}: frame {i} of {topic} at t={t_s:.3f} s ({img.shape[1]}x{img.shape[0]})"

@@ -18,9 +18,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from twopoint import autorally as ar
+from twopoint.autorally import ChassisCommand
+from twopoint.poses import planar_matrix
 from twopoint.sim import sensors as S
-from twopoint.sim.track import Track
-from twopoint.sim.vehicle import ChassisCommand, Vehicle, VehicleParams, VehicleState
+from twopoint.sim.vehicle import Vehicle, VehicleParams, VehicleState
+from twopoint.track import Track
 
 Message = tuple[str, int, Any]
 
@@ -49,15 +52,6 @@ class CameraSource(Protocol):
     def messages(
         self, t_ns: int, world_T_base: np.ndarray, others: list[np.ndarray]
     ) -> list[Message]: ...
-
-
-def pose_matrix(x_m: float, y_m: float, yaw_rad: float, z_m: float = S.AXLE_HEIGHT_M) -> np.ndarray:
-    """4x4 world_T_base of a planar pose."""
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    T = np.eye(4)
-    T[0, 0], T[0, 1], T[1, 0], T[1, 1] = c, -s, s, c
-    T[0, 3], T[1, 3], T[2, 3] = x_m, y_m, z_m
-    return T
 
 
 class CarRig:
@@ -116,25 +110,25 @@ class CarRig:
 
     def world_T_base(self) -> np.ndarray:
         x, y, yaw = self.vehicle.s[0], self.vehicle.s[1], self.vehicle.s[2]
-        return pose_matrix(x, y, yaw)
+        return planar_matrix(x, y, yaw)
 
     def world_T_base_at(self, t_ns: int) -> np.ndarray:
         """Pose at ``t_ns`` from the recent history (linear interpolation; clamped at its ends)."""
         h = self._history
         if t_ns >= h[-1][0]:
-            return pose_matrix(*h[-1][1:])
+            return planar_matrix(*h[-1][1:])
         if t_ns <= h[0][0]:
-            return pose_matrix(*h[0][1:])
+            return planar_matrix(*h[0][1:])
         for i in range(len(h) - 1, 0, -1):
             ta, tb = h[i - 1][0], h[i][0]
             if ta <= t_ns <= tb:
                 a, b = h[i - 1], h[i]
                 f = (t_ns - ta) / (tb - ta)
                 dyaw = math.atan2(math.sin(b[3] - a[3]), math.cos(b[3] - a[3]))
-                return pose_matrix(
+                return planar_matrix(
                     a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]), a[3] + f * dyaw
                 )
-        return pose_matrix(*h[-1][1:])
+        return planar_matrix(*h[-1][1:])
 
     def _record_pose(self) -> None:
         s = self.vehicle.s
@@ -151,7 +145,7 @@ class CarRig:
         """
         out: list[Message] = []
         t_ns = self.t_ns
-        out.append((S.command_topic(cmd.sender), t_ns, S.chassis_command_message(t_ns, cmd)))
+        out.append((ar.command_topic(cmd.sender), t_ns, S.chassis_command_message(t_ns, cmd)))
         self.vehicle.set_command(cmd)
         n = max(1, round(duration_s / self.params.dt_s))
         sched = self._sched
@@ -161,18 +155,18 @@ class CarRig:
             st: VehicleState | None = None
             if sched["imu"].due(t_ns):
                 st = self.state
-                out.append((S.TOPIC_IMU, t_ns, self.imu.message(t_ns, st)))
+                out.append((ar.TOPIC_IMU, t_ns, self.imu.message(t_ns, st)))
             if sched["gt"].due(t_ns):
                 st = st or self.state
-                out.append((S.TOPIC_GROUND_TRUTH, t_ns, S.ground_truth_message(t_ns, st)))
+                out.append((ar.TOPIC_GROUND_TRUTH, t_ns, S.ground_truth_message(t_ns, st)))
             if sched["wheels"].due(t_ns):
                 st = st or self.state
-                out.append((S.TOPIC_WHEELS, t_ns, self.wheels.message(t_ns, st)))
+                out.append((ar.TOPIC_WHEELS, t_ns, self.wheels.message(t_ns, st)))
             if sched["chassis"].due(t_ns):
-                out.append((S.TOPIC_CHASSIS_STATE, t_ns, S.chassis_state_message(t_ns, cmd)))
+                out.append((ar.TOPIC_CHASSIS_STATE, t_ns, S.chassis_state_message(t_ns, cmd)))
             if sched["gps"].due(t_ns):
                 st = st or self.state
-                out.append((S.TOPIC_GPS, t_ns, self.gps.message(t_ns, st)))
+                out.append((ar.TOPIC_GPS, t_ns, self.gps.message(t_ns, st)))
             if self.camera is not None and sched["camera"].due(t_ns):
                 poses = [o.world_T_base_at(t_ns) if isinstance(o, CarRig) else o for o in others]
                 if self._pool is None:

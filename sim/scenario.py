@@ -20,7 +20,7 @@ from twopoint.errors import TwopointError
 from twopoint.sim.drivers import DriverConfig, FollowDriver, HumanDriver, PathDriver, SurveyDriver
 from twopoint.sim.rig import CarRig, InitialState, Message
 from twopoint.sim.sensors import CameraConfig, CameraSensor, SensorConfig
-from twopoint.sim.track import Track
+from twopoint.track import Track
 from twopoint.sim.vehicle import VehicleParams
 
 SCENARIOS = ("survey", "solo", "follow")

@@ -27,32 +27,31 @@ from typing import Any
 import numpy as np
 import pymap3d
 
+from twopoint import autorally as ar
+from twopoint.autorally import (
+    AXLE_HEIGHT_M,
+    CCRF_ORIGIN_LLA,
+    FRAME_BASE,
+    FRAME_GPS,
+    FRAME_IMU,
+    GRAVITY_MPS2,
+    TOPIC_CAMERA_INFO,
+    TOPIC_IMAGE_COMPRESSED,
+    TOPIC_IMAGE_RAW,
+    ChassisCommand,
+)
 from twopoint.bags import header, odometry, typestore, vector3
 from twopoint.errors import TwopointError
-from twopoint.sim.vehicle import AXLE_HEIGHT_M, GRAVITY_MPS2, ChassisCommand, VehicleState
+from twopoint.sim.vehicle import VehicleState
 
-T0_NS = 1_600_000_000 * 1_000_000_000
-GPS_ORIGIN = (33.9111190465, -84.529998023, 297.544)  # CCRF: lat deg, lon deg, h m
-IMU_MOUNT_M = (-0.039, 0.0, 0.086)
-GPS_MOUNT_M = (-0.36, 0.0, 0.136)
-
-TOPIC_IMU = "/imu/imu"
-TOPIC_GPS = "/gpsRoverStatus"
-TOPIC_WHEELS = "/wheelSpeeds"
-TOPIC_CHASSIS_STATE = "/chassisState"
-TOPIC_GROUND_TRUTH = "/ground_truth/state"
-TOPIC_IMAGE_COMPRESSED = "/left_camera/image_color/compressed"
-TOPIC_IMAGE_RAW = "/left_camera/image_color"
-TOPIC_CAMERA_INFO = "/left_camera/camera_info"
-
-
-def command_topic(sender: str) -> str:
-    return f"/{sender}/chassisCommand"
+T0_NS = 1_600_000_000 * 1_000_000_000  # bag time of a simulated run's first message
 
 
 # ----- configuration -------------------------------------------------------------------------------
 @dataclass
-class ImuConfig:
+class ImuSimConfig:
+    """The simulated IMU's rate and noise (the generator's figures, not the estimator's)."""
+
     rate_hz: float = 200.0
     accel_noise_density: float = 1.5e-3  # m/s^2/sqrt(Hz)
     accel_bias_rw: float = 1e-4  # m/s^3/sqrt(Hz)
@@ -60,11 +59,13 @@ class ImuConfig:
     gyro_noise_density: float = 2e-4  # rad/s/sqrt(Hz)
     gyro_bias_rw: float = 2e-5  # rad/s^2/sqrt(Hz)
     gyro_bias_sigma0: float = 5e-4  # rad/s
-    mount_m: list[float] = field(default_factory=lambda: list(IMU_MOUNT_M))
+    mount_m: list[float] = field(default_factory=lambda: list(ar.IMU_MOUNT_M))
 
 
 @dataclass
-class GpsConfig:
+class GpsSimConfig:
+    """The simulated RTK receiver's rate, noise, outages and outliers."""
+
     rate_hz: float = 20.0
     sigma_h_m: float = 0.02
     sigma_v_m: float = 0.04
@@ -72,11 +73,13 @@ class GpsConfig:
     outlier_fraction: float = 0.0
     outlier_min_m: float = 2.0
     outlier_max_m: float = 10.0
-    mount_m: list[float] = field(default_factory=lambda: list(GPS_MOUNT_M))
+    mount_m: list[float] = field(default_factory=lambda: list(ar.GPS_MOUNT_M))
 
 
 @dataclass
-class WheelConfig:
+class WheelSimConfig:
+    """The simulated wheel-speed sensors' rate and noise."""
+
     rate_hz: float = 70.0
     sigma_mps: float = 0.02
     sigma_rel: float = 0.005
@@ -86,9 +89,9 @@ class WheelConfig:
 class SensorConfig:
     """Rates and noise of all sensors of one car."""
 
-    imu: ImuConfig = field(default_factory=ImuConfig)
-    gps: GpsConfig = field(default_factory=GpsConfig)
-    wheels: WheelConfig = field(default_factory=WheelConfig)
+    imu: ImuSimConfig = field(default_factory=ImuSimConfig)
+    gps: GpsSimConfig = field(default_factory=GpsSimConfig)
+    wheels: WheelSimConfig = field(default_factory=WheelSimConfig)
     chassis_state_hz: float = 50.0
     ground_truth_hz: float = 200.0
     camera_hz: float = 40.0
@@ -143,7 +146,7 @@ def _diag3(a: float, b: float, c: float) -> np.ndarray:
 class Imu:
     """Specific force and angular rate at the IMU mount, axes = base_link axes."""
 
-    def __init__(self, cfg: ImuConfig, rng: np.random.Generator) -> None:
+    def __init__(self, cfg: ImuSimConfig, rng: np.random.Generator) -> None:
         self.cfg = cfg
         self.n = NormalStream(rng)
         dt = 1.0 / cfg.rate_hz
@@ -176,7 +179,7 @@ class Imu:
             bg[i] += self.rwg * n()
         t = _types()
         return t["sensor_msgs/msg/Imu"](
-            header=header(t_ns, "imu_link"),
+            header=header(t_ns, FRAME_IMU),
             orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
             orientation_covariance=self._ocov.copy(),
             angular_velocity=vector3(*gyr),
@@ -210,7 +213,7 @@ def parse_outages(outages: Sequence[Any]) -> list[tuple[float, float]]:
 class Gps:
     """RTK fixes at the antenna as NavSatFix around the CCRF origin."""
 
-    def __init__(self, cfg: GpsConfig, rng: np.random.Generator, t0_ns: int) -> None:
+    def __init__(self, cfg: GpsSimConfig, rng: np.random.Generator, t0_ns: int) -> None:
         self.cfg = cfg
         self.n = NormalStream(rng)
         self.u = np.random.Generator(np.random.PCG64(rng.integers(2**63)))
@@ -239,10 +242,10 @@ class Gps:
         if self.in_outage(t_ns):
             status, lat, lon, alt, ctype = -1, math.nan, math.nan, math.nan, 0
         else:
-            lat, lon, alt = pymap3d.enu2geodetic(e, nn, u, *GPS_ORIGIN)
+            lat, lon, alt = pymap3d.enu2geodetic(e, nn, u, *CCRF_ORIGIN_LLA)
             status, ctype = 2, 2
         return t["sensor_msgs/msg/NavSatFix"](
-            header=header(t_ns, "gps"),
+            header=header(t_ns, FRAME_GPS),
             status=t["sensor_msgs/msg/NavSatStatus"](status=status, service=1),
             latitude=float(lat),
             longitude=float(lon),
@@ -255,7 +258,7 @@ class Gps:
 class WheelSpeeds:
     """Four rim speeds (m/s) with white noise; 0 at standstill."""
 
-    def __init__(self, cfg: WheelConfig, rng: np.random.Generator) -> None:
+    def __init__(self, cfg: WheelSimConfig, rng: np.random.Generator) -> None:
         self.cfg = cfg
         self.n = NormalStream(rng)
 
@@ -266,7 +269,7 @@ class WheelSpeeds:
             noise = (cfg.sigma_mps + cfg.sigma_rel * abs(v)) * self.n()
             out.append(0.0 if abs(v) < 1e-3 else max(v + noise, 0.0))
         return _types()["autorally_msgs/msg/wheelSpeeds"](
-            header=header(t_ns, "base_link"),
+            header=header(t_ns, FRAME_BASE),
             lfSpeed=out[0],
             rfSpeed=out[1],
             lbSpeed=out[2],
@@ -277,7 +280,7 @@ class WheelSpeeds:
 def chassis_state_message(t_ns: int, cmd: ChassisCommand) -> Any:
     """The chassis' report of the commands it applies (all relays enabled)."""
     return _types()["autorally_msgs/msg/chassisState"](
-        header=header(t_ns, "base_link"),
+        header=header(t_ns, FRAME_BASE),
         throttleRelayEnabled=True,
         autonomousEnabled=True,
         runstopMotionEnabled=True,
@@ -314,7 +317,7 @@ def ground_truth_message(t_ns: int, st: VehicleState) -> Any:
 
 @dataclass
 class CameraConfig:
-    """Left camera: rendered by twopoint.sim.camera, written as JPEG (or raw bgr8 with ``raw``)."""
+    """Left camera: rendered by twopoint.sim.render, written as JPEG (or raw bgr8 with ``raw``)."""
 
     enabled: bool = True
     width: int = 640
@@ -328,31 +331,29 @@ class CameraSensor:
     """Renders the track (and other cars) and wraps the frame and its CameraInfo as messages."""
 
     def __init__(self, track: Any, cfg: CameraConfig, rng: np.random.Generator) -> None:
-        from twopoint.sim import camera as cam
+        from twopoint.camera import CameraModel
+        from twopoint.sim.lighting import Lighting
+        from twopoint.sim.render import CameraRenderer
 
-        self._cam = cam
         self.cfg = cfg
-        self.model = cam.CameraModel.autorally(cfg.width, cfg.height)
+        self.model = CameraModel.autorally(cfg.width, cfg.height)
         g_light, g_render, self.rng = rng.spawn(3)
-        lighting = cam.Lighting.random(g_light)
-        self.renderer = cam.CameraRenderer(
-            track, self.model, lighting, int(g_render.integers(2**31))
-        )
+        lighting = Lighting.random(g_light)
+        self.renderer = CameraRenderer(track, self.model, lighting, int(g_render.integers(2**31)))
 
     def messages(
         self, t_ns: int, world_T_base: np.ndarray, others: list[np.ndarray]
     ) -> list[tuple[str, int, Any]]:
         """The frame (JPEG, or bgr8 Image with ``raw``) and its CameraInfo at ``t_ns``."""
+        from twopoint.camera import camera_info_message
+        from twopoint.images import encode_compressed, encode_raw
+
         img = self.renderer.render(world_T_base, others, self.rng)
-        cam = self._cam
         if self.cfg.raw:
-            frame, topic = cam.encode_raw(img, t_ns), TOPIC_IMAGE_RAW
+            frame, topic = encode_raw(img, t_ns), TOPIC_IMAGE_RAW
         else:
-            frame, topic = (
-                cam.encode_compressed(img, t_ns, self.cfg.jpeg_quality),
-                TOPIC_IMAGE_COMPRESSED,
-            )
+            frame, topic = encode_compressed(img, t_ns, self.cfg.jpeg_quality), TOPIC_IMAGE_COMPRESSED
         return [
             (topic, t_ns, frame),
-            (TOPIC_CAMERA_INFO, t_ns, cam.camera_info_msg(self.model, t_ns)),
+            (TOPIC_CAMERA_INFO, t_ns, camera_info_message(self.model, t_ns)),
         ]

@@ -1,4 +1,4 @@
-"""``twopoint simulate``: record a simulated AutoRally run as ROS1 bags.
+"""Record a simulated AutoRally run as ROS1 bags (``twopoint simulate``).
 
 ``twopoint simulate scenario=solo laps=2 seed=0 track=paper_oval out=runs/`` writes
 ``runs/solo.bag``; ``scenario=follow`` writes ``follow.bag`` (trailing car, its camera sees the
@@ -15,20 +15,19 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from twopoint.app import hydra_command
 from twopoint.bags import AtomicBagWriter
 from twopoint.errors import TwopointError
 from twopoint.sim import scenario as sc
 from twopoint.sim.drivers import DriverConfig
 from twopoint.sim.sensors import (
     CameraConfig,
-    GpsConfig,
-    ImuConfig,
+    GpsSimConfig,
+    ImuSimConfig,
     SensorConfig,
-    WheelConfig,
+    WheelSimConfig,
     parse_outages,
 )
-from twopoint.sim.track import load_track
+from twopoint.sim.tracks import load_track
 from twopoint.sim.vehicle import VehicleParams
 
 
@@ -51,9 +50,9 @@ class SimulateConfig:
     command_period_s: float = 0.025  # 40 Hz chassis commands
     progress: bool = True
     vehicle: VehicleParams = field(default_factory=VehicleParams)
-    imu: ImuConfig = field(default_factory=ImuConfig)
-    gps: GpsConfig = field(default_factory=GpsConfig)
-    wheels: WheelConfig = field(default_factory=WheelConfig)
+    imu: ImuSimConfig = field(default_factory=ImuSimConfig)
+    gps: GpsSimConfig = field(default_factory=GpsSimConfig)
+    wheels: WheelSimConfig = field(default_factory=WheelSimConfig)
     rates: RatesConfig = field(default_factory=RatesConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     driver: DriverConfig = field(default_factory=DriverConfig)
@@ -143,14 +142,3 @@ def simulate(cfg: SimulateConfig) -> list[Path]:
                 os.remove(p)
         raise
     return paths
-
-
-@hydra_command("simulate", SimulateConfig)
-def main(cfg: SimulateConfig) -> None:
-    paths = simulate(cfg)
-    for p in paths:
-        print(p)
-
-
-if __name__ == "__main__":
-    main()

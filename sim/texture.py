@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from twopoint.sim.lighting import Lighting
-from twopoint.sim.track import Track
+from twopoint.track import Track
 
 PIPE_WIDTH_M = 0.10
 DIRT_BGR = np.array([72.0, 104.0, 142.0], dtype=np.float32)

@@ -30,40 +30,25 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from twopoint import autorally as ar
+from twopoint.autorally import GRAVITY_MPS2, ChassisCommand
 from twopoint.sim.tyres import TyreParams, combined_forces_n
-
-GRAVITY_MPS2 = 9.80665
-AXLE_HEIGHT_M = 0.095  # wheel radius: base_link sits at axle height above flat ground
-
-
-@dataclass
-class ChassisCommand:
-    """One AutoRally chassis command (autorally_msgs/chassisCommand).
-
-    ``steering`` in [-1, 1], +1 turns RIGHT; ``throttle`` in [-1, 1] (negative brakes);
-    ``front_brake`` in [0, 1]; ``sender`` names the topic ``/<sender>/chassisCommand``.
-    """
-
-    steering: float = 0.0
-    throttle: float = 0.0
-    front_brake: float = 0.0
-    sender: str = "joystick"
 
 
 @dataclass
 class VehicleParams:
     """AutoRally figures (DESIGN.md) and the model's estimated coefficients (SI units)."""
 
-    mass_kg: float = 22.0
+    mass_kg: float = ar.MASS_KG
     yaw_inertia_kgm2: float = 1.2  # estimate, see module docstring
-    lf_m: float = 0.34  # CoG to front axle
-    lr_m: float = 0.23  # CoG to rear axle
+    lf_m: float = ar.LF_M  # CoG to front axle
+    lr_m: float = ar.LR_M  # CoG to rear axle
     cog_height_m: float = 0.12
-    track_width_m: float = 0.44  # estimate (body 0.6 m wide)
-    wheel_radius_m: float = 0.095  # wheel diameter 0.19 m
-    max_steer_deg: float = 21.0
-    servo_rate_rps: float = 8.0
-    servo_tau_s: float = 0.04
+    track_width_m: float = ar.TRACK_WIDTH_M
+    wheel_radius_m: float = ar.AXLE_HEIGHT_M  # wheel diameter 0.19 m
+    max_steer_deg: float = ar.MAX_STEER_DEG
+    servo_rate_rps: float = ar.SERVO_RATE_RPS
+    servo_tau_s: float = ar.SERVO_TAU_S
     motor_force_n: float = 90.0  # total drive force at standstill, full throttle
     motor_vmax_mps: float = 20.0  # speed at which the motor force reaches zero
     motor_brake_force_n: float = 60.0  # at throttle -1

@@ -22,7 +22,7 @@ from twopoint.sim.camera import (
 )
 from twopoint.sim.lighting import Lighting
 from twopoint.sim.texture import PIPE_WIDTH_M
-from twopoint.sim.track import load_track
+from twopoint.sim.tracks import load_track
 
 W, H = 320, 256
 

@@ -13,7 +13,7 @@ from twopoint.control.pursuit import PurePursuitConfig, pursuit_steer_rad
 from twopoint.control.speed import SpeedPid, SpeedPidConfig
 from twopoint.control.stanley import StanleyConfig, stanley_steer_rad
 from twopoint.control.steering import SteeringMap, SteeringMapConfig, steering_gain_rad
-from twopoint.sim.track import Track
+from twopoint.track import Track
 
 
 def _circle(r: float, width: float = 3.0) -> Track:

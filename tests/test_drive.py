@@ -12,7 +12,7 @@ import pytest
 
 from twopoint.bags import bag_topics, read_messages
 from twopoint.control.drive import DriveConfig, drive
-from twopoint.sim.track import Track, paper_oval
+from twopoint.track import Track, paper_oval
 
 
 def _offset_centerline(tmp_path: Path, lateral_m: float) -> str:

@@ -17,7 +17,7 @@ from twopoint.control.features import (
     detection_feature,
 )
 from twopoint.errors import TwopointError
-from twopoint.sim.track import Track
+from twopoint.track import Track
 
 
 def _circle(r: float) -> Track:

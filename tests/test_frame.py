@@ -26,7 +26,7 @@ from twopoint.sim.camera import (
 )
 from twopoint.sim.frame import GROUND_TRUTH_TOPIC
 from twopoint.sim.lighting import Lighting
-from twopoint.sim.track import load_track
+from twopoint.sim.tracks import load_track
 
 T0_NS = 1_600_000_000 * 1_000_000_000
 N_FRAMES = 16

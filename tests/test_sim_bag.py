@@ -15,7 +15,7 @@ from rosbags.highlevel import AnyReader
 
 from twopoint.bags import typestore
 from twopoint.sim import sensors as S
-from twopoint.sim.track import load_track
+from twopoint.sim.tracks import load_track
 from twopoint.sim.vehicle import GRAVITY_MPS2
 
 DURATION_S = 20.0

@@ -7,7 +7,7 @@ import pytest
 
 from twopoint.sim import sensors as S
 from twopoint.sim.rig import CarRig, InitialState
-from twopoint.sim.track import load_track
+from twopoint.sim.tracks import load_track
 from twopoint.sim.vehicle import ChassisCommand, VehicleParams
 
 

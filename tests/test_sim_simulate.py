@@ -17,7 +17,7 @@ from twopoint.sim.camera import decode_image
 from twopoint.sim.rig import pose_matrix
 from twopoint.sim.scenario import build_cars
 from twopoint.sim.simulate import sensor_config, simulate
-from twopoint.sim.track import load_track
+from twopoint.sim.tracks import load_track
 
 
 def payloads(path: Path) -> dict[str, list[tuple[int, bytes]]]:

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from twopoint.control.pure_pursuit import pure_pursuit_steer_rad
+from twopoint.pursuit import pure_pursuit_steer_rad
 from twopoint.sim.tyres import TyreParams, combined_forces_n, lateral_force_n
 from twopoint.sim.vehicle import ChassisCommand, Vehicle, VehicleParams
 

@@ -10,7 +10,8 @@ import pytest
 from twopoint.errors import TwopointError
 from twopoint.localization.config import SurveyConfig
 from twopoint.localization.survey import one_lap, survey_centerline
-from twopoint.sim.track import Track, load_track
+from twopoint.sim.tracks import load_track
+from twopoint.track import Track
 
 
 def test_survey_lap_gives_the_true_centerline(sim_bag, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]

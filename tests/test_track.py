@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from twopoint.errors import TwopointError
-from twopoint.sim.track import Track, load_track, paper_oval
+from twopoint.sim.tracks import load_track
+from twopoint.track import Track, paper_oval
 
 
 def _circle(r: float = 10.0, n: int = 200, cw: bool = False) -> np.ndarray:

@@ -5,6 +5,7 @@ A failed write never leaves a half-written file under the real name, and removes
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from collections.abc import Iterator
@@ -18,18 +19,32 @@ def partial_path(path: Path) -> Path:
     return path.with_name(f".{path.name}.partial")
 
 
+def ensure_parent(path: Path) -> None:
+    """Create the directories above ``path``; an OSError says it could not create them."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        reason = f"cannot create the output directory ({exc.strerror or exc})"
+        raise OSError(exc.errno, reason, exc.filename) from exc
+
+
 @contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """Yield a temporary path to write; on success it replaces ``path``, on error it is removed."""
+    """Yield a temporary path to write; on success it replaces ``path``, on error it is removed.
+
+    The final rename is inside the ``try``: if it fails (``path`` is a non-empty directory, the
+    directory became read-only) the partial file is removed too and the error propagates.
+    """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
+    ensure_parent(target)
     tmp = partial_path(target)
     try:
         yield tmp
+        os.replace(tmp, target)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # keep the original error if the cleanup fails too
+            tmp.unlink(missing_ok=True)
         raise
-    os.replace(tmp, target)
 
 
 def write_text(path: str | os.PathLike[str], text: str) -> None:

@@ -6,8 +6,10 @@ half-written bag behind: the bag is written under a temporary name and renamed w
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Iterator, Sequence
+import re
+from collections.abc import Collection, Generator, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cache
 from importlib import resources
@@ -15,15 +17,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rosbags.highlevel import AnyReader
-from rosbags.rosbag1 import Writer
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.interfaces import Connection
+from rosbags.rosbag1 import ReaderError, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from twopoint.atomic import partial_path
+from twopoint.atomic import ensure_parent, partial_path
 from twopoint.errors import TwopointError
 
 AUTORALLY_MSGS = ("wheelSpeeds", "chassisCommand", "chassisState")
+ROS1_MAGIC = b"#ROSBAG V2.0\n"
 
 # Message type names as the typestore spells them.
 IMU = "sensor_msgs/msg/Imu"
@@ -129,7 +133,7 @@ class AtomicBagWriter:
         self._types: dict[str, str] = {}
 
     def __enter__(self) -> AtomicBagWriter:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        ensure_parent(self.path)
         if self._tmp.exists():
             self._tmp.unlink()
         self._writer = Writer(self._tmp)
@@ -162,11 +166,12 @@ class AtomicBagWriter:
         assert self._writer is not None
         try:
             self._writer.close()
-        finally:
             if exc_type is None:
                 os.replace(self._tmp, self.path)
-            elif self._tmp.exists():
-                self._tmp.unlink()
+        finally:
+            # after a failure (the body's, the close's or the rename's) no partial bag stays
+            with contextlib.suppress(OSError):
+                self._tmp.unlink(missing_ok=True)
 
 
 @dataclass(frozen=True)
@@ -178,15 +183,113 @@ class BagMessage:
     msg: Any
 
 
-def open_bag(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]) -> AnyReader:
-    """AnyReader over one or more bags (not yet opened); clear error if a file is missing."""
+class BagReader(AnyReader):
+    """AnyReader over ROS1 bags whose read failures are TwopointError naming the bag.
+
+    rosbags raises its own errors (and struct, zlib, bz2, lz4 ones) while opening, and lazily while
+    iterating messages or deserialising them; all become one message naming the file.
+    """
+
+    def open(self) -> None:
+        """Open the bags and read their index."""
+        try:
+            super().open()
+        except Exception as exc:  # rosbags' reading code only: any failure is a bad bag
+            raise _bag_error(self.paths, exc, "cannot read the bag") from exc
+
+    def messages(
+        self,
+        connections: Collection[Connection] = (),
+        start: int | None = None,
+        stop: int | None = None,
+    ) -> Generator[tuple[Connection, int, bytes], None, None]:
+        """AnyReader.messages, failing with TwopointError on damaged chunk data."""
+        it = super().messages(connections=connections, start=start, stop=stop)
+        try:
+            while True:
+                try:
+                    item = next(it)
+                except StopIteration:
+                    return
+                except Exception as exc:  # only rosbags' code runs inside next()
+                    raise _bag_error(self.paths, exc, "damaged message data") from exc
+                yield item
+        finally:
+            it.close()
+
+    def deserialize(self, rawdata: bytes, typ: str) -> Any:
+        """AnyReader.deserialize, failing with TwopointError on a message that does not decode."""
+        try:
+            return super().deserialize(rawdata, typ)
+        except Exception as exc:  # garbage bytes fail in many ways (struct, index, unicode)
+            raise _bag_error(self.paths, exc, f"damaged {typ} message") from exc
+
+
+def _bag_error(paths: Sequence[Path], exc: BaseException, what: str) -> TwopointError:
+    """``<bag>: <what>: <rosbags' reason>``, with advice for an unindexed or truncated bag."""
+    where = ", ".join(str(p) for p in paths)
+    if isinstance(exc, TwopointError):
+        return exc
+    reason = " ".join(str(exc).split()) or type(exc).__name__
+    if "not indexed" in reason:
+        return TwopointError(
+            f"{where}: the bag is not indexed (its recording was not closed); run `rosbag reindex {where}`"
+        )
+    if m := re.match(r"Bag index looks damaged: \('(?P<why>.*)',\)$", reason):
+        return TwopointError(
+            f"{where}: truncated or damaged bag, its index cannot be read ({m['why']}); "
+            f"`rosbag reindex {where}` may recover a cut-off recording"
+        )
+    if not isinstance(exc, (ReaderError, AnyReaderError)):
+        reason = f"{type(exc).__name__}: {reason}"
+    return TwopointError(f"{where}: {what}: {reason}")
+
+
+def _check_ros1_bag(p: Path) -> None:
+    """TwopointError unless ``p`` is a ROS1 bag file by name and magic (ROS2 bags get advice)."""
+    ros2 = "ROS2 bags are not supported; convert with `rosbags-convert`"
+    if p.is_dir():
+        if (p / "metadata.yaml").is_file() or any(
+            f.suffix in (".db3", ".mcap") for f in p.iterdir()
+        ):
+            raise TwopointError(f"{p}: {ros2}")
+        raise TwopointError(f"{p}: is a directory, not a ROS1 bag")
+    if not p.exists():
+        raise TwopointError(f"{p}: bag not found")
+    if p.suffix in (".db3", ".mcap"):
+        raise TwopointError(f"{p}: {ros2}")
+    try:
+        with p.open("rb") as fh:
+            head = fh.read(len(ROS1_MAGIC))
+    except OSError as exc:
+        raise TwopointError(f"{p}: cannot read the bag: {exc.strerror}") from exc
+    if not head:
+        raise TwopointError(f"{p}: empty file (0 bytes), not a ROS1 bag")
+    if head != ROS1_MAGIC:
+        if head.startswith(b"#ROSBAG V"):
+            raise TwopointError(f"{p}: unsupported bag version (only ROS1 bag format 2.0 is read)")
+        raise TwopointError(f"{p}: not a ROS1 bag (it does not start with '#ROSBAG V2.0')")
+    if p.suffix != ".bag":
+        raise TwopointError(f"{p}: a ROS1 bag must be named *.bag (rosbags reads others as ROS2)")
+
+
+def open_bag(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]) -> BagReader:
+    """Reader over one or more ROS1 bags (not yet opened); TwopointError naming a bad file.
+
+    A missing file, a directory (ROS2 bags are refused), an empty or non-bag file fail here;
+    a truncated, unindexed or damaged bag fails when the reader is opened or iterated.
+    """
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
     resolved = [Path(p) for p in paths]
+    if not resolved:
+        raise TwopointError("no bag given")
     for p in resolved:
-        if not p.is_file():
-            raise TwopointError(f"{p}: bag not found")
-    return AnyReader(resolved, default_typestore=typestore())
+        _check_ros1_bag(p)
+    try:
+        return BagReader(resolved, default_typestore=typestore())
+    except Exception as exc:  # rosbags' constructor: the files vanished or cannot be read
+        raise _bag_error(resolved, exc, "cannot read the bag") from exc
 
 
 def bag_topics(path: str | os.PathLike[str]) -> dict[str, str]:
@@ -198,7 +301,8 @@ def bag_topics(path: str | os.PathLike[str]) -> dict[str, str]:
 def read_messages(path: str | os.PathLike[str], topics: Sequence[str]) -> Iterator[BagMessage]:
     """Deserialised messages on ``topics`` in bag-time order.
 
-    Raises TwopointError naming the missing topics and listing those the bag has.
+    Raises TwopointError naming the missing topics and listing those the bag has, and naming the
+    bag if it is damaged (also part-way through).
     """
     with open_bag(path) as reader:
         have = {c.topic for c in reader.connections}

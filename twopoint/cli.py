@@ -4,17 +4,58 @@ from __future__ import annotations
 
 import importlib
 import sys
+from collections.abc import Callable
+from typing import Any
 
-# command words -> (module with a Hydra ``main``, one-line help)
+# command words -> ("module:function" of its Hydra main, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("twopoint.demo", "End-to-end paper experiment 1 on embedded defaults"),
-    "simulate": ("twopoint.sim.simulate", "Record a simulated AutoRally run as ROS1 bags"),
-    "frame": ("twopoint.sim.frame", "Save one camera frame of a bag as PNG"),
-    "localize": ("twopoint.localization.localize", "GTSAM fusion of GPS, IMU, wheel speeds"),
-    "localize evaluate": ("twopoint.localization.evaluate", "ATE/heading error of a TUM track"),
-    "survey": ("twopoint.localization.survey", "Turn a survey lap into a centerline CSV"),
-    "drive": ("twopoint.control.drive", "Closed-loop driving of the simulated car"),
+    "demo": (
+        "twopoint.experiments.commands:demo_main",
+        "End-to-end paper experiment 1 on embedded defaults",
+    ),
+    "simulate": (
+        "twopoint.sim.commands:simulate_main",
+        "Record a simulated AutoRally run as ROS1 bags",
+    ),
+    "frame": ("twopoint.sim.commands:frame_main", "Save one camera frame of a bag as PNG"),
+    "localize": (
+        "twopoint.localization.commands:localize_main",
+        "GTSAM fusion of GPS, IMU, wheel speeds",
+    ),
+    "localize evaluate": (
+        "twopoint.localization.commands:evaluate_main",
+        "ATE/heading error of a TUM track",
+    ),
+    "survey": (
+        "twopoint.localization.commands:survey_main",
+        "Turn a survey lap into a centerline CSV",
+    ),
+    "drive": (
+        "twopoint.experiments.commands:drive_main",
+        "Closed-loop driving of the simulated car",
+    ),
 }
+# config group renamed in this release: `localize=<set>` still selects `sensors=<set>`
+RENAMED_GROUPS = {"localize": "sensors"}
+
+
+def _renamed(words: str, args: list[str]) -> list[str]:
+    """Rewrite overrides of renamed groups (with a note on stderr), e.g. localize= -> sensors=."""
+    out = []
+    for a in args:
+        key, eq, value = a.partition("=")
+        if eq and key in RENAMED_GROUPS and words in ("localize", "survey"):
+            new = RENAMED_GROUPS[key]
+            print(f"twopoint {words}: note: {key}= is now {new}=", file=sys.stderr)
+            a = f"{new}={value}"
+        out.append(a)
+    return out
+
+
+def resolve(words: str) -> Callable[[], Any]:
+    """The main function of a command word."""
+    module, _, function = COMMANDS[words][0].partition(":")
+    return getattr(importlib.import_module(module), function)
 
 
 def _usage() -> str:
@@ -40,9 +81,9 @@ def main(argv: list[str] | None = None) -> None:
     if words not in COMMANDS:
         print(f"twopoint: unknown command '{words}'\n\n{_usage()}", file=sys.stderr)
         raise SystemExit(2)
-    module = importlib.import_module(COMMANDS[words][0])
-    sys.argv = [f"twopoint {words}", *rest]
-    module.main()
+    main_fn = resolve(words)
+    sys.argv = [f"twopoint {words}", *_renamed(words, rest)]
+    main_fn()
 
 
 if __name__ == "__main__":

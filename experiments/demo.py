@@ -1,4 +1,4 @@
-"""``twopoint demo``: experiment 1 of the paper end to end, on embedded defaults.
+"""Experiment 1 of the paper end to end, on embedded defaults (``twopoint demo``).
 
 Stages (each through the public command it stands for, so the demo exercises what a user runs):
 
@@ -27,7 +27,6 @@ from typing import Any
 
 import numpy as np
 
-from twopoint.app import hydra_command
 from twopoint.atomic import write_text
 from twopoint.errors import TwopointError
 
@@ -112,7 +111,7 @@ class Runner:
 
 def _centerline_deviation(surveyed_csv: Path, track: str) -> dict[str, float]:
     """How far the surveyed centerline lies from the true one (m)."""
-    from twopoint.sim.track import load_track
+    from twopoint.sim.tracks import load_track
 
     true, sv = load_track(track), load_track(str(surveyed_csv))
     d = np.abs(true.project(sv.xy_m).lateral_m)
@@ -124,20 +123,22 @@ def _centerline_deviation(surveyed_csv: Path, track: str) -> dict[str, float]:
     }
 
 
-def _drive(cfg: DemoConfig, controller: str, centerline: Path, out: Path) -> dict[str, Any]:
-    from twopoint.control.drive import DriveConfig, drive
-
-    dc = DriveConfig(
-        controller=controller,
-        laps=cfg.laps,
-        speed=cfg.speed,
-        track=cfg.track,
-        centerline=str(centerline),
-        seed=cfg.seed,
-        out=str(out),
-        progress=cfg.progress,
+def _drive(cfg: DemoConfig, controller: str, centerline: Path, out: Path, log: Path) -> dict[str, Any]:
+    """``twopoint drive`` of one controller on the surveyed centerline; its metrics.json."""
+    _cli(
+        [
+            "drive",
+            f"controller={controller}",
+            f"laps={cfg.laps}",
+            f"speed={cfg.speed}",
+            f"track={cfg.track}",
+            f"centerline={centerline}",
+            f"seed={cfg.seed}",
+            f"out={out}",
+            f"progress={'true' if cfg.progress else 'false'}",
+        ],
+        log,
     )
-    drive(dc)
     return json.loads((out / "metrics.json").read_text()) | {"dir": str(out)}
 
 
@@ -188,12 +189,12 @@ def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
             f"predicts the pose {d['predict_s']:.4f} s ahead through the commanded steering "
             "(actuation, half the 40 Hz period, the chassis yaw lag), so that the only delay in the "
             "loop the "
-            "driver model sees is its own T_P. See control/steering.py and control/loop.py.",
+            "driver model sees is its own T_P. See docs/steering.md.",
             "",
             f"Lap times [s]: {', '.join(f'{v:.2f}' for v in d['lap_times_s'])}; mean speed "
             f"{d['mean_speed_mps']:.2f} m/s; min clearance of the body to the edge "
             f"{d['min_clearance_m']:.2f} m. Steering gain {d['steering_gain_rad_per_torque']:.5f} rad "
-            "per unit torque (control/steering.py explains the derivation and its stability factor). "
+            "per unit torque (docs/steering.md explains the derivation and its stability factor). "
             f"Online pose error during the drive: {d['pose_error_rms_m']:.3f} m RMS, heading "
             f"{d['yaw_error_rms_deg']:.2f} deg RMS.",
             "",
@@ -281,38 +282,13 @@ def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
     runner.run("survey", survey, needs=("simulate survey",))
     runner.run(
         "drive tpvdcm",
-        lambda: _drive(cfg, "tpvdcm", centerline, out / "drive_tpvdcm"),
+        lambda: _drive(cfg, "tpvdcm", centerline, out / "drive_tpvdcm", log),
         needs=("survey",),
     )
     for b in cfg.baselines:
         runner.run(
             f"drive {b}",
-            lambda b=b: _drive(cfg, b, centerline, out / f"drive_{b}"),
+            lambda b=b: _drive(cfg, b, centerline, out / f"drive_{b}", log),
             needs=("survey",),
         )
     return runner, write_report(cfg, out, runner)
-
-
-@hydra_command("demo", DemoConfig)
-def main(cfg: DemoConfig) -> None:
-    t0 = time.perf_counter()
-    runner, report = run_demo(cfg)
-    failed = [s.name for s in runner.stages if not s.ok]
-    d = runner.get("drive tpvdcm")
-    ours = (
-        f"mean |lateral error| {d['mean_abs_lateral_error_m']:.4f} m (std "
-        f"{d['std_abs_lateral_error_m']:.4f}), {d['boundary_contacts']} boundary contacts"
-        if d
-        else "no drive result"
-    )
-    status = "ok" if not failed else f"FAILED: {', '.join(failed)}"
-    print(
-        f"twopoint demo: {status}; TPVDCM {cfg.laps} laps on the surveyed centerline: {ours}; "
-        f"paper {PAPER_MEAN_M} m (std {PAPER_STD_M}); {time.perf_counter() - t0:.0f} s; {report}"
-    )
-    if failed:
-        raise SystemExit(1)
-
-
-if __name__ == "__main__":
-    main()

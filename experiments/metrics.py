@@ -17,7 +17,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from twopoint.sim.track import Track
+from twopoint.autorally import BODY_LENGTH_M, BODY_WIDTH_M
+from twopoint.track import Track
 
 
 @dataclass
@@ -82,8 +83,8 @@ def score_run(
     y_m: np.ndarray,
     yaw_rad: np.ndarray,
     speed_mps: np.ndarray | None = None,
-    body_length_m: float = 1.0,
-    body_width_m: float = 0.6,
+    body_length_m: float = BODY_LENGTH_M,
+    body_width_m: float = BODY_WIDTH_M,
 ) -> RunMetrics:
     """Metrics of a ground-truth trajectory sampled at ``t_s`` against the true ``track``."""
     t, x, y, yaw = (np.asarray(a, dtype=float) for a in (t_s, x_m, y_m, yaw_rad))

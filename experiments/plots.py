@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from twopoint.atomic import atomic_path  # noqa: E402
-from twopoint.sim.track import Track  # noqa: E402
+from twopoint.track import Track  # noqa: E402
 
 
 def _save(fig: plt.Figure, path: Path) -> None:

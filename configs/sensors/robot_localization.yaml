@@ -1,4 +1,3 @@
-# @package sensors
 # robot_localization_test1.bag (Clearpath Husky): Microstrain 3DM-GX2 at ~30 Hz mounted rotated,
 # wheel odometry twist, SBAS GPS (sigma ~0.9 m from the NavSatFix covariance), no lever arm given.
 name: robot_localization

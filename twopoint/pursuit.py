@@ -1,4 +1,4 @@
-"""Pure-pursuit steering geometry (shared by the simulated drivers and the control baseline)."""
+"""Pure-pursuit steering geometry, shared by the simulated drivers and the car-side baseline."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``twopoint drive``: closed-loop driving of the simulated car; metrics, bag and plots.
+"""Closed-loop driving of the simulated car by the car-side stack; metrics, bag and plots.
 
 ``twopoint drive mode=centerline controller=tpvdcm laps=5 speed=4.0 track=paper_oval
 centerline=<surveyed.csv> seed=0 out=<dir>`` writes ``<dir>/metrics.json``, ``<dir>/run.bag`` (every
@@ -21,23 +21,26 @@ from typing import Any
 
 import numpy as np
 
-from twopoint.app import hydra_command
+from hydra.utils import instantiate
+from omegaconf import MISSING
+
 from twopoint.atomic import atomic_path, write_json
-from twopoint.control.loop import LoopConfig, LoopResult, run_loop
-from twopoint.control.metrics import RunMetrics, score_run
-from twopoint.control.plots import plot_signals, plot_trajectory
+from twopoint.control.controllers import Controller, ControllerConfig
+from twopoint.control.stack import CarConfig, CarStack, CenterlineSource
 from twopoint.errors import TwopointError
+from twopoint.experiments.loop import LoopConfig, LoopResult, WorldConfig, run_loop
+from twopoint.experiments.metrics import RunMetrics, score_run
+from twopoint.experiments.plots import plot_signals, plot_trajectory
 from twopoint.localization.config import EstimatorConfig, SensorsConfig
-from twopoint.sim.sensors import SensorConfig
-from twopoint.sim.track import Track, load_track
-from twopoint.sim.vehicle import VehicleParams
+from twopoint.sim.tracks import load_track
+from twopoint.track import Track
 
 MODES = ("centerline",)
 
 
 @dataclass
 class DriveConfig(LoopConfig):
-    """``twopoint drive`` (see module docstring): the loop settings plus the world it runs in."""
+    """``twopoint drive`` (see module docstring): the loop, the car-side stack and the world."""
 
     mode: str = "centerline"
     track: str = "paper_oval"  # the TRUE track (built-in name or CSV): scores the run
@@ -45,9 +48,10 @@ class DriveConfig(LoopConfig):
     seed: int = 0
     out: str = "drive_out"
     write_bag: bool = True
-    vehicle: VehicleParams = field(default_factory=VehicleParams)
-    sensors: SensorConfig = field(default_factory=SensorConfig)
-    localizer: SensorsConfig = field(default_factory=SensorsConfig)
+    controller: ControllerConfig = MISSING  # group configs/controller/: tpvdcm | pure_pursuit | stanley
+    car: CarConfig = field(default_factory=CarConfig)  # what the car-side stack is told
+    world: WorldConfig = field(default_factory=WorldConfig)  # the simulated car and sensors
+    localizer: SensorsConfig = field(default_factory=SensorsConfig)  # the car's sensor set
     estimator: EstimatorConfig = field(default_factory=lambda: EstimatorConfig(progress=False))
 
 
@@ -58,6 +62,8 @@ def check_drive_config(cfg: DriveConfig) -> None:
             f"mode={cfg.mode}: drive supports {', '.join(MODES)} (cost-map and detection features "
             "need the trained networks of models/)"
         )
+    if not isinstance(cfg.controller, ControllerConfig):
+        raise TwopointError("controller=: choose one of tpvdcm, pure_pursuit, stanley")
     if cfg.laps < 1 and cfg.duration_s <= 0:
         raise TwopointError(f"laps={cfg.laps}: must be >= 1 (or set duration_s)")
     if not (cfg.speed > 0 and math.isfinite(cfg.speed)):
@@ -70,7 +76,7 @@ def resolve_centerline(cfg: DriveConfig, true_track: Track, out: Path) -> tuple[
         return true_track, "true track (debug)"
     if cfg.centerline:
         return load_track(cfg.centerline), cfg.centerline
-    from twopoint.control.surveying import survey_track
+    from twopoint.experiments.surveying import survey_track
 
     csv_path = survey_track(cfg.track, cfg.seed, out / "survey", progress=cfg.progress)
     return load_track(str(csv_path)), str(csv_path)
@@ -110,45 +116,80 @@ def _write_trace(path: Path, result: LoopResult) -> None:
             w.writerow([f"{v:.6g}" for v in r])
 
 
+def build_controller(cfg: DriveConfig) -> Controller:
+    """The controller of ``cfg.controller`` (its ``_target_``) with the car's own vehicle model."""
+    car = cfg.car
+    return instantiate(
+        cfg.controller,
+        _convert_="object",
+        vehicle=car.vehicle,
+        dt_s=1.0 / car.rate_hz,
+        speed_mps=cfg.speed,
+        speed_pid=car.speed_pid,
+        features=car.features,
+    )
+
+
+def build_stack(cfg: DriveConfig, centerline: Track) -> CarStack:
+    """The car-side stack of a drive: controller, centerline features, the online localizer."""
+    if cfg.pose_source == "ground_truth":
+        from twopoint.experiments.loop import GroundTruthEstimator
+
+        estimator: object = GroundTruthEstimator()
+    else:
+        from twopoint.localization.online import OnlineEstimator
+
+        estimator = OnlineEstimator(cfg.localizer, cfg.estimator)
+    source = CenterlineSource(centerline, cfg.car.features)
+    return CarStack(cfg.car, build_controller(cfg), source, estimator)  # type: ignore[arg-type]
+
+
 def drive(cfg: DriveConfig) -> DriveOutcome:
-    """Run the drive and write its outputs; returns the metrics and the trace."""
+    """Run the drive and write its outputs; returns the metrics and the trace.
+
+    The output directory is created only once the inputs are accepted, and a run that leaves
+    the track (a boundary contact) ends with TwopointError after its outputs are written.
+    """
     check_drive_config(cfg)
     out = Path(cfg.out)
     if out.exists() and not out.is_dir():
         raise TwopointError(f"out={out}: exists and is not a directory")
-    out.mkdir(parents=True, exist_ok=True)
     true_track = load_track(cfg.track)
+    if cfg.centerline and cfg.centerline.lower() not in ("truth", "true"):
+        load_track(cfg.centerline)  # refuse a bad centerline before anything is written
+    created = not out.exists()
+    try:
+        outcome = _drive(cfg, out, true_track)
+    except BaseException:
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+        raise
+    m = outcome.metrics
+    if m.boundary_contacts:
+        raise TwopointError(
+            f"drive {cfg.controller.name}: the car left the track: {m.boundary_contacts} boundary "
+            f"contact(s), min clearance {m.min_clearance_m:.2f} m (outputs in {out})"
+        )
+    return outcome
+
+
+def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
     centerline, source = resolve_centerline(cfg, true_track, out)
-
-    def make_estimator() -> Any:
-        from twopoint.localization.online import OnlineEstimator
-
-        return OnlineEstimator(cfg.localizer, cfg.estimator)
-
+    stack = build_stack(cfg, centerline)
+    out.mkdir(parents=True, exist_ok=True)
     bag_path = out / "run.bag"
     if cfg.write_bag:
         from twopoint.bags import AtomicBagWriter
 
         with AtomicBagWriter(bag_path, overwrite=True) as writer:
-            result = run_loop(
-                true_track,
-                centerline,
-                cfg,
-                cfg.seed,
-                cfg.vehicle,
-                cfg.sensors,
-                make_estimator,
-                writer.write,
-            )
+            result = run_loop(true_track, stack, cfg.world, cfg, cfg.seed, writer.write)
     else:
-        result = run_loop(
-            true_track, centerline, cfg, cfg.seed, cfg.vehicle, cfg.sensors, make_estimator
-        )
+        result = run_loop(true_track, stack, cfg.world, cfg, cfg.seed)
     metrics, drv = score(result, true_track)
     tr = result.trace
     t = tr.array("t_s")[drv]
     lat = true_track.project(np.c_[tr.array("x_m")[drv], tr.array("y_m")[drv]]).lateral_m
-    title = f"{cfg.controller}, {cfg.mode} mode, {cfg.track}: mean |e| {metrics.mean_abs_lateral_error_m:.3f} m"
+    title = f"{cfg.controller.name}, {cfg.mode} mode, {cfg.track}: mean |e| {metrics.mean_abs_lateral_error_m:.3f} m"
     plot_trajectory(
         out / "trajectory.png",
         true_track,
@@ -177,16 +218,15 @@ def drive(cfg: DriveConfig) -> DriveOutcome:
     est_err = tr.array("pose_err_m")[drv]  # estimate vs truth at the estimate's stamp
     yaw_err = tr.array("yaw_err_rad")[drv]
     report = {
-        "controller": cfg.controller,
         "mode": cfg.mode,
         "track": cfg.track,
         "centerline": source,
         "pose_source": cfg.pose_source,
         "seed": cfg.seed,
         "speed_target_mps": cfg.speed,
-        "rate_hz": cfg.timing.rate_hz,
-        "steering_gain_rad_per_torque": result.gain_rad_per_torque,
-        "steering_gain_scale": cfg.steering.gain_scale,
+        "rate_hz": cfg.car.rate_hz,
+        "actuation_delay_s": cfg.world.actuation_delay_s,
+        "assumed_actuation_delay_s": cfg.car.vehicle.actuation_delay_s,
         "pose_available_at_s": result.estimator_init_s,
         "pose_error_rms_m": float(np.sqrt(np.mean(est_err**2))),
         "yaw_error_rms_deg": float(np.degrees(np.sqrt(np.mean(yaw_err**2)))),
@@ -199,19 +239,3 @@ def drive(cfg: DriveConfig) -> DriveOutcome:
     }
     write_json(out / "metrics.json", report)
     return DriveOutcome(metrics, result, source, out, files)
-
-
-@hydra_command("drive", DriveConfig)
-def main(cfg: DriveConfig) -> None:
-    o = drive(cfg)
-    m = o.metrics
-    print(
-        f"drive {cfg.controller}: {m.laps_completed} laps, mean |lateral error| "
-        f"{m.mean_abs_lateral_error_m:.4f} m (std {m.std_abs_lateral_error_m:.4f}, max "
-        f"{m.max_abs_lateral_error_m:.3f}), boundary contacts {m.boundary_contacts}, "
-        f"lap times {', '.join(f'{v:.2f}' for v in m.lap_times_s)} s -> {o.out}/metrics.json"
-    )
-
-
-if __name__ == "__main__":
-    main()

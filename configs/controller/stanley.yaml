@@ -1,0 +1,3 @@
+# controller=stanley: the Stanley baseline (defaults in StanleyControllerConfig).
+defaults:
+  - stanley_schema

@@ -1,0 +1,157 @@
+"""The car-side driving stack: the messages a ROS node on the car receives in, a command per tick out.
+
+``CarStack.receive(topic, t_ns, msg)`` takes what the car's sensors publish (IMU, GPS, wheel
+speeds, chassis state, camera); ``CarStack.tick(t_ns)`` runs one 40 Hz control step:
+
+1. the pose: the localizer's latest estimate, predicted past the tick by the controller's share
+   of the machine's lag (:mod:`twopoint.control.prediction`); before it is initialised the car
+   stays braked, then rolls straight and slowly until the localizer has a heading;
+2. the features from the pluggable feature source (the surveyed centerline today; the lane net
+   and the detector next);
+3. the controller's command (steering law, steering map, speed PID on the wheel speeds).
+
+The stack holds no simulator object: its parameters come from its own config (:class:`CarConfig`,
+the vehicle model of :mod:`twopoint.control.vehicle_model`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from twopoint.autorally import TOPIC_IMU, TOPIC_WHEELS, ChassisCommand
+from twopoint.control.controllers import Controller
+from twopoint.control.features import (
+    CenterlineFeatureConfig,
+    Feature,
+    Features,
+    centerline_features,
+)
+from twopoint.control.prediction import Estimator, PoseReading, predict_pose
+from twopoint.control.speed import SpeedPidConfig
+from twopoint.control.vehicle_model import VehicleModelConfig
+from twopoint.errors import TwopointError
+from twopoint.track import Track
+
+
+@dataclass
+class CarConfig:
+    """Everything the car-side stack is told (its own figures, not the simulator's)."""
+
+    rate_hz: float = 40.0  # control rate
+    rest_s: float = 1.5  # braked at rest first, while the localizer initialises
+    predict_s: float = -1.0  # pose prediction past the tick (s); < 0: the controller's machine lag
+    localizer_lag_s: float = 0.0  # heading lag of the online pose behind its stamp, if any
+    vehicle: VehicleModelConfig = field(default_factory=VehicleModelConfig)
+    speed_pid: SpeedPidConfig = field(default_factory=SpeedPidConfig)
+    features: CenterlineFeatureConfig = field(default_factory=CenterlineFeatureConfig)
+
+
+class FeatureSource(Protocol):
+    """Turns what the car sees into :class:`Features` (``receive`` sees every message first)."""
+
+    def receive(self, topic: str, t_ns: int, msg: Any) -> None: ...
+
+    def features(self, t_ns: int, pose: PoseReading | None) -> Features: ...
+
+
+class CenterlineSource:
+    """Experiment 1: theta_near / theta_far from the predicted pose and a surveyed centerline."""
+
+    def __init__(self, centerline: Track, cfg: CenterlineFeatureConfig) -> None:
+        self.centerline, self.cfg = centerline, cfg
+
+    def receive(self, topic: str, t_ns: int, msg: Any) -> None:
+        return None
+
+    def features(self, t_ns: int, pose: PoseReading | None) -> Features:
+        if pose is None:
+            return Features(Feature.invalid(), Feature.invalid())
+        x, y, yaw = pose.pred_x_m, pose.pred_y_m, pose.pred_yaw_rad
+        near, far = centerline_features(self.centerline, x, y, yaw, self.cfg)
+        return Features(near, far, (x, y, yaw), self.centerline)
+
+
+@dataclass(frozen=True)
+class Tick:
+    """What one control step saw and did (for logs and plots)."""
+
+    t_ns: int
+    command: ChassisCommand
+    driving: bool
+    pose: PoseReading | None
+    features: Features | None
+    wheel_speed_mps: float
+    torque: float
+    delta_rad: float
+
+
+class CarStack:
+    """See the module docstring."""
+
+    def __init__(
+        self,
+        cfg: CarConfig,
+        controller: Controller,
+        features: FeatureSource,
+        estimator: Estimator,
+    ) -> None:
+        if not cfg.rate_hz > 0:
+            raise TwopointError(f"car.rate_hz={cfg.rate_hz}: must be positive")
+        self.cfg = cfg
+        self.controller = controller
+        self.source = features
+        self.estimator = estimator
+        self.dt_s = 1.0 / cfg.rate_hz
+        machine = controller.prediction_horizon_s() + cfg.localizer_lag_s
+        self.horizon_s = cfg.predict_s if cfg.predict_s >= 0 else machine
+        self.gyro_z_rps = 0.0
+        self.wheel_speed_mps = float("nan")
+        self.t0_ns: int | None = None
+        self.initialised_ns: int | None = None
+
+    def receive(self, topic: str, t_ns: int, msg: Any) -> None:
+        """One message as the car's ROS node receives it (bag/record time ``t_ns``)."""
+        if topic == TOPIC_IMU:
+            self.gyro_z_rps = float(msg.angular_velocity.z)
+        elif topic == TOPIC_WHEELS:
+            self.wheel_speed_mps = 0.25 * (msg.lfSpeed + msg.rfSpeed + msg.lbSpeed + msg.rbSpeed)
+        self.source.receive(topic, t_ns, msg)
+        self.estimator.add(topic, t_ns, msg)
+
+    def pose(self, t_ns: int) -> PoseReading | None:
+        """The latest estimate and its prediction to the command time, or None before init."""
+        est = self.estimator.latest()
+        if est is None:
+            return None
+        c = self.controller
+        return predict_pose(est, t_ns, self.horizon_s, self.gyro_z_rps, c.steady_yaw_rate)
+
+    def tick(self, t_ns: int) -> Tick:
+        """One control step at ``t_ns``."""
+        if self.t0_ns is None:
+            self.t0_ns = t_ns
+        t_s = (t_ns - self.t0_ns) * 1e-9
+        c = self.controller
+        pose = self.pose(t_ns)
+        if pose is not None and self.initialised_ns is None:
+            self.initialised_ns = t_ns
+        resting = t_s < self.cfg.rest_s
+        driving = pose is not None and not resting
+        feats: Features | None = None
+        torque = delta = 0.0
+        if driving:
+            feats = self.source.features(t_ns, pose)
+            cmd = c.step(feats, self.wheel_speed_mps, t_ns)
+            torque, delta = c.torque, c.delta_rad
+        elif resting or pose is None and t_s < self.cfg.rest_s + 0.5:
+            cmd = ChassisCommand(sender=c.name, front_brake=1.0)
+        else:  # rolling straight and slowly until the localizer has a heading
+            throttle = c.pid.step(self.wheel_speed_mps, self.dt_s, min(1.5, c.speed_mps))
+            cmd = ChassisCommand(steering=0.0, throttle=throttle, sender=c.name)
+        return Tick(t_ns, cmd, driving, pose, feats, self.wheel_speed_mps, torque, delta)
+
+    def info(self) -> dict[str, Any]:
+        """Figures of the stack for the run's metrics."""
+        return {"predict_s": self.horizon_s, **self.controller.info()}

@@ -1,0 +1,57 @@
+"""The experiment harness's commands: ``twopoint drive`` and ``twopoint demo`` (thin mains)."""
+
+from __future__ import annotations
+
+import time
+
+from twopoint.app import hydra_command, register_schema
+from twopoint.control.controllers import (
+    PurePursuitControllerConfig,
+    StanleyControllerConfig,
+    TpvdcmControllerConfig,
+)
+from twopoint.experiments.demo import PAPER_MEAN_M, PAPER_STD_M, DemoConfig, run_demo
+from twopoint.experiments.drive import DriveConfig, drive
+
+# the controller group's schemas (configs/controller/<name>.yaml lists <name>_schema first)
+for _name, _schema in (
+    ("tpvdcm", TpvdcmControllerConfig),
+    ("pure_pursuit", PurePursuitControllerConfig),
+    ("stanley", StanleyControllerConfig),
+):
+    register_schema(_name, _schema, group="controller")
+
+
+@hydra_command("drive", DriveConfig)
+def drive_main(cfg: DriveConfig) -> None:
+    """Drive the simulated car with the car-side stack; print the run's figures."""
+    o = drive(cfg)
+    m = o.metrics
+    print(
+        f"drive {cfg.controller.name}: {m.laps_completed} laps, mean |lateral error| "
+        f"{m.mean_abs_lateral_error_m:.4f} m (std {m.std_abs_lateral_error_m:.4f}, max "
+        f"{m.max_abs_lateral_error_m:.3f}), boundary contacts {m.boundary_contacts}, "
+        f"lap times {', '.join(f'{v:.2f}' for v in m.lap_times_s)} s -> {o.out}/metrics.json"
+    )
+
+
+@hydra_command("demo", DemoConfig)
+def demo_main(cfg: DemoConfig) -> None:
+    """Experiment 1 end to end; one summary line; exit 1 if a stage failed."""
+    t0 = time.perf_counter()
+    runner, report = run_demo(cfg)
+    failed = [s.name for s in runner.stages if not s.ok]
+    d = runner.get("drive tpvdcm")
+    ours = (
+        f"mean |lateral error| {d['mean_abs_lateral_error_m']:.4f} m (std "
+        f"{d['std_abs_lateral_error_m']:.4f}), {d['boundary_contacts']} boundary contacts"
+        if d
+        else "no drive result"
+    )
+    status = "ok" if not failed else f"FAILED: {', '.join(failed)}"
+    print(
+        f"twopoint demo: {status}; TPVDCM {cfg.laps} laps on the surveyed centerline: {ours}; "
+        f"paper {PAPER_MEAN_M} m (std {PAPER_STD_M}); {time.perf_counter() - t0:.0f} s; {report}"
+    )
+    if failed:
+        raise SystemExit(1)

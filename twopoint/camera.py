@@ -1,0 +1,209 @@
+"""The pinhole camera model: intrinsics, extrinsics (base_link -> optical frame), projection.
+
+Frames: the optical frame is z forward, x right, y down (ROS's ``*_optical_frame``). The
+extrinsics file (``configs/camera/autorally.yaml``) gives the camera BODY frame (x forward, y
+left, z up) in base_link as a translation and tf2 roll-pitch-yaw; positive pitch looks down.
+Intrinsics come from a bag's ``sensor_msgs/CameraInfo`` (what the car's camera driver publishes),
+or from the AutoRally calibration scaled to an image size with the pixel-centre convention
+``c' = (c + 0.5) * scale - 0.5``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from twopoint.autorally import (
+    CAMERA_CALIBRATION,
+    CAMERA_MOUNT_M,
+    CAMERA_PITCH_DEG,
+    FRAME_CAMERA,
+    TOPIC_CAMERA_INFO,
+)
+from twopoint.bags import CAMERA_INFO, header, msg, read_messages
+from twopoint.errors import TwopointError
+from twopoint.poses import rpy_matrix
+
+# optical axes in the camera body frame: z_opt = +x_body, x_opt = -y_body, y_opt = -z_body
+BODY_R_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+DEFAULT_EXTRINSICS = "camera/autorally.yaml"  # inside the twopoint.configs package
+
+
+@dataclass(frozen=True, eq=False)
+class CameraModel:
+    """Pinhole camera: K (3x3, pixels), image size, mount base_T_cam (4x4, optical frame),
+    distortion D (plumb_bob; the model projects without it, so it must be zero or rectified)."""
+
+    K: np.ndarray
+    width: int
+    height: int
+    base_T_cam: np.ndarray
+    D: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    frame_id: str = FRAME_CAMERA
+
+    @classmethod
+    def autorally(
+        cls, width: int = 640, height: int = 512, pitch_deg: float = CAMERA_PITCH_DEG
+    ) -> CameraModel:
+        """The AutoRally calibration scaled to ``width`` x ``height``, at the AutoRally mount."""
+        if not (16 <= width <= 4096 and 16 <= height <= 4096):
+            raise TwopointError(f"camera size {width}x{height}: width and height must be 16..4096")
+        return cls(
+            K=scaled_autorally_K(width, height),
+            width=int(width),
+            height=int(height),
+            base_T_cam=mount_matrix(CAMERA_MOUNT_M, (0.0, np.deg2rad(pitch_deg), 0.0)),
+        )
+
+    @property
+    def fx(self) -> float:
+        return float(self.K[0, 0])
+
+    @property
+    def fy(self) -> float:
+        return float(self.K[1, 1])
+
+    @property
+    def cx(self) -> float:
+        return float(self.K[0, 2])
+
+    @property
+    def cy(self) -> float:
+        return float(self.K[1, 2])
+
+
+def scaled_autorally_K(width: int, height: int) -> np.ndarray:
+    """The AutoRally left-camera K scaled from 1280x1024 to ``width`` x ``height``."""
+    cal = CAMERA_CALIBRATION
+    sx, sy = width / cal["width"], height / cal["height"]
+    return np.array(
+        [
+            [cal["fx"] * sx, 0.0, (cal["cx"] + 0.5) * sx - 0.5],
+            [0.0, cal["fy"] * sy, (cal["cy"] + 0.5) * sy - 0.5],
+            [0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def mount_matrix(translation_m: Any, rpy_rad: Any) -> np.ndarray:
+    """base_T_cam (4x4, optical frame) of a camera body at ``translation_m`` with tf2 ``rpy_rad``."""
+    T = np.eye(4)
+    T[:3, :3] = rpy_matrix(rpy_rad) @ BODY_R_OPTICAL
+    T[:3, 3] = np.asarray(translation_m, dtype=float)
+    return T
+
+
+# ----- projection ----------------------------------------------------------------------------------
+def cam_T_world(camera: CameraModel, world_T_base: np.ndarray) -> np.ndarray:
+    """4x4 transform from the world to the optical frame for the car at ``world_T_base``."""
+    return np.linalg.inv(np.asarray(world_T_base, dtype=float) @ camera.base_T_cam)
+
+
+def project_world_points(
+    camera: CameraModel, world_T_base: np.ndarray, points_world: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates (N, 2) and optical depth z (N,) of world points (N, 3) seen from a pose.
+
+    The full 6-DoF pose is used (r ~ K cam_T_base base_T_world q). Pixels are meaningless where
+    z <= 0 (behind the camera); callers check z.
+    """
+    P = np.atleast_2d(np.asarray(points_world, dtype=float))
+    T = cam_T_world(camera, world_T_base)
+    pc = P @ T[:3, :3].T + T[:3, 3]
+    z = pc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = (pc @ camera.K.T)[:, :2] / z[:, None]
+    return uv, z
+
+
+# ----- calibration I/O -----------------------------------------------------------------------------
+def load_extrinsics(path: str | os.PathLike[str] | None = None) -> np.ndarray:
+    """base_T_cam (4x4) from an extrinsics YAML (``translation_m: [x, y, z]``, ``rpy_deg: [r, p, y]``);
+    ``None`` reads the packaged ``configs/camera/autorally.yaml``."""
+    if path is None or str(path) == "":
+        text = resources.files("twopoint.configs").joinpath(DEFAULT_EXTRINSICS).read_text()
+        where = f"configs/{DEFAULT_EXTRINSICS}"
+    else:
+        p = Path(path)
+        if not p.is_file():
+            raise TwopointError(f"{p}: camera extrinsics file not found")
+        text, where = p.read_text(), str(p)
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise TwopointError(f"{where}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise TwopointError(f"{where}: expected a mapping with translation_m and rpy_deg")
+    vals = {}
+    for key in ("translation_m", "rpy_deg"):
+        v = data.get(key)
+        try:
+            arr = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            arr = np.zeros(0)
+        if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+            raise TwopointError(f"{where}: {key} must be a list of 3 numbers, got {v!r}")
+        vals[key] = arr
+    return mount_matrix(vals["translation_m"], np.deg2rad(vals["rpy_deg"]))
+
+
+def camera_from_info(info: Any, base_T_cam: np.ndarray) -> CameraModel:
+    """Camera model of a sensor_msgs/CameraInfo message with the given extrinsics."""
+    K = np.asarray(info.K, dtype=float).reshape(3, 3)
+    if not (K[0, 0] > 0 and K[1, 1] > 0):
+        raise TwopointError(f"CameraInfo: K has no focal length ({K[0, 0]}, {K[1, 1]})")
+    D = np.asarray(info.D, dtype=float)
+    return CameraModel(
+        K=K,
+        width=int(info.width),
+        height=int(info.height),
+        base_T_cam=np.asarray(base_T_cam, dtype=float),
+        D=D if len(D) else np.zeros(5),
+        frame_id=str(info.header.frame_id) or FRAME_CAMERA,
+    )
+
+
+def camera_from_bag(
+    bag: str | os.PathLike[str],
+    extrinsics: str | os.PathLike[str] | None = None,
+    topic: str = TOPIC_CAMERA_INFO,
+) -> CameraModel:
+    """Intrinsics of the bag's first CameraInfo on ``topic`` plus the extrinsics file."""
+    base_T_cam = load_extrinsics(extrinsics)
+    for m in read_messages(bag, [topic]):
+        return camera_from_info(m.msg, base_T_cam)
+    raise TwopointError(f"{bag}: no messages on {topic}")
+
+
+def camera_info_message(camera: CameraModel, t_ns: int) -> Any:
+    """sensor_msgs/CameraInfo of ``camera`` stamped ``t_ns`` (plumb_bob, its distortion)."""
+    K = np.asarray(camera.K, dtype=float)
+    P = np.hstack([K, np.zeros((3, 1))])
+    roi = msg(
+        "sensor_msgs/msg/RegionOfInterest",
+        x_offset=0,
+        y_offset=0,
+        height=0,
+        width=0,
+        do_rectify=False,
+    )
+    return msg(
+        CAMERA_INFO,
+        header=header(t_ns, camera.frame_id),
+        height=camera.height,
+        width=camera.width,
+        distortion_model="plumb_bob",
+        D=np.asarray(camera.D, dtype=np.float64).copy(),
+        K=K.reshape(-1).copy(),
+        R=np.eye(3).reshape(-1),
+        P=P.reshape(-1),
+        binning_x=0,
+        binning_y=0,
+        roi=roi,
+    )
