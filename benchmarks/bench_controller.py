@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from twopoint import autorally as ar
 from twopoint.atomic import write_json
 from twopoint.control.features import (
     CenterlineFeatureConfig,
@@ -25,7 +26,7 @@ from twopoint.control.features import (
 )
 from twopoint.control.pursuit import PurePursuitConfig, pursuit_steer_rad
 from twopoint.control.stanley import StanleyConfig, stanley_steer_rad
-from twopoint.control.steering import SteeringMap, SteeringMapConfig, steering_gain_rad
+from twopoint.control.steering import SteeringMap, steering_gain_rad
 from twopoint.control.tpvdcm import Tpvdcm, TpvdcmParams
 from twopoint.sim.tracks import paper_oval
 
@@ -51,7 +52,9 @@ def main() -> None:
     poses = [(float(x), float(y), float(h)) for (x, y), h in zip(xy, yaw, strict=True)]
     fcfg = CenterlineFeatureConfig()
     model = Tpvdcm(TpvdcmParams(), DT)
-    smap = SteeringMap(SteeringMapConfig(), steering_gain_rad(0.57, 1.0, 3.0, 30.0, 10.0), DT)
+    smap = SteeringMap(
+        ar.MAX_STEER_DEG, ar.SERVO_RATE_RPS, DT, steering_gain_rad(ar.WHEELBASE_M, 1.0, 3.0, 30.0, 10.0)
+    )
 
     def tpvdcm_step(i: int) -> float:
         x, y, h = poses[i % len(poses)]
@@ -69,11 +72,11 @@ def main() -> None:
 
     def pursuit_step(i: int) -> float:
         x, y, h = poses[i % len(poses)]
-        return smap.angle_to_command(pursuit_steer_rad(track, x, y, h, 4.0, pp))
+        return smap.angle_to_command(pursuit_steer_rad(track, x, y, h, 4.0, pp, ar.LR_M, ar.WHEELBASE_M))
 
     def stanley_step(i: int) -> float:
         x, y, h = poses[i % len(poses)]
-        return smap.angle_to_command(stanley_steer_rad(track, x, y, h, 4.0, st))
+        return smap.angle_to_command(stanley_steer_rad(track, x, y, h, 4.0, st, ar.LF_M))
 
     cols = np.arange(160)[None, :]
     line = 80.3 - 0.4 * np.arange(128)[::-1, None]

@@ -14,19 +14,15 @@ import time
 from pathlib import Path
 
 import numpy as np
-from hydra import compose, initialize_config_module
-from omegaconf import OmegaConf
-
-import twopoint.localization.localize  # noqa: F401  (registers the schema)
 from twopoint.atomic import write_json
+from twopoint.config import compose
 from twopoint.localization.evaluate import errors, read_ground_truth
 from twopoint.localization.pipeline import localize_samples, read_samples
 from twopoint.sim.simulate import simulate
 
 
 def _cfg(name: str, overrides: list[str]):  # type: ignore[no-untyped-def]
-    with initialize_config_module("twopoint.configs", version_base="1.3"):
-        return OmegaConf.to_object(compose(name, overrides=overrides))
+    return compose(name, overrides)
 
 
 def main() -> None:

@@ -20,7 +20,9 @@ import cv2
 import numpy as np
 
 from twopoint.atomic import write_json
-from twopoint.sim.camera import CameraModel, CameraRenderer, encode_compressed
+from twopoint.camera import CameraModel
+from twopoint.images import encode_compressed
+from twopoint.sim.render import CameraRenderer
 from twopoint.sim.lighting import Lighting
 from twopoint.sim.tracks import load_track
 

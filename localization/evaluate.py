@@ -20,7 +20,6 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from twopoint.app import hydra_command
 from twopoint.bags import read_messages, stamp_ns
 from twopoint.errors import TwopointError
 from twopoint.localization.config import EvaluateConfig
@@ -187,9 +186,3 @@ def run(cfg: EvaluateConfig) -> dict[str, Any]:
     write_json(out, res)
     return res
 
-
-@hydra_command("localize_evaluate", EvaluateConfig)
-def main(cfg: EvaluateConfig) -> None:
-    res = run(cfg)
-    print(table(res))
-    check_coverage(res, cfg.min_coverage)

@@ -34,7 +34,7 @@ from twopoint.localization.measurements import (
 )
 
 NS = 1e-9
-COURSE_CHORD_S = 1.0  # span (s) of the GPS chords the wheel-less start takes its yaw from
+COURSE_CHORD_S = 0.25  # span (s) of the GPS chords the wheel-less start takes its yaw from
 
 
 @dataclass(frozen=True)

@@ -7,9 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hydra import compose, initialize_config_module
-from omegaconf import OmegaConf
-
+from twopoint.config import compose
 from twopoint.sim.simulate import SimulateConfig, simulate
 
 
@@ -27,9 +25,7 @@ def make_sim_config(
         "progress": False,
     }
     dotted += [f"{k}={_yaml(v)}" for k, v in fixed.items()]
-    with initialize_config_module(config_module="twopoint.configs", version_base="1.3"):
-        dcfg = compose(config_name="simulate", overrides=dotted)
-    return OmegaConf.to_object(dcfg)  # type: ignore[return-value]
+    return compose("simulate", dotted)  # type: ignore[no-any-return]
 
 
 def _yaml(v: Any) -> str:
@@ -38,6 +34,12 @@ def _yaml(v: Any) -> str:
     if v is None:
         return "null"
     return str(v)
+
+
+@pytest.fixture(scope="session")
+def sim_config() -> Callable[..., SimulateConfig]:
+    """``make_sim_config`` as a fixture, for tests that simulate themselves."""
+    return make_sim_config
 
 
 @pytest.fixture(scope="session")

@@ -125,7 +125,7 @@ def _one_line(exc: BaseException) -> str:
         if exc.filename is None:
             return exc.strerror
         where = _user_path(exc.filename)
-        if exc.filename2 is not None:
+        if exc.filename2 is not None and _user_path(exc.filename2) != where:
             where += f" -> {_user_path(exc.filename2)}"
         return f"{where}: {exc.strerror}"
     lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]

@@ -230,7 +230,8 @@ def _bag_error(paths: Sequence[Path], exc: BaseException, what: str) -> Twopoint
     where = ", ".join(str(p) for p in paths)
     if isinstance(exc, TwopointError):
         return exc
-    reason = " ".join(str(exc).split()) or type(exc).__name__
+    text = " ".join(str(exc).split())
+    reason = text or type(exc).__name__
     if "not indexed" in reason:
         return TwopointError(
             f"{where}: the bag is not indexed (its recording was not closed); run `rosbag reindex {where}`"
@@ -240,8 +241,8 @@ def _bag_error(paths: Sequence[Path], exc: BaseException, what: str) -> Twopoint
             f"{where}: truncated or damaged bag, its index cannot be read ({m['why']}); "
             f"`rosbag reindex {where}` may recover a cut-off recording"
         )
-    if not isinstance(exc, (ReaderError, AnyReaderError)):
-        reason = f"{type(exc).__name__}: {reason}"
+    if text and not isinstance(exc, (ReaderError, AnyReaderError)):
+        reason = f"{type(exc).__name__}: {text}"
     return TwopointError(f"{where}: {what}: {reason}")
 
 

@@ -8,12 +8,14 @@ import numpy as np
 import pytest
 
 from twopoint.control.features import CenterlineFeatureConfig, centerline_features
-from twopoint.control.metrics import lap_times, score_run, unwrap_progress
+from twopoint.experiments.metrics import lap_times, score_run, unwrap_progress
 from twopoint.control.pursuit import PurePursuitConfig, pursuit_steer_rad
 from twopoint.control.speed import SpeedPid, SpeedPidConfig
 from twopoint.control.stanley import StanleyConfig, stanley_steer_rad
-from twopoint.control.steering import SteeringMap, SteeringMapConfig, steering_gain_rad
+from twopoint.control.steering import SteeringMap, steering_gain_rad
 from twopoint.track import Track
+
+LF, LR, WB = 0.34, 0.23, 0.57  # AutoRally: CoG to front / rear axle, wheelbase (m)
 
 
 def _circle(r: float, width: float = 3.0) -> Track:
@@ -37,7 +39,7 @@ def test_gain_gives_the_kinematic_angle_on_a_circle(R: float) -> None:
 
 def test_steering_map_sign_saturation_and_rate_limit() -> None:
     dt = 0.025
-    sm = SteeringMap(SteeringMapConfig(), 0.01, dt)
+    sm = SteeringMap(21.0, 8.0, dt, 0.01)
     max_step = 8.0 / math.radians(21.0) * dt
     c1 = sm.angle_to_command(math.radians(20.0))  # left 20 deg wanted: -0.952, rate-limited
     assert c1 == pytest.approx(-max_step)
@@ -73,14 +75,16 @@ def test_stanley_and_pursuit_signs_on_a_circle() -> None:
     R = 10.0
     tr = _circle(R)
     # on the centerline heading along it: both steer left, near the kinematic angle
-    for fn, cfg in ((stanley_steer_rad, StanleyConfig()), (pursuit_steer_rad, PurePursuitConfig())):
-        d = fn(tr, R, 0.0, math.pi / 2, 4.0, cfg)
+    for d in (
+        stanley_steer_rad(tr, R, 0.0, math.pi / 2, 4.0, StanleyConfig(), LF),
+        pursuit_steer_rad(tr, R, 0.0, math.pi / 2, 4.0, PurePursuitConfig(), LR, WB),
+    ):
         assert 0.0 < d < 0.2
     # 0.5 m outside (x = R + 0.5): steer more to the left than on the line
-    d_out = stanley_steer_rad(tr, R + 0.5, 0.0, math.pi / 2, 4.0, StanleyConfig())
-    assert d_out > stanley_steer_rad(tr, R, 0.0, math.pi / 2, 4.0, StanleyConfig())
-    p_out = pursuit_steer_rad(tr, R + 0.5, 0.0, math.pi / 2, 4.0, PurePursuitConfig())
-    assert p_out > pursuit_steer_rad(tr, R, 0.0, math.pi / 2, 4.0, PurePursuitConfig())
+    d_out = stanley_steer_rad(tr, R + 0.5, 0.0, math.pi / 2, 4.0, StanleyConfig(), LF)
+    assert d_out > stanley_steer_rad(tr, R, 0.0, math.pi / 2, 4.0, StanleyConfig(), LF)
+    p_out = pursuit_steer_rad(tr, R + 0.5, 0.0, math.pi / 2, 4.0, PurePursuitConfig(), LR, WB)
+    assert p_out > pursuit_steer_rad(tr, R, 0.0, math.pi / 2, 4.0, PurePursuitConfig(), LR, WB)
 
 
 def test_metrics_on_known_trajectories() -> None:

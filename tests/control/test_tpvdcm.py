@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from twopoint.control.steering import SteeringMap, SteeringMapConfig, steering_gain_rad
+from twopoint.control.steering import SteeringMap, steering_gain_rad
 from twopoint.control.tpvdcm import FractionalDelay, Tpvdcm, TpvdcmParams
 from twopoint.errors import TwopointError
 
@@ -109,10 +109,10 @@ def test_state_persists_and_resets() -> None:
 def test_far_point_to_the_left_steers_left() -> None:
     m = Tpvdcm(TpvdcmParams(), DT)
     gain = steering_gain_rad(0.57, 1.0, 3.0, 30.0, 10.0)
-    sm = SteeringMap(SteeringMapConfig(), gain, DT)
+    sm = SteeringMap(21.0, 8.0, DT, gain)
     cmds = [sm(m.step(0.0, math.radians(5.0))) for _ in range(40)]
     assert cmds[-1] < 0.0  # AutoRally: +1 is RIGHT, so left is negative
-    m2, sm2 = Tpvdcm(TpvdcmParams(), DT), SteeringMap(SteeringMapConfig(), gain, DT)
+    m2, sm2 = Tpvdcm(TpvdcmParams(), DT), SteeringMap(21.0, 8.0, DT, gain)
     assert [sm2(m2.step(math.radians(3.0), 0.0)) for _ in range(40)][-1] < 0.0  # near point too
 
 

@@ -12,19 +12,15 @@ import pytest
 
 from twopoint.bags import AtomicBagWriter, msg, read_messages
 from twopoint.bags import header as make_header
-from twopoint.sim.camera import (
-    BASE_HEIGHT_M,
-    CAMERA_INFO_TOPIC,
-    CAMERA_TOPIC,
-    RAW_CAMERA_TOPIC,
-    CameraModel,
-    CameraRenderer,
-    camera_info_msg,
-    decode_image,
-    encode_compressed,
-    encode_raw,
-)
-from twopoint.sim.frame import GROUND_TRUTH_TOPIC
+from twopoint.autorally import AXLE_HEIGHT_M as BASE_HEIGHT_M
+from twopoint.autorally import TOPIC_CAMERA_INFO as CAMERA_INFO_TOPIC
+from twopoint.autorally import TOPIC_GROUND_TRUTH as GROUND_TRUTH_TOPIC
+from twopoint.autorally import TOPIC_IMAGE_COMPRESSED as CAMERA_TOPIC
+from twopoint.autorally import TOPIC_IMAGE_RAW as RAW_CAMERA_TOPIC
+from twopoint.camera import CameraModel
+from twopoint.camera import camera_info_message as camera_info_msg
+from twopoint.images import decode_image, encode_compressed, encode_raw
+from twopoint.sim.render import CameraRenderer
 from twopoint.sim.lighting import Lighting
 from twopoint.sim.tracks import load_track
 

@@ -13,10 +13,11 @@ import pymap3d
 import pytest
 from rosbags.highlevel import AnyReader
 
+from twopoint import autorally as ar
 from twopoint.bags import typestore
 from twopoint.sim import sensors as S
 from twopoint.sim.tracks import load_track
-from twopoint.sim.vehicle import GRAVITY_MPS2
+from twopoint.autorally import GRAVITY_MPS2
 
 DURATION_S = 20.0
 # TWOPOINT_SIM_LAPS=2 runs the same checks on a full 2-lap bag (camera on) and prints the figures:
@@ -24,12 +25,12 @@ DURATION_S = 20.0
 LAPS = os.environ.get("TWOPOINT_SIM_LAPS")
 REST_S = 1.5
 NOMINAL = {
-    S.TOPIC_IMU: ("sensor_msgs/msg/Imu", 200.0),
-    S.TOPIC_GPS: ("sensor_msgs/msg/NavSatFix", 20.0),
-    S.TOPIC_WHEELS: ("autorally_msgs/msg/wheelSpeeds", 70.0),
-    S.TOPIC_CHASSIS_STATE: ("autorally_msgs/msg/chassisState", 50.0),
+    ar.TOPIC_IMU: ("sensor_msgs/msg/Imu", 200.0),
+    ar.TOPIC_GPS: ("sensor_msgs/msg/NavSatFix", 20.0),
+    ar.TOPIC_WHEELS: ("autorally_msgs/msg/wheelSpeeds", 70.0),
+    ar.TOPIC_CHASSIS_STATE: ("autorally_msgs/msg/chassisState", 50.0),
     "/joystick/chassisCommand": ("autorally_msgs/msg/chassisCommand", 40.0),
-    S.TOPIC_GROUND_TRUTH: ("nav_msgs/msg/Odometry", 200.0),
+    ar.TOPIC_GROUND_TRUTH: ("nav_msgs/msg/Odometry", 200.0),
 }
 
 
@@ -58,7 +59,7 @@ def solo(sim_bag):
 @pytest.fixture(scope="module")
 def gt(solo):
     rows = []
-    for t, m in solo[1][S.TOPIC_GROUND_TRUTH]:
+    for t, m in solo[1][ar.TOPIC_GROUND_TRUTH]:
         q = m.pose.pose.orientation
         rows.append(
             (
@@ -78,8 +79,8 @@ def test_every_topic_with_its_type_rate_and_stamps(solo) -> None:
     types, data = solo
     nominal = dict(NOMINAL)
     if LAPS:  # camera on
-        nominal[S.TOPIC_IMAGE_COMPRESSED] = ("sensor_msgs/msg/CompressedImage", 40.0)
-        nominal[S.TOPIC_CAMERA_INFO] = ("sensor_msgs/msg/CameraInfo", 40.0)
+        nominal[ar.TOPIC_IMAGE_COMPRESSED] = ("sensor_msgs/msg/CompressedImage", 40.0)
+        nominal[ar.TOPIC_CAMERA_INFO] = ("sensor_msgs/msg/CameraInfo", 40.0)
     assert set(types) == set(nominal)
     for topic, (msgtype, rate) in nominal.items():
         assert types[topic] == msgtype
@@ -90,9 +91,9 @@ def test_every_topic_with_its_type_rate_and_stamps(solo) -> None:
         assert all(stamp(m) == t for t, m in data[topic])
         assert (ts[-1] - S.T0_NS) * 1e-9 > DURATION_S - 0.1
         print(f"{topic}: {msgtype}, {len(ts)} messages, {measured:.3f} Hz (nominal {rate:g})")
-    assert {m.header.frame_id for _, m in data[S.TOPIC_IMU]} == {"imu_link"}
-    assert {m.child_frame_id for _, m in data[S.TOPIC_GROUND_TRUTH]} == {"base_link"}
-    assert all(m.orientation_covariance[0] == -1.0 for _, m in data[S.TOPIC_IMU])
+    assert {m.header.frame_id for _, m in data[ar.TOPIC_IMU]} == {"imu_link"}
+    assert {m.child_frame_id for _, m in data[ar.TOPIC_GROUND_TRUTH]} == {"base_link"}
+    assert all(m.orientation_covariance[0] == -1.0 for _, m in data[ar.TOPIC_IMU])
 
 
 def test_ground_truth_stays_on_the_surface_and_drives(gt) -> None:
@@ -108,10 +109,10 @@ def test_ground_truth_stays_on_the_surface_and_drives(gt) -> None:
 
 
 def test_car_rests_first_and_the_imu_reads_gravity_within_its_noise(solo, gt) -> None:
-    cfg = S.ImuConfig()
+    cfg = S.ImuSimConfig()
     rest = gt[:, 0] < REST_S - 0.05
     assert np.all(gt[rest, 4] == 0.0)
-    imu = [(t, m) for t, m in solo[1][S.TOPIC_IMU] if (t - S.T0_NS) * 1e-9 < REST_S - 0.05]
+    imu = [(t, m) for t, m in solo[1][ar.TOPIC_IMU] if (t - S.T0_NS) * 1e-9 < REST_S - 0.05]
     acc = np.array(
         [
             [m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z]
@@ -146,11 +147,11 @@ def test_imu_agrees_with_the_ground_truth_motion_at_its_mount(solo, gt) -> None:
     aw = np.gradient(vw, t, axis=0)
     ab = np.c_[c * aw[:, 0] + s * aw[:, 1], -s * aw[:, 0] + c * aw[:, 1]]
     rdot = np.gradient(r, t)
-    px, py, _ = S.IMU_MOUNT_M
+    px, py, _ = ar.IMU_MOUNT_M
     fx = ab[:, 0] - rdot * py - r * r * px
     fy = ab[:, 1] + rdot * px - r * r * py
-    imu = solo[1][S.TOPIC_IMU]
-    assert [tt for tt, _ in imu] == [tt for tt, _ in solo[1][S.TOPIC_GROUND_TRUTH]]
+    imu = solo[1][ar.TOPIC_IMU]
+    assert [tt for tt, _ in imu] == [tt for tt, _ in solo[1][ar.TOPIC_GROUND_TRUTH]]
     acc = np.array([[m.linear_acceleration.x, m.linear_acceleration.y] for _, m in imu])
     gz = np.array([m.angular_velocity.z for _, m in imu])
     steady = t > REST_S + 0.5
@@ -162,7 +163,7 @@ def test_imu_agrees_with_the_ground_truth_motion_at_its_mount(solo, gt) -> None:
 
 
 def test_wheel_speed_integral_matches_the_ground_truth_path_length(solo, gt) -> None:
-    ws = solo[1][S.TOPIC_WHEELS]
+    ws = solo[1][ar.TOPIC_WHEELS]
     t = np.array([tt for tt, _ in ws]) * 1e-9
     v = np.array([[m.lfSpeed, m.rfSpeed, m.lbSpeed, m.rbSpeed] for _, m in ws])
     wheel_m = np.trapezoid(v.mean(axis=1), t)
@@ -177,17 +178,17 @@ def test_wheel_speed_integral_matches_the_ground_truth_path_length(solo, gt) -> 
 
 
 def test_gps_error_at_the_antenna_has_the_configured_sigma(solo, gt) -> None:
-    cfg = S.GpsConfig()
-    gt_t = np.array([tt for tt, _ in solo[1][S.TOPIC_GROUND_TRUTH]])
+    cfg = S.GpsSimConfig()
+    gt_t = np.array([tt for tt, _ in solo[1][ar.TOPIC_GROUND_TRUTH]])
     err = []
-    for t, m in solo[1][S.TOPIC_GPS]:
+    for t, m in solo[1][ar.TOPIC_GPS]:
         assert m.status.status == 2 and m.position_covariance_type == 2
         assert m.position_covariance[0] == pytest.approx(cfg.sigma_h_m**2)
-        e, n, u = pymap3d.geodetic2enu(m.latitude, m.longitude, m.altitude, *S.GPS_ORIGIN)
+        e, n, u = pymap3d.geodetic2enu(m.latitude, m.longitude, m.altitude, *ar.CCRF_ORIGIN_LLA)
         i = int(np.searchsorted(gt_t, t))
         assert gt_t[i] == t
         _, x, y, yaw = gt[i, :4]
-        ax, ay, az = S.GPS_MOUNT_M
+        ax, ay, az = ar.GPS_MOUNT_M
         ant = (
             x + math.cos(yaw) * ax - math.sin(yaw) * ay,
             y + math.sin(yaw) * ax + math.cos(yaw) * ay,
@@ -207,7 +208,7 @@ def test_gps_outages_and_multipath_outliers(sim_bag) -> None:
         "solo", 12.0, 3, camera__enabled=False, gps__outages=[[4.0, 6.5]], gps__outlier_fraction=0.1
     )
     _, data = read_all(path)
-    fixes = data[S.TOPIC_GPS]
+    fixes = data[ar.TOPIC_GPS]
     ts = np.array([(t - S.T0_NS) * 1e-9 for t, _ in fixes])
     out = np.array([m.status.status == -1 for _, m in fixes])
     assert np.array_equal(out, (ts >= 4.0) & (ts < 6.5))
@@ -216,13 +217,13 @@ def test_gps_outages_and_multipath_outliers(sim_bag) -> None:
         for (_, m), o in zip(fixes, out, strict=True)
         if o
     )
-    gt_t = np.array([t for t, _ in data[S.TOPIC_GROUND_TRUTH]])
+    gt_t = np.array([t for t, _ in data[ar.TOPIC_GROUND_TRUTH]])
     jumps = []
     for (t, m), o in zip(fixes, out, strict=True):
         if o:
             continue
-        e, n, _ = pymap3d.geodetic2enu(m.latitude, m.longitude, m.altitude, *S.GPS_ORIGIN)
-        g = data[S.TOPIC_GROUND_TRUTH][int(np.searchsorted(gt_t, t))][1].pose.pose.position
+        e, n, _ = pymap3d.geodetic2enu(m.latitude, m.longitude, m.altitude, *ar.CCRF_ORIGIN_LLA)
+        g = data[ar.TOPIC_GROUND_TRUTH][int(np.searchsorted(gt_t, t))][1].pose.pose.position
         jumps.append(math.hypot(e - g.x, n - g.y))
     jumps = np.array(jumps)
     big = jumps > 1.0

@@ -7,7 +7,8 @@ import pytest
 
 from twopoint.errors import TwopointError
 from twopoint.sim.tracks import load_track
-from twopoint.track import Track, paper_oval
+from twopoint.sim.tracks import paper_oval
+from twopoint.track import Track
 
 
 def _circle(r: float = 10.0, n: int = 200, cw: bool = False) -> np.ndarray:

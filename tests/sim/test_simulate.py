@@ -8,13 +8,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from conftest import make_sim_config
 from rosbags.highlevel import AnyReader
 
+from twopoint import autorally as ar
 from twopoint.bags import read_messages, typestore
 from twopoint.sim import sensors as S
-from twopoint.sim.camera import decode_image
-from twopoint.sim.rig import pose_matrix
+from twopoint.images import decode_image
+from twopoint.poses import planar_matrix as pose_matrix
 from twopoint.sim.scenario import build_cars
 from twopoint.sim.simulate import sensor_config, simulate
 from twopoint.sim.tracks import load_track
@@ -28,24 +28,24 @@ def payloads(path: Path) -> dict[str, list[tuple[int, bytes]]]:
     return out
 
 
-def test_same_seed_same_messages_other_seed_different(tmp_path: Path, sim_bag) -> None:
+def test_same_seed_same_messages_other_seed_different(tmp_path: Path, sim_bag, sim_config) -> None:
     a = sim_bag("solo", 3.0, 7)  # camera on (the default)
-    b = simulate(make_sim_config("solo", 3.0, 7, tmp_path / "again"))[-1]
-    c = simulate(make_sim_config("solo", 3.0, 8, tmp_path / "other"))[-1]
+    b = simulate(sim_config("solo", 3.0, 7, tmp_path / "again"))[-1]
+    c = simulate(sim_config("solo", 3.0, 8, tmp_path / "other"))[-1]
     pa, pb, pc = payloads(a), payloads(b), payloads(c)
-    assert S.TOPIC_IMAGE_COMPRESSED in pa and len(pa[S.TOPIC_IMAGE_COMPRESSED]) == 120
+    assert ar.TOPIC_IMAGE_COMPRESSED in pa and len(pa[ar.TOPIC_IMAGE_COMPRESSED]) == 120
     assert pa == pb
     assert pa.keys() == pc.keys()
-    for topic in (S.TOPIC_IMU, S.TOPIC_GPS, S.TOPIC_WHEELS, S.TOPIC_IMAGE_COMPRESSED):
+    for topic in (ar.TOPIC_IMU, ar.TOPIC_GPS, ar.TOPIC_WHEELS, ar.TOPIC_IMAGE_COMPRESSED):
         assert pa[topic] != pc[topic], topic
         assert [t for t, _ in pa[topic]] == [t for t, _ in pc[topic]]
 
 
 def test_camera_frames_and_info(sim_bag) -> None:
     path = sim_bag("solo", 3.0, 7)
-    frames = list(read_messages(path, [S.TOPIC_IMAGE_COMPRESSED, S.TOPIC_CAMERA_INFO]))
-    imgs = [m for m in frames if m.topic == S.TOPIC_IMAGE_COMPRESSED]
-    infos = [m for m in frames if m.topic == S.TOPIC_CAMERA_INFO]
+    frames = list(read_messages(path, [ar.TOPIC_IMAGE_COMPRESSED, ar.TOPIC_CAMERA_INFO]))
+    imgs = [m for m in frames if m.topic == ar.TOPIC_IMAGE_COMPRESSED]
+    infos = [m for m in frames if m.topic == ar.TOPIC_CAMERA_INFO]
     assert [m.t_ns for m in imgs] == [m.t_ns for m in infos]
     assert np.allclose(np.diff([m.t_ns for m in imgs]), 25_000_000)
     img = decode_image(imgs[-1].msg)
@@ -56,7 +56,7 @@ def test_camera_frames_and_info(sim_bag) -> None:
 
 def _gt(path: Path) -> np.ndarray:
     rows = []
-    for m in read_messages(path, [S.TOPIC_GROUND_TRUTH]):
+    for m in read_messages(path, [ar.TOPIC_GROUND_TRUTH]):
         q = m.msg.pose.pose.orientation
         p = m.msg.pose.pose.position
         rows.append((m.t_ns, p.x, p.y, 2 * math.atan2(q.z, q.w)))
@@ -79,23 +79,23 @@ def test_follow_keeps_the_lead_a_few_metres_ahead_in_view(sim_bag) -> None:
     bearing = np.degrees(np.arctan2(np.sin(bearing), np.cos(bearing)))
     assert np.abs(bearing[later]).max() < 35.0  # inside the camera's +-38 deg
     lead_topics = {
-        m.topic for m in read_messages(lead_path, [S.TOPIC_IMU, S.TOPIC_GPS, S.TOPIC_WHEELS])
+        m.topic for m in read_messages(lead_path, [ar.TOPIC_IMU, ar.TOPIC_GPS, ar.TOPIC_WHEELS])
     }
-    assert lead_topics == {S.TOPIC_IMU, S.TOPIC_GPS, S.TOPIC_WHEELS}
+    assert lead_topics == {ar.TOPIC_IMU, ar.TOPIC_GPS, ar.TOPIC_WHEELS}
 
 
-def test_follow_camera_sees_the_lead_car_at_its_true_pose(sim_bag) -> None:
+def test_follow_camera_sees_the_lead_car_at_its_true_pose(sim_bag, sim_config) -> None:
     """The recorded frame matches a re-render with the lead at its ground-truth pose, not without."""
     path = sim_bag("follow", 6.0, 2)
-    frame = list(read_messages(path, [S.TOPIC_IMAGE_COMPRESSED]))[-1]
+    frame = list(read_messages(path, [ar.TOPIC_IMAGE_COMPRESSED]))[-1]
     poses = {}
     for name, p in (("ego", path), ("lead", path.with_name("follow_lead.bag"))):
-        m = next(m.msg for m in read_messages(p, [S.TOPIC_GROUND_TRUTH]) if m.t_ns == frame.t_ns)
+        m = next(m.msg for m in read_messages(p, [ar.TOPIC_GROUND_TRUTH]) if m.t_ns == frame.t_ns)
         q = m.pose.pose.orientation
         poses[name] = pose_matrix(
             m.pose.pose.position.x, m.pose.pose.position.y, 2 * math.atan2(q.z, q.w)
         )
-    cfg = make_sim_config("follow", 6.0, 2, path.parent / "unused")
+    cfg = sim_config("follow", 6.0, 2, path.parent / "unused")
     track = load_track(cfg.track)
     cars = build_cars(
         cfg.scenario, track, cfg.vehicle, sensor_config(cfg), cfg.driver, cfg.camera, cfg.seed

@@ -11,8 +11,19 @@ import numpy as np
 import pytest
 
 from twopoint.bags import bag_topics, read_messages
-from twopoint.control.drive import DriveConfig, drive
-from twopoint.track import Track, paper_oval
+from twopoint.config import compose
+from twopoint.experiments.drive import DriveConfig, drive
+from twopoint.sim.tracks import paper_oval
+from twopoint.track import Track
+
+
+def drive_config(**fields: object) -> DriveConfig:
+    """configs/drive.yaml as the CLI composes it, with ``controller=`` picked and fields set."""
+    controller = str(fields.pop("controller", "tpvdcm"))
+    cfg = compose("drive", [f"controller={controller}"])
+    for k, v in fields.items():
+        setattr(cfg, k, v)
+    return cfg
 
 
 def _offset_centerline(tmp_path: Path, lateral_m: float) -> str:
@@ -26,7 +37,7 @@ def _offset_centerline(tmp_path: Path, lateral_m: float) -> str:
 
 def test_online_drive_writes_outputs_and_stays_on_track(tmp_path: Path) -> None:
     """20 s with the online localizer in the loop: files, bag topics, sane figures."""
-    cfg = DriveConfig(duration_s=20.0, centerline="truth", out=str(tmp_path / "d"), progress=False)
+    cfg = drive_config(duration_s=20.0, centerline="truth", out=str(tmp_path / "d"), progress=False)
     o = drive(cfg)
     m = o.metrics
     assert m.boundary_contacts == 0
@@ -63,7 +74,7 @@ def test_online_drive_writes_outputs_and_stays_on_track(tmp_path: Path) -> None:
 def test_features_follow_the_given_centerline_not_the_true_track(tmp_path: Path) -> None:
     """A centerline surveyed 0.4 m inside: the car drives ~0.4 m inside the true centerline."""
     base = drive(
-        DriveConfig(
+        drive_config(
             duration_s=18.0,
             centerline="truth",
             pose_source="ground_truth",
@@ -73,7 +84,7 @@ def test_features_follow_the_given_centerline_not_the_true_track(tmp_path: Path)
         )
     )
     moved = drive(
-        DriveConfig(
+        drive_config(
             duration_s=18.0,
             centerline=_offset_centerline(tmp_path, 0.4),
             pose_source="ground_truth",
@@ -89,7 +100,7 @@ def test_features_follow_the_given_centerline_not_the_true_track(tmp_path: Path)
 @pytest.mark.parametrize("controller", ["pure_pursuit", "stanley"])
 def test_baselines_drive_a_lap(tmp_path: Path, controller: str) -> None:
     o = drive(
-        DriveConfig(
+        drive_config(
             controller=controller,
             laps=1,
             centerline="truth",
@@ -105,7 +116,7 @@ def test_baselines_drive_a_lap(tmp_path: Path, controller: str) -> None:
 
 
 def test_noise_and_dropped_frames_keep_the_car_on_track(tmp_path: Path) -> None:
-    cfg = DriveConfig(
+    cfg = drive_config(
         laps=1,
         centerline="truth",
         pose_source="ground_truth",
@@ -136,10 +147,91 @@ def test_bad_mode_is_a_one_line_error(tmp_path: Path) -> None:
 def test_without_a_centerline_the_drive_surveys_one_first(tmp_path: Path) -> None:
     """centerline= empty: a survey lap is simulated and localised; the features use its CSV."""
     o = drive(
-        DriveConfig(duration_s=12.0, out=str(tmp_path / "s"), progress=False, write_bag=False)
+        drive_config(duration_s=12.0, out=str(tmp_path / "s"), progress=False, write_bag=False)
     )
     csv_path = tmp_path / "s" / "survey" / "centerline.csv"
     assert o.centerline_source == str(csv_path) and csv_path.stat().st_size > 1000
     surveyed = Track.from_csv(csv_path)
     assert np.abs(paper_oval().project(surveyed.xy_m).lateral_m).mean() < 0.05
     assert o.metrics.boundary_contacts == 0 and o.metrics.mean_abs_lateral_error_m < 0.3
+
+
+def _stack_and_run(tmp_path: Path, to_car: bool) -> tuple[object, list[tuple[float, float]]]:
+    from twopoint.experiments.drive import build_stack
+    from twopoint.experiments.loop import run_loop
+
+    cfg = drive_config(duration_s=10.0, centerline="truth", progress=False, write_bag=False)
+    cfg.ground_truth_to_car = to_car
+    track = paper_oval()
+    stack = build_stack(cfg, track)
+    res = run_loop(track, stack, cfg.world, cfg, cfg.seed)
+    return stack, [(c.steering, c.throttle) for c in res.commands]
+
+
+def test_commands_do_not_depend_on_the_ground_truth_topic(tmp_path: Path) -> None:
+    """The car-side stack sees only the car's messages: handing it /ground_truth/state as well
+    changes no command of a run (online localizer in the loop, 10 s, 400 ticks)."""
+    _, without = _stack_and_run(tmp_path, to_car=False)
+    stack, with_gt = _stack_and_run(tmp_path, to_car=True)
+    assert len(without) == 400 and any(abs(s) > 0.05 for s, _ in without)
+    assert with_gt == without
+
+
+def test_car_side_stack_holds_no_simulator_object(tmp_path: Path) -> None:
+    """After a whole run, nothing reachable from the stack is an object of twopoint.sim."""
+    import gc
+
+    stack, _ = _stack_and_run(tmp_path, to_car=False)
+    seen: set[int] = set()
+    todo: list[object] = [stack]
+    sim_objects = []
+    while todo:
+        o = todo.pop()
+        if id(o) in seen or isinstance(o, (type, type(gc))):
+            continue
+        seen.add(id(o))
+        mod = type(o).__module__ or ""
+        if mod.startswith("twopoint.sim"):
+            sim_objects.append(type(o).__qualname__)
+        if mod.startswith(("twopoint", "builtins", "collections")) or isinstance(
+            o, (dict, list, tuple, set)
+        ):
+            todo.extend(gc.get_referents(o))
+    assert len(seen) > 50  # the walk did reach into the stack (controller, estimator, configs)
+    assert sim_objects == []
+
+
+def _cli(tmp_path: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "twopoint.cli", "drive", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
+
+
+def test_a_refused_input_leaves_no_output_directory(tmp_path: Path) -> None:
+    r = _cli(tmp_path, f"centerline={tmp_path / 'missing.csv'}", f"out={tmp_path / 'o'}")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "missing.csv" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_leaving_the_track_is_a_failed_run(tmp_path: Path) -> None:
+    """speed=100 m/s cannot hold the curve: one line naming the contacts, non-zero exit."""
+    r = _cli(
+        tmp_path,
+        "speed=100",
+        "duration_s=8",
+        "centerline=truth",
+        "pose_source=ground_truth",
+        "write_bag=false",
+        "progress=false",
+        f"out={tmp_path / 'fast'}",
+    )
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "boundary contact" in lines[0] and "Traceback" not in r.stderr
+    data = json.loads((tmp_path / "fast" / "metrics.json").read_text())
+    assert data["boundary_contacts"] > 0  # the outputs stay for a look at what happened

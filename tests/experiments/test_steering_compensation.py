@@ -5,7 +5,9 @@ import math
 import pytest
 
 from twopoint.control.steering import ServoPrecomp, yaw_response
-from twopoint.sim.vehicle import ChassisCommand, Vehicle, VehicleParams
+from twopoint.control.vehicle_model import VehicleModelConfig
+from twopoint.autorally import ChassisCommand
+from twopoint.sim.vehicle import Vehicle, VehicleParams
 
 DT_S = 0.025  # 40 Hz control period
 DELAY_S = 0.005  # actuation delay of the drive loop
@@ -43,7 +45,7 @@ def test_servo_precompensation_puts_the_wheel_on_target() -> None:
 def test_yaw_response_matches_the_simulated_steady_turn() -> None:
     p = VehicleParams()
     v = 4.0
-    yr = yaw_response(p, v)
+    yr = yaw_response(VehicleModelConfig(), v)  # the car-side model, not the simulated chassis
     car = Vehicle(p, 0.0, 0.0, 0.0, vx_mps=v)
     delta = math.radians(2.0)
     r = []

@@ -5,10 +5,12 @@ from collections import Counter
 import numpy as np
 import pytest
 
+from twopoint import autorally as ar
 from twopoint.sim import sensors as S
 from twopoint.sim.rig import CarRig, InitialState
 from twopoint.sim.tracks import load_track
-from twopoint.sim.vehicle import ChassisCommand, VehicleParams
+from twopoint.autorally import ChassisCommand
+from twopoint.sim.vehicle import VehicleParams
 
 
 @pytest.fixture()
@@ -35,18 +37,18 @@ def test_step_returns_each_interval_s_messages_in_time_order(rig: CarRig) -> Non
         msgs += out
     counts = Counter(topic for topic, _, _ in msgs)
     assert counts == {
-        S.TOPIC_IMU: 400,
-        S.TOPIC_GROUND_TRUTH: 400,
-        S.TOPIC_WHEELS: 140,
-        S.TOPIC_CHASSIS_STATE: 100,
+        ar.TOPIC_IMU: 400,
+        ar.TOPIC_GROUND_TRUTH: 400,
+        ar.TOPIC_WHEELS: 140,
+        ar.TOPIC_CHASSIS_STATE: 100,
         "/tpvdcm/chassisCommand": 80,
-        S.TOPIC_GPS: 40,
+        ar.TOPIC_GPS: 40,
     }
     assert rig.t_ns == S.T0_NS + 2_000_000_000
     st = rig.state
     assert st.t_s == pytest.approx(2.0)
     assert 0.5 < st.vx_mps < 2.0  # it drove off after the braked second
-    last_state = [m for topic, _, m in msgs if topic == S.TOPIC_CHASSIS_STATE][-1]
+    last_state = [m for topic, _, m in msgs if topic == ar.TOPIC_CHASSIS_STATE][-1]
     assert last_state.steeringCommander == "tpvdcm" and last_state.throttle == 0.4
 
 
