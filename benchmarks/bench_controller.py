@@ -53,7 +53,10 @@ def main() -> None:
     fcfg = CenterlineFeatureConfig()
     model = Tpvdcm(TpvdcmParams(), DT)
     smap = SteeringMap(
-        ar.MAX_STEER_DEG, ar.SERVO_RATE_RPS, DT, steering_gain_rad(ar.WHEELBASE_M, 1.0, 3.0, 30.0, 10.0)
+        ar.MAX_STEER_DEG,
+        ar.SERVO_RATE_RPS,
+        DT,
+        steering_gain_rad(ar.WHEELBASE_M, 1.0, 3.0, 30.0, 10.0),
     )
 
     def tpvdcm_step(i: int) -> float:
@@ -72,7 +75,9 @@ def main() -> None:
 
     def pursuit_step(i: int) -> float:
         x, y, h = poses[i % len(poses)]
-        return smap.angle_to_command(pursuit_steer_rad(track, x, y, h, 4.0, pp, ar.LR_M, ar.WHEELBASE_M))
+        return smap.angle_to_command(
+            pursuit_steer_rad(track, x, y, h, 4.0, pp, ar.LR_M, ar.WHEELBASE_M)
+        )
 
     def stanley_step(i: int) -> float:
         x, y, h = poses[i % len(poses)]

@@ -14,10 +14,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from twopoint.atomic import write_json
 from twopoint.config import compose
-from twopoint.localization.evaluate import errors, read_ground_truth
+from twopoint.localization.evaluate import errors
 from twopoint.localization.pipeline import localize_samples, read_samples
+from twopoint.poses import read_ground_truth
 from twopoint.sim.simulate import simulate
 
 
@@ -55,7 +57,8 @@ def main() -> None:
         res = localize_samples(samples, parser, cfg.sensors, cfg.estimator, mode, timing=True)
         wall = time.perf_counter() - t0
         dur = (samples[-1].t_ns - samples[0].t_ns) * 1e-9
-        tg, Tg = read_ground_truth(bag, "/ground_truth/state")
+        gt = read_ground_truth(bag)
+        tg, Tg = gt.t_ns * 1e-9, gt.world_T_base
         tr = res.trajectory
         e = errors(tr.t_ns * 1e-9, tr.world_T_base, tg, Tg)
         lat = np.array(res.update_latency_s) * 1e3

@@ -22,8 +22,8 @@ import numpy as np
 from twopoint.atomic import write_json
 from twopoint.camera import CameraModel
 from twopoint.images import encode_compressed
-from twopoint.sim.render import CameraRenderer
 from twopoint.sim.lighting import Lighting
+from twopoint.sim.render import CameraRenderer
 from twopoint.sim.tracks import load_track
 
 RESULTS = Path(__file__).resolve().parent / "results" / "render.json"

@@ -57,14 +57,14 @@ class TpvdcmControllerConfig(ControllerConfig):
 class PurePursuitControllerConfig(ControllerConfig):
     _target_: str = "twopoint.control.controllers.PurePursuitController"
     name: str = "pure_pursuit"
-    pursuit: PurePursuitConfig = field(default_factory=PurePursuitConfig)
+    params: PurePursuitConfig = field(default_factory=PurePursuitConfig)
 
 
 @dataclass
 class StanleyControllerConfig(ControllerConfig):
     _target_: str = "twopoint.control.controllers.StanleyController"
     name: str = "stanley"
-    stanley: StanleyConfig = field(default_factory=StanleyConfig)
+    params: StanleyConfig = field(default_factory=StanleyConfig)
 
 
 # ----- the interface -------------------------------------------------------------------------------
@@ -107,7 +107,7 @@ class Controller(ABC):
         throttle = self.pid.step(speed_mps, self.dt_s, self.speed_mps)
         return ChassisCommand(steering=steering, throttle=throttle, sender=self.name)
 
-    def sent(self, steering: float) -> None:
+    def sent(self, steering: float) -> None:  # noqa: B027 (a hook: most laws need no state)
         """Hook: the steering command actually sent this tick."""
 
     def prediction_horizon_s(self) -> float:
@@ -163,7 +163,9 @@ class TpvdcmController(Controller):
         self.cfg = steering
         self.model = Tpvdcm(model, dt_s, discretization)
         self.precomp = (
-            ServoPrecomp(vehicle.servo_tau_s, dt_s, vehicle.actuation_delay_s, vehicle.servo_rate_rps)
+            ServoPrecomp(
+                vehicle.servo_tau_s, dt_s, vehicle.actuation_delay_s, vehicle.servo_rate_rps
+            )
             if steering.servo_precomp
             else None
         )
@@ -216,13 +218,13 @@ def _need_path(features: Features, name: str) -> tuple[float, float, float]:
     return features.pose
 
 
-class PurePursuitController(Controller):
-    """Pure pursuit on the centerline (a baseline)."""
+class PathController(Controller):
+    """A geometric baseline on the centerline: its law's ``params`` and the vehicle's axles."""
 
     def __init__(
         self,
         name: str,
-        pursuit: PurePursuitConfig,
+        params: PurePursuitConfig | StanleyConfig,
         *,
         vehicle: VehicleModelConfig,
         dt_s: float,
@@ -231,33 +233,25 @@ class PurePursuitController(Controller):
         features: CenterlineFeatureConfig | None = None,
     ) -> None:
         super().__init__(name, vehicle=vehicle, dt_s=dt_s, speed_mps=speed_mps, speed_pid=speed_pid)
-        self.cfg = pursuit
+        self.params = params
+
+
+class PurePursuitController(PathController):
+    """Pure pursuit on the centerline (a baseline)."""
 
     def wheel_angle_rad(self, features: Features, speed_mps: float) -> float:
         x, y, yaw = _need_path(features, self.name)
         v = self.vehicle
         return pursuit_steer_rad(
-            features.path, x, y, yaw, speed_mps, self.cfg, v.lr_m, v.wheelbase_m
+            features.path, x, y, yaw, speed_mps, self.params, v.lr_m, v.wheelbase_m
         )
 
 
-class StanleyController(Controller):
+class StanleyController(PathController):
     """Stanley steering on the centerline (a baseline)."""
-
-    def __init__(
-        self,
-        name: str,
-        stanley: StanleyConfig,
-        *,
-        vehicle: VehicleModelConfig,
-        dt_s: float,
-        speed_mps: float,
-        speed_pid: SpeedPidConfig,
-        features: CenterlineFeatureConfig | None = None,
-    ) -> None:
-        super().__init__(name, vehicle=vehicle, dt_s=dt_s, speed_mps=speed_mps, speed_pid=speed_pid)
-        self.cfg = stanley
 
     def wheel_angle_rad(self, features: Features, speed_mps: float) -> float:
         x, y, yaw = _need_path(features, self.name)
-        return stanley_steer_rad(features.path, x, y, yaw, speed_mps, self.cfg, self.vehicle.lf_m)
+        return stanley_steer_rad(
+            features.path, x, y, yaw, speed_mps, self.params, self.vehicle.lf_m
+        )

@@ -16,7 +16,6 @@ the vehicle model of :mod:`twopoint.control.vehicle_model`).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twopoint.errors import TwopointError
 from twopoint.control.vehicle_model import VehicleModelConfig
+from twopoint.errors import TwopointError
 
 
 @dataclass

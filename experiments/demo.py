@@ -123,7 +123,9 @@ def _centerline_deviation(surveyed_csv: Path, track: str) -> dict[str, float]:
     }
 
 
-def _drive(cfg: DemoConfig, controller: str, centerline: Path, out: Path, log: Path) -> dict[str, Any]:
+def _drive(
+    cfg: DemoConfig, controller: str, centerline: Path, out: Path, log: Path
+) -> dict[str, Any]:
     """``twopoint drive`` of one controller on the surveyed centerline; its metrics.json."""
     _cli(
         [

@@ -17,10 +17,8 @@ import csv
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
-
 from hydra.utils import instantiate
 from omegaconf import MISSING
 
@@ -48,7 +46,9 @@ class DriveConfig(LoopConfig):
     seed: int = 0
     out: str = "drive_out"
     write_bag: bool = True
-    controller: ControllerConfig = MISSING  # group configs/controller/: tpvdcm | pure_pursuit | stanley
+    controller: ControllerConfig = (
+        MISSING  # group configs/controller/: tpvdcm | pure_pursuit | stanley
+    )
     car: CarConfig = field(default_factory=CarConfig)  # what the car-side stack is told
     world: WorldConfig = field(default_factory=WorldConfig)  # the simulated car and sensors
     localizer: SensorsConfig = field(default_factory=SensorsConfig)  # the car's sensor set

@@ -94,8 +94,12 @@ class PerturbedSource:
         dropped = self.cfg.drop_fraction > 0 and self.rng.random() < self.cfg.drop_fraction
         near, far = f.near, f.far
         if self.noise_rad > 0:
-            near = Feature(near.theta_rad + self.noise_rad * float(self.rng.standard_normal()), near.valid)
-            far = Feature(far.theta_rad + self.noise_rad * float(self.rng.standard_normal()), far.valid)
+            near = Feature(
+                near.theta_rad + self.noise_rad * float(self.rng.standard_normal()), near.valid
+            )
+            far = Feature(
+                far.theta_rad + self.noise_rad * float(self.rng.standard_normal()), far.valid
+            )
         if dropped:
             near, far = Feature(near.theta_rad, False), Feature(far.theta_rad, False)
         return Features(near, far, f.pose, f.path)
@@ -161,16 +165,6 @@ class Trace:
         return np.array([r[i] for r in self.rows], dtype=float)
 
 
-@dataclass
-class LoopResult:
-    trace: Trace
-    gain_rad_per_torque: float
-    estimator_init_s: float  # sim time at which the pose first became available (nan: never)
-    laps_done: int
-    wall_s: float = 0.0
-    stats: dict[str, Any] = field(default_factory=dict)
-
-
 def straightest_s(track: Track) -> float:
     """Arc length of the straightest point (smallest |curvature|, averaged over 3 m)."""
     k = np.abs(track.curvature(track.s_m))
@@ -181,6 +175,8 @@ def straightest_s(track: Track) -> float:
 
 @dataclass
 class LoopResult:
+    """A run's per-tick trace, the commands the stack sent and its bookkeeping."""
+
     trace: Trace
     estimator_init_s: float  # sim time at which the pose first became available (nan: never)
     laps_done: int

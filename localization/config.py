@@ -9,25 +9,26 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-CCRF_ORIGIN_LLA = (33.9111190465, -84.529998023, 297.544)
+from twopoint import autorally as ar
+from twopoint.autorally import CCRF_ORIGIN_LLA
 
 
 @dataclass
 class TopicsConfig:
     """Topic names and the wheel-speed message kind."""
 
-    imu: str = "/imu/imu"
-    gps: str = "/gpsRoverStatus"
-    wheel: str = "/wheelSpeeds"
+    imu: str = ar.TOPIC_IMU
+    gps: str = ar.TOPIC_GPS
+    wheel: str = ar.TOPIC_WHEELS
     wheel_kind: str = "wheelSpeeds"  # "wheelSpeeds" (autorally_msgs) | "odometry" (nav_msgs twist)
-    ground_truth: str = "/ground_truth/state"
+    ground_truth: str = ar.TOPIC_GROUND_TRUTH
 
 
 @dataclass
 class ImuConfig:
     """IMU extrinsic and continuous-time noise densities (sigma per sqrt(Hz))."""
 
-    base_p_imu_m: list[float] = field(default_factory=lambda: [-0.039, 0.0, 0.086])
+    base_p_imu_m: list[float] = field(default_factory=lambda: list(ar.IMU_MOUNT_M))
     base_rpy_imu_rad: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     gravity_mps2: float = 9.80665
     gyro_scale: float = 1.0  # readings are multiplied by these (scale-factor calibration)
@@ -45,7 +46,7 @@ class ImuConfig:
 class GpsConfig:
     """GPS antenna lever arm, noise, robustness and gating."""
 
-    base_p_antenna_m: list[float] = field(default_factory=lambda: [-0.36, 0.0, 0.136])
+    base_p_antenna_m: list[float] = field(default_factory=lambda: list(ar.GPS_MOUNT_M))
     sigma_m: float = 0.02  # horizontal, per axis
     vertical_sigma_m: float = 0.04
     use_covariance: bool = False  # take sigma from NavSatFix position_covariance when it has one
@@ -70,21 +71,24 @@ class WheelConfig:
 
     wheels: list[str] = field(default_factory=lambda: ["lbSpeed", "rbSpeed"])  # wheelSpeeds fields
     contact_p_m: list[float] = field(
-        default_factory=lambda: [-0.23, 0.0, 0.0]
+        default_factory=lambda: [-ar.LR_M, 0.0, 0.0]
     )  # no-side-slip point
     scale: float = 1.0
     sigma_forward_mps: float = 0.05
     sigma_lateral_mps: float = 0.5
     sigma_vertical_mps: float = 0.05
     max_gap_s: float = 0.3  # no factor for a state farther than this from any wheel sample
-    # a bag without the wheel topic is refused unless this is true; then the estimator runs on
-    # IMU + GPS alone: yaw from the GPS course, and the non-holonomic constraint below
+    # a bag without wheel speeds is refused unless this is true; then the estimator runs on IMU + GPS
+    # alone: yaw at the start from the GPS course (of contact_p_m), then the constraint below
     optional: bool = False
     # without wheel speeds: the car-like robot's non-holonomic pseudo-measurement, zero lateral and
-    # vertical velocity (m/s, base_link axes) of the point nhc_p_m (base_link, m), a velocity factor
-    # on every state with no information on the forward speed; sigma_lateral 0 turns it off. The
-    # point is where the tyres' side slip averages out: on the simulated car base_link (the CoG;
-    # lateral speed there 0.03 m/s RMS on the oval, 0.11 m/s at the rear axle)
+    # vertical velocity (m/s, base_link axes) of the point nhc_p_m (base_link, m) on every state,
+    # with no information on the forward speed; nhc_sigma_lateral_mps <= 0 turns it off, a vertical
+    # sigma <= 0 leaves the vertical free. The point is where the tyres' side slip averages out at
+    # driving speed: on the simulated car base_link (lateral speed 0.02-0.03 m/s RMS above 3 m/s,
+    # 0.10-0.14 at the rear axle, which is the no-slip point only below ~2 m/s); there the
+    # constraint at the rear axle biased the heading by 0.6 deg; at base_link, sigma 0.05, 0.1, 0.2
+    # gave a batch heading RMSE of 0.14, 0.12, 0.14 deg (mean of six seeds), online 0.75, 0.68, 0.64
     nhc_p_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     nhc_sigma_lateral_mps: float = 0.1
     nhc_sigma_vertical_mps: float = 0.1
@@ -137,7 +141,7 @@ class EvaluateConfig:
 
     est: str = "???"
     gt: str = "???"
-    gt_topic: str = "/ground_truth/state"
+    gt_topic: str = ar.TOPIC_GROUND_TRUTH
     max_diff_s: float = 0.01
     align: bool = False  # SE(3) Umeyama alignment before the errors (evo -a); off: same ENU frame
     json_out: str = ""  # default <est stem>_eval.json

@@ -20,29 +20,14 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from twopoint.bags import read_messages, stamp_ns
 from twopoint.errors import TwopointError
 from twopoint.localization.config import EvaluateConfig
-from twopoint.localization.io import read_tum, write_json
+from twopoint.localization.io import write_json
+from twopoint.poses import Trajectory, read_trajectory, read_tum
 
 
-def read_ground_truth(path: str | Path, topic: str) -> tuple[np.ndarray, np.ndarray]:
-    """(t_s, world_T_base) from a TUM file or an Odometry topic of a bag."""
-    p = Path(path)
-    if p.suffix != ".bag":
-        return read_tum(p)
-    ts, mats = [], []
-    for m in read_messages(p, [topic]):
-        pose = m.msg.pose.pose
-        T = np.eye(4)
-        o = pose.orientation
-        T[:3, :3] = Rotation.from_quat([o.x, o.y, o.z, o.w]).as_matrix()
-        T[:3, 3] = [pose.position.x, pose.position.y, pose.position.z]
-        ts.append(stamp_ns(m.msg.header) * 1e-9)
-        mats.append(T)
-    if not ts:
-        raise TwopointError(f"{p}: no messages on {topic}")
-    return np.array(ts), np.array(mats)
+def _seconds_and_poses(tr: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+    return tr.t_ns * 1e-9, tr.world_T_base
 
 
 def associate(t_a: np.ndarray, t_b: np.ndarray, max_diff_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -171,8 +156,8 @@ def check_coverage(res: dict[str, Any], min_coverage: float) -> None:
 
 def run(cfg: EvaluateConfig) -> dict[str, Any]:
     """Evaluate, write the JSON report (coverage included, whatever it is) and return it."""
-    t_est, T_est = read_tum(cfg.est)
-    t_gt, T_gt = read_ground_truth(cfg.gt, cfg.gt_topic)
+    t_est, T_est = _seconds_and_poses(read_tum(cfg.est))
+    t_gt, T_gt = _seconds_and_poses(read_trajectory(cfg.gt, cfg.gt_topic))
     window = None
     if cfg.t_from_s >= 0 or cfg.t_to_s >= 0:
         window = (max(cfg.t_from_s, 0.0), cfg.t_to_s if cfg.t_to_s >= 0 else np.inf)
@@ -185,4 +170,3 @@ def run(cfg: EvaluateConfig) -> dict[str, Any]:
     out = cfg.json_out or str(Path(cfg.est).with_suffix("")) + "_eval.json"
     write_json(out, res)
     return res
-

@@ -13,13 +13,14 @@ import numpy as np
 
 from twopoint.errors import TwopointError
 from twopoint.localization.config import LocalizeConfig
-from twopoint.localization.io import write_json, write_pose_bag, write_tum
+from twopoint.localization.io import write_json, write_pose_bag
 from twopoint.localization.pipeline import (
     LocalizationResult,
     localize_samples,
     read_samples,
     withheld_fix_errors,
 )
+from twopoint.poses import write_tum
 
 
 def report(res: LocalizationResult, bag: str, lever_m: list[float] | None = None) -> dict[str, Any]:
@@ -70,7 +71,7 @@ def run(cfg: LocalizeConfig) -> dict[str, Any]:
         p = stem.with_name(stem.name + suffix)
         if p.exists() and not cfg.overwrite:
             raise TwopointError(f"{p}: exists; pass overwrite=true")
-    write_tum(stem.with_name(stem.name + ".tum"), tr.t_ns, tr.world_T_base)
+    write_tum(stem.with_name(stem.name + ".tum"), tr)
     write_pose_bag(stem.with_name(stem.name + ".bag"), tr.t_ns, tr.world_T_base, tr.velocity_world)
     rep = report(res, cfg.bag, cfg.sensors.gps.base_p_antenna_m)
     write_json(stem.with_name(stem.name + ".json"), rep)

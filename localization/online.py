@@ -5,12 +5,14 @@ current pose with :meth:`latest`. Before the car has moved ``sensors.gps.init_di
 buffers: it then takes roll and pitch from gravity (mean specific force), yaw and position from a 2D
 fit of the wheel/gyro dead-reckoned path to the first GPS fixes, and replays the buffer.
 
-Without wheel speeds (none buffered by then) that path has no length, so the fit says nothing about
-yaw: the estimator then takes yaw from the GPS course instead (the travel direction of the
-no-side-slip point ``sensors.wheel.nhc_p_m``, the antenna track corrected for the lever arm and the
-gyro-integrated yaw change, the car driving forwards), and replaces each state's wheel factor by the
-non-holonomic pseudo-measurement (zero lateral and vertical velocity of that point), which keeps yaw
-observable from the GPS track while driving. Wheel samples arriving after such a start are ignored.
+Without wheel speeds (none buffered by then) that path has no length and the fit says nothing about
+yaw (it used to start up to 90 deg off, and the online pass then rejected the fixes). The estimator
+then takes yaw from the GPS course instead: the travel direction of the wheel contact point
+``sensors.wheel.contact_p_m`` (the kinematic no-side-slip point, right at the low speed of a start),
+from the antenna track corrected for the lever arm and the gyro-integrated yaw change, the car
+driving forwards. Each state's wheel factor is replaced by the non-holonomic pseudo-measurement
+(zero lateral and vertical velocity of ``sensors.wheel.nhc_p_m``), which keeps yaw observable from
+the GPS track while driving. Wheel samples arriving after such a start are ignored.
 """
 
 from __future__ import annotations
@@ -34,7 +36,9 @@ from twopoint.localization.measurements import (
 )
 
 NS = 1e-9
-COURSE_CHORD_S = 0.25  # span (s) of the GPS chords the wheel-less start takes its yaw from
+# span (s) of the GPS chords the wheel-less start takes its yaw from: on six simulated 40 s starts
+# (rest, then 1 m while turning up to 30 deg) 0.05 s chords left 0.2-2.7 deg, 0.5 s 0.0-1.2 deg
+COURSE_CHORD_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -104,7 +108,7 @@ def _course_yaw(ant: np.ndarray, yaw_gyro: np.ndarray, offset: np.ndarray, lag: 
     ``ant`` (N, 2): antenna ENU positions (m) of successive fixes; ``yaw_gyro`` (N,): gyro-integrated
     yaw at their times (rad); ``offset`` (2,): antenna minus no-side-slip point, base_link (m). That
     point moves along base_link +x (driving forwards), so each chord of its track, rotated back by
-    the gyro yaw at the chord's middle, points along the offset (exactly so on an arc of constant
+    the gyro yaw at the chord's middle, points along the yaw offset (exactly so on an arc of constant
     curvature and speed): the sum of the chords, weighted by their length, gives it. Chords span
     ``lag`` fixes: the sum then telescopes (while the yaw holds) to the difference of the means of
     the last and the first ``lag`` fixes, noise / sqrt(lag). The point's track depends on the
@@ -325,7 +329,8 @@ class OnlineEstimator:
         """First state from IMU + GPS alone: yaw from the GPS course, position from the fixes.
 
         ``inl`` flags the fixes that passed the outlier test; ``yaw_gyro`` is the gyro-integrated
-        yaw (rad) at the IMU stamps ``t_imu`` (ns). Every state gets the non-holonomic factor.
+        yaw (rad) at the IMU stamps ``t_imu`` (ns); roll, pitch (rad) come from gravity. Every
+        state then gets the non-holonomic factor instead of a wheel factor.
         """
         m = self.model
         w = m.sensors.wheel
@@ -336,9 +341,8 @@ class OnlineEstimator:
         fixes = [f for f, ok in zip(fixes, inl, strict=True) if ok]
         ti = t_imu.astype(float)
         yaw_fix = np.interp(tg.astype(float), ti, yaw_gyro)
-        nhc_p = np.asarray(w.nhc_p_m, dtype=float)
         lag = round(COURSE_CHORD_S / max(float(np.median(np.diff(tg))) * NS, 1e-3))
-        psi = _course_yaw(g[:, :2], yaw_fix, (m.lever - nhc_p)[:2], lag)
+        psi = _course_yaw(g[:, :2], yaw_fix, (m.lever - m.contact)[:2], lag)
         rot = gtsam.Rot3.Ypr(psi + float(np.interp(float(t0), ti, yaw_gyro)), pitch, roll)
         # base_link under each fix (horizontal lever arm), interpolated to t0; velocity: a straight
         # line through the fixes of the second around t0
@@ -359,7 +363,7 @@ class OnlineEstimator:
         if w.nhc_sigma_lateral_mps > 0:
             # the pseudo-measurement takes the wheel factor's place (the batch smoother rebuilds it
             # from StateRecord.wheel with these sigmas); infinite forward sigma: speed unconstrained
-            self._nhc_p = nhc_p
+            self._nhc_p = np.asarray(w.nhc_p_m, dtype=float)
             vert = w.nhc_sigma_vertical_mps if w.nhc_sigma_vertical_mps > 0 else math.inf
             m.wheel_sigmas = np.array([math.inf, w.nhc_sigma_lateral_mps, vert])
         self._start(k0, t0, pose, vel0, omega0, self._priors(k0, pose, vel0, sig))

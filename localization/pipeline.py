@@ -18,18 +18,7 @@ from twopoint.localization.config import EstimatorConfig, SensorsConfig
 from twopoint.localization.graph import B, V, X
 from twopoint.localization.measurements import GpsSample, ImuSample, MessageParser, Sample
 from twopoint.localization.online import NS, OnlineEstimator
-
-
-@dataclass
-class Trajectory:
-    """Poses of base_link in ENU: t_ns (N,), world_T_base (N, 4, 4), velocity_world (N, 3) m/s."""
-
-    t_ns: np.ndarray
-    world_T_base: np.ndarray
-    velocity_world: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.t_ns)
+from twopoint.poses import Trajectory
 
 
 @dataclass

@@ -19,10 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twopoint.pursuit import pure_pursuit_steer_rad
-from twopoint.track import Track
 from twopoint.autorally import GRAVITY_MPS2, ChassisCommand
+from twopoint.pursuit import pure_pursuit_steer_rad
 from twopoint.sim.vehicle import VehicleParams, VehicleState
+from twopoint.track import Track
 
 
 @dataclass

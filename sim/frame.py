@@ -128,9 +128,7 @@ def select_frame(cfg: FrameConfig) -> tuple[np.ndarray, int, float, str]:
         def check(t_ns: int) -> bool:
             if not (ego.covers(t_ns) and lead.covers(t_ns)):
                 return False
-            return lead_in_view(
-                camera, ego.at(t_ns), lead.at(t_ns), cfg.min_box_px, cfg.min_inside
-            )
+            return lead_in_view(camera, ego.at(t_ns), lead.at(t_ns), cfg.min_box_px, cfg.min_inside)
 
     with open_bag(cfg.bag) as reader:
         start = reader.start_time

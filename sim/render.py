@@ -29,6 +29,7 @@ from twopoint.poses import flatten
 from twopoint.sim.car_model import NEAR_M, CarMesh, car_parts, clip_near
 from twopoint.sim.lighting import Lighting
 from twopoint.sim.texture import build_ground_texture, build_sky_panorama
+from twopoint.track import Track
 
 
 class CameraRenderer:

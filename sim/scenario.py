@@ -20,8 +20,8 @@ from twopoint.errors import TwopointError
 from twopoint.sim.drivers import DriverConfig, FollowDriver, HumanDriver, PathDriver, SurveyDriver
 from twopoint.sim.rig import CarRig, InitialState, Message
 from twopoint.sim.sensors import CameraConfig, CameraSensor, SensorConfig
-from twopoint.track import Track
 from twopoint.sim.vehicle import VehicleParams
+from twopoint.track import Track
 
 SCENARIOS = ("survey", "solo", "follow")
 STALL_S = 20.0

@@ -352,7 +352,10 @@ class CameraSensor:
         if self.cfg.raw:
             frame, topic = encode_raw(img, t_ns), TOPIC_IMAGE_RAW
         else:
-            frame, topic = encode_compressed(img, t_ns, self.cfg.jpeg_quality), TOPIC_IMAGE_COMPRESSED
+            frame, topic = (
+                encode_compressed(img, t_ns, self.cfg.jpeg_quality),
+                TOPIC_IMAGE_COMPRESSED,
+            )
         return [
             (topic, t_ns, frame),
             (TOPIC_CAMERA_INFO, t_ns, camera_info_message(self.model, t_ns)),

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
 from twopoint.config import compose
 from twopoint.sim.simulate import SimulateConfig, simulate
 

@@ -217,11 +217,16 @@ def _to_object(dcfg: DictConfig, schema: type, prog: str) -> Any:
     return _check_config(dcfg, schema, prog, require_values=True)
 
 
+def refuse_unknown_keys(dcfg: DictConfig, prog: str) -> None:
+    """TwopointError for a key the schema lacks (``+key=...`` bypasses Hydra's struct mode)."""
+    for key, owner in _unknown_keys(dcfg):
+        raise TwopointError(_unknown_key_line(key, owner, prog))
+
+
 def _check_config(dcfg: DictConfig, schema: type, prog: str, require_values: bool) -> Any:
     """Refuse keys the schema lacks (``+key=...``; struct mode); if ``require_values``, also unset
     ``???`` values, and return the schema object (else None)."""
-    for key, owner in _unknown_keys(dcfg):
-        raise TwopointError(_unknown_key_line(key, owner, prog))
+    refuse_unknown_keys(dcfg, prog)
     if not require_values:
         return None
     try:

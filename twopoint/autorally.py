@@ -33,7 +33,9 @@ BODY_BOX_MIN_BASE_M = np.array([-0.445, -0.30, -AXLE_HEIGHT_M])
 BODY_BOX_MAX_BASE_M = np.array([0.555, 0.30, BODY_HEIGHT_M - AXLE_HEIGHT_M])
 
 
-def box_corners(lo: np.ndarray | tuple[float, ...], hi: np.ndarray | tuple[float, ...]) -> np.ndarray:
+def box_corners(
+    lo: np.ndarray | tuple[float, ...], hi: np.ndarray | tuple[float, ...]
+) -> np.ndarray:
     """The 8 corners (8, 3) of an axis-aligned box; corner i has bits x=i>>2, y=(i>>1)&1, z=i&1."""
     return np.array(
         [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])],

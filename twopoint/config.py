@@ -15,6 +15,8 @@ from hydra import compose as hydra_compose
 from hydra import initialize_config_module
 from omegaconf import OmegaConf
 
+from twopoint.app import refuse_unknown_keys
+
 CONFIG_MODULE = "twopoint.configs"
 
 
@@ -33,4 +35,5 @@ def compose(name: str, overrides: Sequence[str] = ()) -> Any:
     importlib.import_module(command_module(name))
     with initialize_config_module(config_module=CONFIG_MODULE, version_base="1.3"):
         dcfg = hydra_compose(config_name=name, overrides=list(overrides))
+    refuse_unknown_keys(dcfg, f"twopoint {name.replace('_', ' ')}")
     return OmegaConf.to_object(dcfg)

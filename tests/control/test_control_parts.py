@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from twopoint.control.features import CenterlineFeatureConfig, centerline_features
-from twopoint.experiments.metrics import lap_times, score_run, unwrap_progress
 from twopoint.control.pursuit import PurePursuitConfig, pursuit_steer_rad
 from twopoint.control.speed import SpeedPid, SpeedPidConfig
 from twopoint.control.stanley import StanleyConfig, stanley_steer_rad
 from twopoint.control.steering import SteeringMap, steering_gain_rad
+from twopoint.experiments.metrics import lap_times, score_run, unwrap_progress
 from twopoint.track import Track
 
 LF, LR, WB = 0.34, 0.23, 0.57  # AutoRally: CoG to front / rear axle, wheelbase (m)

@@ -8,58 +8,19 @@ of an unclosed recording), a damaged chunk, and a ROS2 bag directory. Each is gi
 from __future__ import annotations
 
 import struct
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from cli_helpers import error_line, make_good_bag, twopoint
+from cli_helpers import files_under as no_files
 
 BAG_HEADER_END = 13 + 4096  # "#ROSBAG V2.0\n" + the padded bag header record
-
-
-def twopoint(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    """Run ``twopoint <args>`` in ``cwd``."""
-    return subprocess.run(
-        [sys.executable, "-m", "twopoint.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=120,
-    )
-
-
-def error_line(res: subprocess.CompletedProcess[str], command: str) -> str:
-    """The single stderr line of a failed command, checked for the error format and exit code 2."""
-    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
-    assert res.returncode == 2, res.stderr
-    assert "Traceback" not in res.stderr
-    assert len(lines) == 1, res.stderr
-    assert lines[0].startswith(f"twopoint {command}: error: "), lines[0]
-    return lines[0]
-
-
-def no_files(root: Path) -> list[Path]:
-    """Every file under ``root`` (empty if it does not exist)."""
-    return sorted(p for p in root.rglob("*") if p.is_file()) if root.exists() else []
 
 
 @pytest.fixture(scope="module")
 def good_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A real 5 s simulated bag without camera."""
-    out = tmp_path_factory.mktemp("good")
-    res = twopoint(
-        out,
-        "simulate",
-        "scenario=solo",
-        "duration_s=5",
-        "seed=0",
-        "camera.enabled=false",
-        "progress=false",
-        f"out={out}",
-    )
-    assert res.returncode == 0, res.stderr
-    (bag,) = out.glob("*.bag")
-    return bag
+    return make_good_bag(tmp_path_factory)
 
 
 def _unindexed(data: bytes) -> bytes:

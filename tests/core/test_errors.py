@@ -8,58 +8,18 @@ from __future__ import annotations
 
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from cli_helpers import error_line, files_under, make_good_bag, twopoint
 
 from twopoint.atomic import atomic_path, partial_path
 from twopoint.bags import AtomicBagWriter
 
 
-def twopoint(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    """Run ``twopoint <args>`` in ``cwd``."""
-    return subprocess.run(
-        [sys.executable, "-m", "twopoint.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=120,
-    )
-
-
-def error_line(res: subprocess.CompletedProcess[str], command: str) -> str:
-    """The single stderr line of a failed command, checked for the error format and exit code 2."""
-    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
-    assert res.returncode == 2, res.stderr
-    assert "Traceback" not in res.stderr
-    assert len(lines) == 1, res.stderr
-    assert lines[0].startswith(f"twopoint {command}: error: "), lines[0]
-    return lines[0]
-
-
-def files_under(root: Path) -> list[Path]:
-    """Every file under ``root`` (empty if it does not exist)."""
-    return sorted(p for p in root.rglob("*") if p.is_file()) if root.exists() else []
-
-
 @pytest.fixture(scope="module")
 def good_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A real 5 s simulated bag without camera."""
-    out = tmp_path_factory.mktemp("good")
-    res = twopoint(
-        out,
-        "simulate",
-        "scenario=solo",
-        "duration_s=5",
-        "seed=0",
-        "camera.enabled=false",
-        "progress=false",
-        f"out={out}",
-    )
-    assert res.returncode == 0, res.stderr
-    (bag,) = out.glob("*.bag")
-    return bag
+    return make_good_bag(tmp_path_factory)
 
 
 # (command words and overrides, what the line must contain)
@@ -80,7 +40,9 @@ CONFIG_MISTAKES = [
 ]
 
 
-@pytest.mark.parametrize(("args", "expected"), CONFIG_MISTAKES, ids=lambda v: " ".join(v))
+@pytest.mark.parametrize(
+    ("args", "expected"), CONFIG_MISTAKES, ids=[" ".join(a) for a, _ in CONFIG_MISTAKES]
+)
 def test_config_mistake_is_one_line(args: list[str], expected: str, tmp_path: Path) -> None:
     command = args[0]
     line = error_line(twopoint(tmp_path, *args), command)

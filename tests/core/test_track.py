@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from twopoint.errors import TwopointError
-from twopoint.sim.tracks import load_track
-from twopoint.sim.tracks import paper_oval
+from twopoint.sim.tracks import load_track, paper_oval
 from twopoint.track import Track
 
 

@@ -4,9 +4,9 @@ import math
 
 import pytest
 
+from twopoint.autorally import ChassisCommand
 from twopoint.control.steering import ServoPrecomp, yaw_response
 from twopoint.control.vehicle_model import VehicleModelConfig
-from twopoint.autorally import ChassisCommand
 from twopoint.sim.vehicle import Vehicle, VehicleParams
 
 DT_S = 0.025  # 40 Hz control period

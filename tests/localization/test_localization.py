@@ -10,10 +10,9 @@ import gtsam
 import numpy as np
 import pymap3d
 import pytest
-from hydra import compose, initialize_config_module
-from omegaconf import OmegaConf
 
 import twopoint.localization.localize as localize_cmd
+from twopoint.autorally import CCRF_ORIGIN_LLA
 from twopoint.bags import (
     IMU,
     NAVSATFIX,
@@ -24,24 +23,21 @@ from twopoint.bags import (
     read_messages,
     stamp_ns,
 )
+from twopoint.config import compose
 from twopoint.errors import TwopointError
-from twopoint.localization.config import CCRF_ORIGIN_LLA, LocalizeConfig, SensorsConfig
-from twopoint.localization.evaluate import associate, errors, read_ground_truth
+from twopoint.localization.config import LocalizeConfig, SensorsConfig
+from twopoint.localization.evaluate import associate, errors
 from twopoint.localization.factors import body_velocity_factor
-from twopoint.localization.io import read_tum, write_tum
 from twopoint.localization.measurements import MessageParser
 from twopoint.localization.online import OnlineEstimator
 from twopoint.localization.pipeline import localize_samples, read_samples
+from twopoint.poses import Trajectory, read_ground_truth, read_trajectory, read_tum, write_tum
 
-REAL_BAG = Path(__file__).resolve().parents[2] / "shared" / "data" / "robot_localization_test1.bag"
+REAL_BAG = Path(__file__).resolve().parents[3] / "shared" / "data" / "robot_localization_test1.bag"
 
 
 def localize_cfg(*overrides: str) -> LocalizeConfig:
-    with initialize_config_module("twopoint.configs", version_base="1.3"):
-        c = compose(
-            "localize", overrides=["bag=x", "out=y", "estimator.progress=false", *overrides]
-        )
-    return OmegaConf.to_object(c)  # type: ignore[return-value]
+    return compose("localize", ["bag=x", "out=y", "estimator.progress=false", *overrides])
 
 
 # ----- the wheel-speed factor -------------------------------------------------------------------
@@ -100,10 +96,10 @@ def test_evaluate_known_offsets(tmp_path: Path) -> None:
     t_est = 1.6e9 + np.arange(0, 20, 0.1) + 0.002  # nearest gt stamp is 2 ms away
     gt = _circle(t_gt - 1.6e9)
     est = _circle(t_est - 0.002 - 1.6e9, yaw_off=math.radians(1.0), dx=0.1)
-    write_tum(tmp_path / "est.tum", np.round(t_est * 1e9).astype(np.int64), est)
-    write_tum(tmp_path / "gt.tum", np.round(t_gt * 1e9).astype(np.int64), gt)
-    te, Te = read_tum(tmp_path / "est.tum")
-    tg, Tg = read_ground_truth(tmp_path / "gt.tum", "")
+    write_tum(tmp_path / "est.tum", Trajectory.from_arrays(np.round(t_est * 1e9), est))
+    write_tum(tmp_path / "gt.tum", Trajectory.from_arrays(np.round(t_gt * 1e9), gt))
+    e, g = read_tum(tmp_path / "est.tum"), read_trajectory(tmp_path / "gt.tum")
+    te, Te, tg, Tg = e.t_ns * 1e-9, e.world_T_base, g.t_ns * 1e-9, g.world_T_base
     r = errors(te, Te, tg, Tg, max_diff_s=0.01)
     assert r["pairs"] == len(t_est)
     assert r["position_rmse_m"] == pytest.approx(0.1, abs=1e-5)
@@ -200,7 +196,8 @@ def test_online_estimator_is_none_before_initialisation() -> None:
 
 # ----- simulated bags -----------------------------------------------------------------------------
 def _gt(bag: Path) -> tuple[np.ndarray, np.ndarray]:
-    return read_ground_truth(bag, "/ground_truth/state")
+    g = read_ground_truth(bag)
+    return g.t_ns * 1e-9, g.world_T_base
 
 
 def _run(bag: Path, mode: str, *overrides: str):  # type: ignore[no-untyped-def]
@@ -262,7 +259,8 @@ def test_localize_command_writes_tum_json_bag(sim_bag, tmp_path: Path) -> None: 
     assert j["mode"] == "online" and j["enu_origin_lla"] == list(CCRF_ORIGIN_LLA)
     assert j["gps_fixes_used"] == rep["gps_fixes_used"] > 400
     assert "run_time_s" in j and j["outages_s"] == []
-    t, T = read_tum(tmp_path / "run.tum")
+    tum = read_tum(tmp_path / "run.tum")
+    t, T = tum.t_ns * 1e-9, tum.world_T_base
     assert len(t) == j["poses"] and np.all(np.diff(t) > 0)
     assert bag_topics(tmp_path / "run.bag") == {"/pose_estimate": "nav_msgs/msg/Odometry"}
     # /pose_estimate carries the same poses as the TUM file
@@ -277,7 +275,7 @@ def test_localize_command_writes_tum_json_bag(sim_bag, tmp_path: Path) -> None: 
 # ----- the real bag -------------------------------------------------------------------------------
 @pytest.mark.skipif(not REAL_BAG.is_file(), reason=f"real data not present at {REAL_BAG}")
 def test_real_bag_end_to_end_within_gps() -> None:
-    res = _run(REAL_BAG, "batch", "localize=robot_localization")
+    res = _run(REAL_BAG, "batch", "sensors=robot_localization")
     tr = res.trajectory
     assert res.origin_lla[0] == pytest.approx(42.375812, abs=1e-5)  # first_fix origin
     fixes = []
@@ -304,7 +302,7 @@ def test_real_bag_end_to_end_within_gps() -> None:
 
 @pytest.mark.skipif(not REAL_BAG.is_file(), reason=f"real data not present at {REAL_BAG}")
 def test_real_bag_last_minute_without_gps_is_reported() -> None:
-    cfg = localize_cfg("localize=robot_localization")
+    cfg = localize_cfg("sensors=robot_localization")
     samples, parser = read_samples(REAL_BAG, cfg.sensors, progress=False)
     res = localize_samples(samples, parser, cfg.sensors, cfg.estimator, "batch", 335.0)
     assert res.gps_withheld > 140 and res.outages[-1][1] - res.outages[-1][0] >= 60.0

@@ -14,10 +14,10 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from twopoint import autorally as ar
+from twopoint.autorally import GRAVITY_MPS2
 from twopoint.bags import typestore
 from twopoint.sim import sensors as S
 from twopoint.sim.tracks import load_track
-from twopoint.autorally import GRAVITY_MPS2
 
 DURATION_S = 20.0
 # TWOPOINT_SIM_LAPS=2 runs the same checks on a full 2-lap bag (camera on) and prints the figures:

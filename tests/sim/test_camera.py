@@ -6,15 +6,15 @@ import cv2
 import numpy as np
 import pytest
 
-from twopoint.bags import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, msg, typestore
-from twopoint.bags import header as make_header
 from twopoint.autorally import AXLE_HEIGHT_M as BASE_HEIGHT_M
 from twopoint.autorally import car_box_corners_base
+from twopoint.bags import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, msg, typestore
+from twopoint.bags import header as make_header
 from twopoint.camera import CameraModel, cam_T_world, project_world_points
 from twopoint.camera import camera_info_message as camera_info_msg
 from twopoint.images import decode_image, encode_compressed, encode_raw
-from twopoint.sim.render import CameraRenderer
 from twopoint.sim.lighting import Lighting
+from twopoint.sim.render import CameraRenderer
 from twopoint.sim.texture import PIPE_WIDTH_M
 from twopoint.sim.tracks import load_track
 
@@ -196,7 +196,9 @@ def test_image_messages_round_trip(track, quiet) -> None:
 def test_full_resolution_horizon_and_sky(track) -> None:
     """At 1280x1024 (sky drawn at half resolution) the horizon sits at cy - fy tan(8 deg)."""
     cam = CameraModel.autorally(1280, 1024)
-    r = CameraRenderer(track, cam, Lighting(cloud_cover=0.0), seed=4, texture_ppm=20.0, noise_std=0.0)
+    r = CameraRenderer(
+        track, cam, Lighting(cloud_cover=0.0), seed=4, texture_ppm=20.0, noise_std=0.0
+    )
     assert r.horizon_row == pytest.approx(cam.cy - cam.fy * np.tan(np.radians(8.0)), abs=1e-6)
     img = r.render(pose_on_track(track, 3.0), [], np.random.default_rng(0)).astype(int)
     top = img[: int(r.horizon_row) - 80]  # above the tree line: clear sky, blue over red

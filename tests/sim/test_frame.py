@@ -10,18 +10,18 @@ import cv2
 import numpy as np
 import pytest
 
-from twopoint.bags import AtomicBagWriter, msg, read_messages
-from twopoint.bags import header as make_header
 from twopoint.autorally import AXLE_HEIGHT_M as BASE_HEIGHT_M
 from twopoint.autorally import TOPIC_CAMERA_INFO as CAMERA_INFO_TOPIC
 from twopoint.autorally import TOPIC_GROUND_TRUTH as GROUND_TRUTH_TOPIC
 from twopoint.autorally import TOPIC_IMAGE_COMPRESSED as CAMERA_TOPIC
 from twopoint.autorally import TOPIC_IMAGE_RAW as RAW_CAMERA_TOPIC
+from twopoint.bags import AtomicBagWriter, msg, read_messages
+from twopoint.bags import header as make_header
 from twopoint.camera import CameraModel
 from twopoint.camera import camera_info_message as camera_info_msg
 from twopoint.images import decode_image, encode_compressed, encode_raw
-from twopoint.sim.render import CameraRenderer
 from twopoint.sim.lighting import Lighting
+from twopoint.sim.render import CameraRenderer
 from twopoint.sim.tracks import load_track
 
 T0_NS = 1_600_000_000 * 1_000_000_000

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from twopoint import autorally as ar
+from twopoint.autorally import ChassisCommand
 from twopoint.sim import sensors as S
 from twopoint.sim.rig import CarRig, InitialState
 from twopoint.sim.tracks import load_track
-from twopoint.autorally import ChassisCommand
 from twopoint.sim.vehicle import VehicleParams
 
 

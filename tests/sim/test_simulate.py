@@ -12,9 +12,9 @@ from rosbags.highlevel import AnyReader
 
 from twopoint import autorally as ar
 from twopoint.bags import read_messages, typestore
-from twopoint.sim import sensors as S
 from twopoint.images import decode_image
 from twopoint.poses import planar_matrix as pose_matrix
+from twopoint.sim import sensors as S
 from twopoint.sim.scenario import build_cars
 from twopoint.sim.simulate import sensor_config, simulate
 from twopoint.sim.tracks import load_track

@@ -4,9 +4,9 @@ import math
 
 import pytest
 
+from twopoint.autorally import ChassisCommand
 from twopoint.pursuit import pure_pursuit_steer_rad
 from twopoint.sim.tyres import TyreParams, combined_forces_n, lateral_force_n
-from twopoint.autorally import ChassisCommand
 from twopoint.sim.vehicle import Vehicle, VehicleParams
 
 DT = VehicleParams().dt_s
