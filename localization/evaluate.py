@@ -137,9 +137,9 @@ def table(res: dict[str, Any]) -> str:
 
 
 def coverage_line(res: dict[str, Any]) -> str:
-    """``covers 12.34 s of 40.0 s (30.9%) of the ground truth`` for an :func:`errors` result."""
+    """``covers 12.34 s of 40.00 s (30.9%) of the ground truth`` for an :func:`errors` result."""
     return (
-        f"covers {res['covered_s']:.2f} s of {res['ground_truth_s']:.1f} s "
+        f"covers {res['covered_s']:.2f} s of {res['ground_truth_s']:.2f} s "
         f"({100 * res['coverage']:.1f}%) of the ground truth"
     )
 
@@ -149,7 +149,7 @@ def check_coverage(res: dict[str, Any], min_coverage: float) -> None:
     if res["coverage"] < min_coverage:
         raise TwopointError(
             f"{res['est']}: covers only {100 * res['coverage']:.1f}% of the ground truth {res['gt']} "
-            f"({res['covered_s']:.2f} s of {res['ground_truth_s']:.1f} s, {res['pairs']} pairs); "
+            f"({res['covered_s']:.2f} s of {res['ground_truth_s']:.2f} s, {res['pairs']} pairs); "
             f"min_coverage={min_coverage}"
         )
 

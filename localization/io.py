@@ -10,6 +10,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from twopoint.atomic import write_text
+from twopoint.autorally import TOPIC_POSE_ESTIMATE
 from twopoint.bags import AtomicBagWriter, odometry
 
 
@@ -22,7 +23,7 @@ def write_pose_bag(
     t_ns: np.ndarray,
     world_T_base: np.ndarray,
     velocity_world: np.ndarray,
-    topic: str = "/pose_estimate",
+    topic: str = TOPIC_POSE_ESTIMATE,
 ) -> None:
     """nav_msgs/Odometry odom -> base_link: pose in ENU, twist in base_link (as ground truth)."""
     rot = Rotation.from_matrix(world_T_base[:, :3, :3])

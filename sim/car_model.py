@@ -61,8 +61,9 @@ def car_parts(body_bgr: tuple[float, float, float]) -> dict[str, list[_Part]]:
     g = -AXLE_HEIGHT_M  # ground in base_link
     lo, hi = BODY_BOX_MIN_BASE_M, BODY_BOX_MAX_BASE_M
     tyre = np.array([26.0, 26.0, 28.0])
+    r = AXLE_HEIGHT_M  # wheel radius
     wheels = [
-        _Part(box_corners((xa - 0.095, y0, g), (xa + 0.095, y1, g + 0.19)), tyre)
+        _Part(box_corners((xa - r, y0, g), (xa + r, y1, g + 2 * r)), tyre)
         for xa in (LF_M, -LR_M)
         for y0, y1 in ((0.19, 0.295), (-0.295, -0.19))
     ]

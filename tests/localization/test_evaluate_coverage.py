@@ -28,9 +28,7 @@ def estimate(sim_bag, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, P
     """(TUM file of a real ``twopoint localize`` run, its bag with ground truth)."""
     bag = sim_bag("solo", 25.0, 0, camera__enabled=False)
     stem = tmp_path_factory.mktemp("coverage") / "run"
-    localize_cmd.run(
-        compose("localize", [f"bag={bag}", f"out={stem}", "estimator.progress=false"])
-    )
+    localize_cmd.run(compose("localize", [f"bag={bag}", f"out={stem}", "estimator.progress=false"]))
     return stem.with_name("run.tum"), bag
 
 
@@ -43,7 +41,7 @@ def test_full_estimate_covers_the_run(estimate: tuple[Path, Path]) -> None:
     assert j["coverage"] >= 0.99 and j["covered_s"] <= j["ground_truth_s"]
     line = r.stdout.strip().splitlines()[-1]
     assert line.startswith("covers ") and line.endswith("of the ground truth")
-    assert f"of {j['ground_truth_s']:.1f} s ({100 * j['coverage']:.1f}%)" in line
+    assert f"of {j['ground_truth_s']:.2f} s ({100 * j['coverage']:.1f}%)" in line
 
 
 def test_five_poses_print_the_figures_and_fail(estimate: tuple[Path, Path], tmp_path: Path) -> None:
@@ -62,7 +60,7 @@ def test_five_poses_print_the_figures_and_fail(estimate: tuple[Path, Path], tmp_
     assert j["coverage"] == pytest.approx(j["covered_s"] / j["ground_truth_s"])
     assert j["coverage"] < 0.01
     pct = f"{100 * j['coverage']:.1f}%"
-    assert f"covers {j['covered_s']:.2f} s of {j['ground_truth_s']:.1f} s ({pct})" in r.stdout
+    assert f"covers {j['covered_s']:.2f} s of {j['ground_truth_s']:.2f} s ({pct})" in r.stdout
     err = r.stderr.strip().splitlines()
     assert len(err) == 1 and "Traceback" not in r.stderr, r.stderr
     assert f"covers only {pct} of the ground truth" in err[0] and str(short) in err[0]
