@@ -4,9 +4,11 @@ Runs the ``solo`` (and ``follow``) scenario for ``--seconds`` of simulated time,
 the camera at the default 640x512 JPEG, writing real bags to a temporary directory. Reports the
 end-to-end multiple (setup incl. texture generation + simulation + bag writing) and the steady
 multiple (without the one-off setup), and the multiple on CPU time (end to end), which is what an
-uncontended core would give when the machine is shared. Prints a table, writes benchmarks/results/sim.json.
+uncontended core would give when the machine is shared. Prints a table, writes benchmarks/results/sim.json
+(``--world field``: the field world's sensors, camera effects and people; writes sim_field.json).
 
     taskset -c 1 python benchmarks/bench_sim.py --seconds 60
+    taskset -c 1 python benchmarks/bench_sim.py --world field --seconds 20
 """
 
 from __future__ import annotations
@@ -18,37 +20,31 @@ import tempfile
 import time
 from pathlib import Path
 
-from omegaconf import OmegaConf
-
 from twopoint.atomic import write_json
+from twopoint.config import compose
 from twopoint.sim.scenario import build_cars
-from twopoint.sim.simulate import SimulateConfig, sensor_config, simulate
+from twopoint.sim.simulate import SimulateConfig, simulate
 from twopoint.sim.tracks import load_track
 
 RESULTS = Path(__file__).parent / "results" / "sim.json"
 
 
-def config(scenario: str, camera: bool, seconds: float, out: Path) -> SimulateConfig:
-    cfg = OmegaConf.to_object(OmegaConf.structured(SimulateConfig))
+def config(
+    scenario: str, camera: bool, seconds: float, out: Path, world: str = "ideal"
+) -> SimulateConfig:
+    cfg: SimulateConfig = compose("simulate", [f"world={world}"])
     cfg.scenario, cfg.duration_s, cfg.out, cfg.progress = scenario, seconds, str(out), False
+    cfg.seed = 0
     cfg.camera.enabled = camera
     return cfg  # type: ignore[return-value]
 
 
 def measure(
-    scenario: str, camera: bool, seconds: float, tmp: Path
+    scenario: str, camera: bool, seconds: float, tmp: Path, world: str = "ideal"
 ) -> dict[str, float | str | bool]:
-    cfg = config(scenario, camera, seconds, tmp / f"{scenario}_{camera}")
+    cfg = config(scenario, camera, seconds, tmp / f"{scenario}_{camera}", world)
     t0 = time.perf_counter()
-    build_cars(
-        cfg.scenario,
-        load_track(cfg.track),
-        cfg.vehicle,
-        sensor_config(cfg),
-        cfg.driver,
-        cfg.camera,
-        0,
-    )
+    build_cars(cfg.scenario, load_track(cfg.track), cfg, 0)
     setup_s = time.perf_counter() - t0
     t0, c0 = time.perf_counter(), time.process_time()
     paths = simulate(cfg)
@@ -56,6 +52,7 @@ def measure(
     cpu_s = time.process_time() - c0
     loop_s = max(total_s - setup_s, 1e-9)
     return {
+        "world": world,
         "scenario": scenario,
         "camera": f"{cfg.camera.width}x{cfg.camera.height} jpeg q{cfg.camera.jpeg_quality}"
         if camera
@@ -75,13 +72,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per run")
     ap.add_argument("--no-follow", action="store_true", help="skip the follow scenario")
+    ap.add_argument("--world", default="ideal", help="world=ideal|field (configs/world/)")
     args = ap.parse_args()
     runs = [("solo", False), ("solo", True)] + ([] if args.no_follow else [("follow", True)])
     rows = []
     with tempfile.TemporaryDirectory() as d:
         for scenario, camera in runs:
-            rows.append(measure(scenario, camera, args.seconds, Path(d)))
+            rows.append(measure(scenario, camera, args.seconds, Path(d), args.world))
     head = [
+        "world",
         "scenario",
         "camera",
         "sim_s",
@@ -103,8 +102,9 @@ def main() -> None:
         "load_average_1min": os.getloadavg()[0],
         "runs": rows,
     }
-    write_json(RESULTS, info)
-    print(f"wrote {RESULTS}")
+    results = RESULTS if args.world == "ideal" else RESULTS.with_name(f"sim_{args.world}.json")
+    write_json(results, info)
+    print(f"wrote {results}")
 
 
 if __name__ == "__main__":

@@ -3,4 +3,5 @@
 defaults:
   - demo_schema
   - hydra: default
+  - world: field
   - _self_

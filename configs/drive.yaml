@@ -6,5 +6,6 @@ defaults:
   - controller: tpvdcm
   - sensors@localizer: autorally
   - hydra: default
+  - world: field
   - _self_
   - optional experiment: null

@@ -2,4 +2,5 @@
 defaults:
   - simulate_schema
   - hydra: default
+  - world: field
   - _self_

@@ -91,6 +91,9 @@ class Controller(ABC):
             vehicle.max_steer_deg, vehicle.servo_rate_rps, dt_s, gain_rad_per_torque
         )
         self.pid = SpeedPid(speed_pid)
+        self.delay_s = (
+            vehicle.actuation_delay_s
+        )  # actuation delay assumed now (nominal, or estimated)
         self.torque = 0.0  # the driver model's last output (0 for the geometric baselines)
         self.delta_rad = 0.0  # the last wheel angle asked for (before saturation)
 
@@ -110,10 +113,13 @@ class Controller(ABC):
     def sent(self, steering: float) -> None:  # noqa: B027 (a hook: most laws need no state)
         """Hook: the steering command actually sent this tick."""
 
+    def set_actuation_delay(self, delay_s: float) -> None:
+        """A new estimate of the actuation delay (s) for the compensation."""
+        self.delay_s = delay_s
+
     def prediction_horizon_s(self) -> float:
         """How far past the tick the pose should be predicted: actuation, half the hold, the servo."""
-        v = self.vehicle
-        return v.actuation_delay_s + 0.5 * self.dt_s + v.servo_tau_s
+        return self.delay_s + 0.5 * self.dt_s + self.vehicle.servo_tau_s
 
     def steady_yaw_rate(self, speed_mps: float) -> tuple[float, float] | None:
         """(yaw rate the commanded wheel settles to (rad/s), chassis yaw lag (s)), if modelled."""
@@ -187,10 +193,14 @@ class TpvdcmController(Controller):
 
     def prediction_horizon_s(self) -> float:
         # servo: inverted by the pre-compensation; chassis yaw lag: predicted by the yaw model
-        v = self.vehicle
-        servo = 0.0 if self.precomp is not None else v.servo_tau_s
+        servo = 0.0 if self.precomp is not None else self.vehicle.servo_tau_s
         chassis = self.yaw.lag_s if self.steady_yaw_rate(self.speed_mps) is not None else 0.0
-        return v.actuation_delay_s + 0.5 * self.dt_s + servo + chassis
+        return self.delay_s + 0.5 * self.dt_s + servo + chassis
+
+    def set_actuation_delay(self, delay_s: float) -> None:
+        super().set_actuation_delay(delay_s)
+        if self.precomp is not None:
+            self.precomp.set_delay(delay_s)
 
     def steady_yaw_rate(self, speed_mps: float) -> tuple[float, float] | None:
         if self.precomp is None or not self.cfg.predict_through_steering:

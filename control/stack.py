@@ -21,6 +21,7 @@ from typing import Any, Protocol
 
 from twopoint.autorally import TOPIC_IMU, TOPIC_WHEELS, ChassisCommand
 from twopoint.control.controllers import Controller
+from twopoint.control.delay_estimation import DelayEstimationConfig, DelayEstimator
 from twopoint.control.features import (
     CenterlineFeatureConfig,
     Feature,
@@ -29,6 +30,7 @@ from twopoint.control.features import (
 )
 from twopoint.control.prediction import Estimator, PoseReading, predict_pose
 from twopoint.control.speed import SpeedPidConfig
+from twopoint.control.steering import yaw_response
 from twopoint.control.vehicle_model import VehicleModelConfig
 from twopoint.errors import TwopointError
 from twopoint.track import Track
@@ -45,6 +47,7 @@ class CarConfig:
     vehicle: VehicleModelConfig = field(default_factory=VehicleModelConfig)
     speed_pid: SpeedPidConfig = field(default_factory=SpeedPidConfig)
     features: CenterlineFeatureConfig = field(default_factory=CenterlineFeatureConfig)
+    delay_estimation: DelayEstimationConfig = field(default_factory=DelayEstimationConfig)
 
 
 class FeatureSource(Protocol):
@@ -103,9 +106,18 @@ class CarStack:
         self.source = features
         self.estimator = estimator
         self.dt_s = 1.0 / cfg.rate_hz
-        machine = controller.prediction_horizon_s() + cfg.localizer_lag_s
-        self.horizon_s = cfg.predict_s if cfg.predict_s >= 0 else machine
+        yr = yaw_response(cfg.vehicle, controller.speed_mps)
+        self.delay = DelayEstimator(
+            cfg.delay_estimation,
+            self.dt_s,
+            cfg.vehicle.actuation_delay_s,
+            cfg.vehicle.servo_tau_s,
+            cfg.vehicle.wheelbase_m,
+            yr.understeer_factor,
+            yr.lag_s,
+        )
         self.gyro_z_rps = 0.0
+        self.gyro_t_ns: int | None = None
         self.wheel_speed_mps = float("nan")
         self.t0_ns: int | None = None
         self.initialised_ns: int | None = None
@@ -114,10 +126,18 @@ class CarStack:
         """One message as the car's ROS node receives it (bag/record time ``t_ns``)."""
         if topic == TOPIC_IMU:
             self.gyro_z_rps = float(msg.angular_velocity.z)
+            self.gyro_t_ns = t_ns
         elif topic == TOPIC_WHEELS:
             self.wheel_speed_mps = 0.25 * (msg.lfSpeed + msg.rfSpeed + msg.lbSpeed + msg.rbSpeed)
         self.source.receive(topic, t_ns, msg)
         self.estimator.add(topic, t_ns, msg)
+
+    @property
+    def horizon_s(self) -> float:
+        """How far past the tick the pose is predicted now (s)."""
+        if self.cfg.predict_s >= 0:
+            return self.cfg.predict_s
+        return self.controller.prediction_horizon_s() + self.cfg.localizer_lag_s
 
     def pose(self, t_ns: int) -> PoseReading | None:
         """The latest estimate and its prediction to the command time, or None before init."""
@@ -144,6 +164,11 @@ class CarStack:
             feats = self.source.features(t_ns, pose)
             cmd = c.step(feats, self.wheel_speed_mps, t_ns)
             torque, delta = c.torque, c.delta_rad
+            wheel_cmd = -cmd.steering * c.steer_map.max_steer_rad
+            age = (t_ns - self.gyro_t_ns) * 1e-9 if self.gyro_t_ns is not None else 0.0
+            d = self.delay.record(wheel_cmd, self.gyro_z_rps, self.wheel_speed_mps, age)
+            if d != c.delay_s:
+                c.set_actuation_delay(d)
         elif resting or pose is None and t_s < self.cfg.rest_s + 0.5:
             cmd = ChassisCommand(sender=c.name, front_brake=1.0)
         else:  # rolling straight and slowly until the localizer has a heading
@@ -153,4 +178,9 @@ class CarStack:
 
     def info(self) -> dict[str, Any]:
         """Figures of the stack for the run's metrics."""
-        return {"predict_s": self.horizon_s, **self.controller.info()}
+        return {
+            "predict_s": self.horizon_s,
+            "estimated_actuation_delay_s": self.controller.delay_s,
+            "delay_fits": self.delay.fits,
+            **self.controller.info(),
+        }

@@ -10,6 +10,7 @@ The derivation of G, its stability margin and the lag budget are in docs/steerin
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,22 +66,28 @@ def yaw_response(vehicle: VehicleModelConfig, speed_mps: float) -> YawResponse:
     return YawResponse((v / L) / r_ss, float(-np.angle(r_w) / w))
 
 
+HOLD_FRACTION = 1.0  # the inverse targets the wheel this many periods after the command acts
+
+
 class ServoPrecomp:
     """Inverse of the steering servo: the command that brings the modelled wheel to ``delta``.
 
-    The servo is a first-order lag ``tau_s`` with a rate limit (the vehicle model's figures);
-    a command issued at a tick acts ``actuation_delay_s`` later and holds for the rest of the period
-    ``dt_s`` (the previous command holds until then). Without compensation the wheel follows the
+    The servo is a first-order lag ``tau_s`` with a rate limit (the vehicle model's figures); a
+    command issued at a tick acts ``delay_s`` later (any delay: commands still in flight are kept
+    in a queue) and holds until the next one acts. Without compensation the wheel follows the
     driver's angle with a lag ``tau_s`` on top of the hold - phase the TPVDCM loop does not have to
     lose. This keeps a model of the wheel angle (run with the commands really sent) and returns the
-    angle to command now so that, in the linear range, the modelled wheel is at ``delta`` at the next
-    tick (deadbeat)::
+    angle to command now so that, in the linear range, the modelled wheel is at ``delta`` one
+    period ``h = dt`` after the command acts (deadbeat)::
 
-        d_a = c_prev + (d - c_prev) e^(-t_a/tau)          (wheel when the new command arrives)
-        u   = (delta - d_a e^(-(dt - t_a)/tau)) / (1 - e^(-(dt - t_a)/tau))
+        d_a = the modelled wheel when the new command acts (through the commands in flight)
+        u   = (delta - d_a e^(-h/tau)) / (1 - e^(-h/tau))
 
-    The saturation and rate limit of :class:`SteeringMap` still apply to ``u``; :meth:`sent` feeds
-    the model the command actually sent, so the model does not wind up at full lock.
+    (The trunk targeted the next tick, ``h = dt - t_a``, which only suits a delay well below one
+    period.) The saturation and rate
+    limit of :class:`SteeringMap` still apply to ``u``; :meth:`sent` feeds the model the command
+    actually sent, so the model does not wind up at full lock. :meth:`set_delay` takes a new
+    delay estimate for the commands sent from then on.
     """
 
     def __init__(
@@ -91,24 +98,47 @@ class ServoPrecomp:
         rate_rps: float,
         substeps: int = 20,
     ) -> None:
-        if not (tau_s > 0.0 and dt_s > actuation_delay_s >= 0.0):
-            raise TwopointError(f"servo precompensation: tau_s={tau_s}, dt_s={dt_s} out of range")
-        self.tau_s, self.dt_s, self.t_a = tau_s, dt_s, actuation_delay_s
+        if not (tau_s > 0.0 and dt_s > 0.0 and actuation_delay_s >= 0.0):
+            raise TwopointError(
+                f"servo precompensation: tau_s={tau_s}, dt_s={dt_s}, "
+                f"delay {actuation_delay_s} s out of range"
+            )
+        self.tau_s, self.dt_s = tau_s, dt_s
         self.rate = rate_rps if rate_rps > 0.0 else math.inf
         self.n = substeps
+        self.t_s = 0.0  # model time of the current tick
         self.wheel_rad = 0.0  # modelled wheel angle at the current tick
-        self.prev_rad = 0.0  # wheel angle the previous command asked for
+        self.prev_rad = 0.0  # wheel angle the command acting now asked for
+        self._queue: deque[tuple[float, float]] = deque()  # (acts at, angle) still in flight
+        self.set_delay(actuation_delay_s)
+
+    def set_delay(self, delay_s: float) -> None:
+        """Delay of the commands sent from now on (s, >= 0)."""
+        self.delay_s = max(float(delay_s), 0.0)
+        # deadbeat one full period after the command acts (a shorter target would ask the servo
+        # for a step it cannot make: the inverse's gain 1/(1 - e^(-h/tau)) grows as h -> 0)
+        self._hold_s = HOLD_FRACTION * self.dt_s
+
+    @property
+    def t_a(self) -> float:
+        """The delay (s), as the trunk's name had it."""
+        return self.delay_s
 
     def wheel_at_command(self) -> float:
         """Modelled wheel angle when the command issued now takes effect (rad)."""
-        a = math.exp(-self.t_a / self.tau_s)
-        return self.prev_rad + (self.wheel_rad - self.prev_rad) * a
+        t, d, acting = self.t_s, self.wheel_rad, self.prev_rad
+        t_end = self.t_s + self.delay_s
+        for t_act, angle in self._queue:  # linear segments (the rate limit rarely binds here)
+            if t_act >= t_end:
+                break
+            d = acting + (d - acting) * math.exp(-max(t_act - t, 0.0) / self.tau_s)
+            t, acting = max(t_act, t), angle
+        return acting + (d - acting) * math.exp(-(t_end - t) / self.tau_s)
 
     def angle(self, delta_rad: float) -> float:
-        """The wheel angle to command now (before saturation) for ``delta_rad`` at the next tick."""
-        a = math.exp(-self.t_a / self.tau_s)
-        d_a = self.prev_rad + (self.wheel_rad - self.prev_rad) * a
-        b = math.exp(-(self.dt_s - self.t_a) / self.tau_s)
+        """The wheel angle to command now (before saturation) for ``delta_rad`` one hold later."""
+        d_a = self.wheel_at_command()
+        b = math.exp(-self._hold_s / self.tau_s)
         return (delta_rad - d_a * b) / (1.0 - b)
 
     def _run(self, d: float, target: float, t_s: float) -> float:
@@ -119,9 +149,18 @@ class ServoPrecomp:
 
     def sent(self, commanded_rad: float) -> None:
         """Advance the wheel model over one period with the angle actually commanded."""
-        d = self._run(self.wheel_rad, self.prev_rad, self.t_a)
-        self.wheel_rad = self._run(d, commanded_rad, self.dt_s - self.t_a)
-        self.prev_rad = commanded_rad
+        self._queue.append((self.t_s + self.delay_s, commanded_rad))
+        t, t_next = self.t_s, self.t_s + self.dt_s
+        d = self.wheel_rad
+        while self._queue and self._queue[0][0] <= t_next + 1e-12:
+            t_act, angle = self._queue.popleft()
+            if t_act > t:
+                d = self._run(d, self.prev_rad, t_act - t)
+                t = t_act
+            self.prev_rad = angle
+        if t_next > t:
+            d = self._run(d, self.prev_rad, t_next - t)
+        self.wheel_rad, self.t_s = d, t_next
 
 
 def steering_gain_rad(

@@ -12,6 +12,7 @@ from twopoint.control.controllers import (
 )
 from twopoint.experiments.demo import PAPER_MEAN_M, PAPER_STD_M, DemoConfig, run_demo
 from twopoint.experiments.drive import DriveConfig, drive
+from twopoint.experiments.sensitivity import SensitivityConfig, run_sensitivity
 
 # the controller group's schemas (configs/controller/<name>.yaml lists <name>_schema first)
 for _name, _schema in (
@@ -55,3 +56,9 @@ def demo_main(cfg: DemoConfig) -> None:
     )
     if failed:
         raise SystemExit(1)
+
+
+@hydra_command("sensitivity", SensitivityConfig)
+def sensitivity_main(cfg: SensitivityConfig) -> None:
+    """The sensitivity studies as Hydra multiruns of drive; the report's path."""
+    print(f"twopoint sensitivity: {run_sensitivity(cfg)}")

@@ -29,14 +29,18 @@ import numpy as np
 
 from twopoint.atomic import write_text
 from twopoint.errors import TwopointError
+from twopoint.sim.world import WorldConfig
 
 PAPER_MEAN_M = 0.2429
 PAPER_STD_M = 0.1532
 
 
 @dataclass
-class DemoConfig:
-    """``twopoint demo`` (all defaults embedded; ``out=`` is the only one most people change)."""
+class DemoConfig(WorldConfig):
+    """``twopoint demo`` (all defaults embedded; ``out=`` is the one most people change).
+
+    ``world=field|ideal`` picks the world of every stage (the stages get ``world=<world_name>``;
+    other world overrides stay with the demo's own config)."""
 
     out: str = "demo_out"
     track: str = "paper_oval"
@@ -137,6 +141,7 @@ def _drive(
             f"centerline={centerline}",
             f"seed={cfg.seed}",
             f"out={out}",
+            f"world={cfg.world_name}",
             f"progress={'true' if cfg.progress else 'false'}",
         ],
         log,
@@ -155,7 +160,8 @@ def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
     L: list[str] = ["# twopoint demo: experiment 1 of the paper (centerline following)", ""]
     d = runner.get("drive tpvdcm")
     L += [
-        f"Track `{cfg.track}`, {cfg.laps} laps counter-clockwise at {cfg.speed} m/s, seed {cfg.seed}. "
+        f"World `{cfg.world_name}` (configs/world/{cfg.world_name}.yaml), track `{cfg.track}`, {cfg.laps} laps "
+        f"counter-clockwise at {cfg.speed} m/s, seed {cfg.seed}. "
         "TPVDCM with Table I (T_N 0.12 s, T_P 0.06 s, K_a 30, K_c 10, T_L 2.8 s, T_I 0.18 s), "
         "features from the *surveyed* centerline (l_n = 1 m, l_f = 3 m) and the online GTSAM pose, "
         "scored against the true track. The simulated camera is off in this demo: centerline mode "
@@ -251,6 +257,7 @@ def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
                 f"seed={cfg.seed}",
                 f"track={cfg.track}",
                 f"out={sim}",
+                f"world={cfg.world_name}",
                 "camera.enabled=false",
                 f"progress={prog}",
             ],

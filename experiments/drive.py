@@ -26,19 +26,22 @@ from twopoint.atomic import atomic_path, write_json
 from twopoint.control.controllers import Controller, ControllerConfig
 from twopoint.control.stack import CarConfig, CarStack, CenterlineSource
 from twopoint.errors import TwopointError
-from twopoint.experiments.loop import LoopConfig, LoopResult, WorldConfig, run_loop
+from twopoint.experiments.loop import LoopConfig, LoopResult, run_loop
 from twopoint.experiments.metrics import RunMetrics, score_run
 from twopoint.experiments.plots import plot_signals, plot_trajectory
 from twopoint.localization.config import EstimatorConfig, SensorsConfig
 from twopoint.sim.tracks import load_track
+from twopoint.sim.world import WorldConfig
 from twopoint.track import Track
 
 MODES = ("centerline",)
+FULL_LOCK = 0.999  # |steering command| at or above this counts as full lock
 
 
 @dataclass
-class DriveConfig(LoopConfig):
-    """``twopoint drive`` (see module docstring): the loop, the car-side stack and the world."""
+class DriveConfig(LoopConfig, WorldConfig):
+    """``twopoint drive`` (see module docstring): the loop, the car-side stack, and the world
+    (the simulated car and sensors: the :class:`WorldConfig` fields, ``world=ideal|field``)."""
 
     mode: str = "centerline"
     track: str = "paper_oval"  # the TRUE track (built-in name or CSV): scores the run
@@ -46,11 +49,12 @@ class DriveConfig(LoopConfig):
     seed: int = 0
     out: str = "drive_out"
     write_bag: bool = True
+    fail_on_contact: bool = True  # a run with a boundary contact ends with an error (exit 2)
+    label: str = ""  # free text copied into metrics.json (e.g. the swept value of a study)
     controller: ControllerConfig = (
         MISSING  # group configs/controller/: tpvdcm | pure_pursuit | stanley
     )
     car: CarConfig = field(default_factory=CarConfig)  # what the car-side stack is told
-    world: WorldConfig = field(default_factory=WorldConfig)  # the simulated car and sensors
     localizer: SensorsConfig = field(default_factory=SensorsConfig)  # the car's sensor set
     estimator: EstimatorConfig = field(default_factory=lambda: EstimatorConfig(progress=False))
 
@@ -78,7 +82,7 @@ def resolve_centerline(cfg: DriveConfig, true_track: Track, out: Path) -> tuple[
         return load_track(cfg.centerline), cfg.centerline
     from twopoint.experiments.surveying import survey_track
 
-    csv_path = survey_track(cfg.track, cfg.seed, out / "survey", progress=cfg.progress)
+    csv_path = survey_track(cfg.track, cfg.seed, out / "survey", cfg.progress, world=cfg)
     return load_track(str(csv_path)), str(csv_path)
 
 
@@ -165,7 +169,7 @@ def drive(cfg: DriveConfig) -> DriveOutcome:
             out.rmdir()
         raise
     m = outcome.metrics
-    if m.boundary_contacts:
+    if m.boundary_contacts and cfg.fail_on_contact:
         raise TwopointError(
             f"drive {cfg.controller.name}: the car left the track: {m.boundary_contacts} boundary "
             f"contact(s), min clearance {m.min_clearance_m:.2f} m (outputs in {out})"
@@ -182,9 +186,9 @@ def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
         from twopoint.bags import AtomicBagWriter
 
         with AtomicBagWriter(bag_path, overwrite=True) as writer:
-            result = run_loop(true_track, stack, cfg.world, cfg, cfg.seed, writer.write)
+            result = run_loop(true_track, stack, cfg, cfg, cfg.seed, writer.write)
     else:
-        result = run_loop(true_track, stack, cfg.world, cfg, cfg.seed)
+        result = run_loop(true_track, stack, cfg, cfg, cfg.seed)
     metrics, drv = score(result, true_track)
     tr = result.trace
     t = tr.array("t_s")[drv]
@@ -215,6 +219,11 @@ def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
     }
     if cfg.write_bag:
         files["bag"] = str(bag_path)
+    # the paper's measure: lateral error of the car from the SURVEYED centerline (its ground truth
+    # there was the surveyed track); beside it the error from the true one (the run's score)
+    xy = np.c_[tr.array("x_m")[drv], tr.array("y_m")[drv]]
+    surveyed_abs = np.abs(centerline.project(xy).lateral_m)
+    steer = np.abs(tr.array("steering")[drv])
     est_err = tr.array("pose_err_m")[drv]  # estimate vs truth at the estimate's stamp
     yaw_err = tr.array("yaw_err_rad")[drv]
     report = {
@@ -225,7 +234,9 @@ def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
         "seed": cfg.seed,
         "speed_target_mps": cfg.speed,
         "rate_hz": cfg.car.rate_hz,
-        "actuation_delay_s": cfg.world.actuation_delay_s,
+        "world": cfg.world_name,
+        "label": cfg.label,
+        "delay_estimation": cfg.car.delay_estimation.enabled,
         "assumed_actuation_delay_s": cfg.car.vehicle.actuation_delay_s,
         "pose_available_at_s": result.estimator_init_s,
         "pose_error_rms_m": float(np.sqrt(np.mean(est_err**2))),
@@ -235,6 +246,10 @@ def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
         "wall_s": result.wall_s,
         "perturb": asdict(cfg.perturb),
         **metrics.to_dict(),
+        "mean_abs_lateral_error_surveyed_m": float(surveyed_abs.mean()),
+        "std_abs_lateral_error_surveyed_m": float(surveyed_abs.std()),
+        "max_abs_lateral_error_surveyed_m": float(surveyed_abs.max()),
+        "full_lock_fraction": float(np.mean(steer >= FULL_LOCK)),
         "files": files,
     }
     write_json(out / "metrics.json", report)

@@ -4,8 +4,9 @@ Each control tick at time t (a multiple of 1/rate_hz from the rig's t0):
 
 1. the car-side stack (:class:`twopoint.control.stack.CarStack`) gives a command from what it has
    received so far (pose from the online localizer, features, controller);
-2. the command reaches the chassis ``world.actuation_delay_s`` after t (compute + serial link; the
-   previous command holds until then) and is applied until the next tick;
+2. the command reaches the chassis after the world's actuation delay (``actuation.delay_s``,
+   drawn per run; the previous command holds until then) through the steering mechanics
+   (:mod:`twopoint.sim.actuation`);
 3. the messages the car's sensors produced in [t, t + 1/rate) go to the stack, as a ROS node on the
    car would receive them. ``/ground_truth/state`` is withheld (the car has no such topic), except
    for ``pose_source=ground_truth`` (debugging), where a ground-truth "estimator" reads it.
@@ -40,8 +41,7 @@ from twopoint.control.stack import CarStack, FeatureSource
 from twopoint.errors import TwopointError
 from twopoint.poses import planar_of, pose_msg_matrix, quat_from_yaw
 from twopoint.sim.rig import CarRig, InitialState
-from twopoint.sim.sensors import SensorConfig
-from twopoint.sim.vehicle import VehicleParams
+from twopoint.sim.world import WorldConfig, sensor_config
 from twopoint.track import Track
 
 POSE_SOURCES = ("online", "ground_truth")
@@ -56,16 +56,6 @@ class PerturbConfig:
 
 
 @dataclass
-class WorldConfig:
-    """The simulated world a drive runs in: the true car, its sensors, the true actuation delay."""
-
-    actuation_delay_s: float = 0.005  # command reaches the chassis this long after the tick
-    start_s_m: float = -1.0  # arc length of the start on the true track; < 0: straightest part
-    vehicle: VehicleParams = field(default_factory=VehicleParams)
-    sensors: SensorConfig = field(default_factory=SensorConfig)
-
-
-@dataclass
 class LoopConfig:
     """How long the loop runs and what it shows the car-side stack."""
 
@@ -75,6 +65,7 @@ class LoopConfig:
     pose_source: str = "online"  # online | ground_truth (debugging only)
     max_time_factor: float = 2.0  # give up after factor * laps * length / speed (+ 20 s)
     ground_truth_to_car: bool = False  # also hand /ground_truth/state to the stack (tests only)
+    start_s_m: float = -1.0  # arc length of the start on the true track; < 0: straightest part
     progress: bool = True
     perturb: PerturbConfig = field(default_factory=PerturbConfig)
 
@@ -197,17 +188,18 @@ def run_loop(
     if cfg.pose_source not in POSE_SOURCES:
         raise TwopointError(f"pose_source={cfg.pose_source}: expected online or ground_truth")
     dt = stack.dt_s
-    if not 0.0 <= world.actuation_delay_s < dt:
-        raise TwopointError(
-            f"world.actuation_delay_s={world.actuation_delay_s}: must be in [0, {dt})"
-        )
     root = np.random.default_rng(seed)
     g_sim, g_noise = root.spawn(2)
     if cfg.perturb.noise_deg > 0 or cfg.perturb.drop_fraction > 0:
         stack.source = PerturbedSource(stack.source, cfg.perturb, g_noise)
-    s0 = straightest_s(true_track) if world.start_s_m < 0 else float(world.start_s_m)
+    s0 = straightest_s(true_track) if cfg.start_s_m < 0 else float(cfg.start_s_m)
     rig = CarRig(
-        true_track, world.vehicle, world.sensors, g_sim, InitialState.on_track(true_track, s0)
+        true_track,
+        world.vehicle,
+        sensor_config(world),
+        g_sim,
+        InitialState.on_track(true_track, s0),
+        actuation=world.actuation,
     )
     gt_to_car = cfg.ground_truth_to_car or cfg.pose_source == "ground_truth"
     L = true_track.length_m
@@ -220,12 +212,10 @@ def run_loop(
     trace = Trace()
     commands: list[ChassisCommand] = []
     prog, s_prev, was_driving = 0.0, s0, False
-    prev_cmd = ChassisCommand(sender=stack.controller.name, front_brake=1.0)
     init_s = float("nan")
     laps_done = 0
     pose_ages: list[float] = []
     wall0 = time.perf_counter()
-    delay = world.actuation_delay_s
     name = stack.controller.name
     bar = tqdm(total=n_ticks, desc=f"drive {name}", unit="tick", disable=not cfg.progress)
     for _ in range(n_ticks):
@@ -239,14 +229,7 @@ def run_loop(
             init_s = t_s
         if tick.driving and pose is not None:
             pose_ages.append((t_ns - pose.t_ns) * 1e-9)
-        msgs: list[tuple[str, int, Any]] = []
-        if delay > 0:
-            early = rig.step(prev_cmd, delay)
-            msgs.extend(m for m in early if not m[0].endswith("/chassisCommand"))
-            msgs.extend(rig.step(cmd, dt - delay))
-        else:
-            msgs.extend(rig.step(cmd, dt))
-        prev_cmd = cmd
+        msgs = rig.step(cmd, dt)  # the rig's actuator delays it by the world's actuation delay
         for topic, tm, m in msgs:
             if topic != TOPIC_GROUND_TRUTH or gt_to_car:
                 stack.receive(topic, tm, m)
@@ -316,6 +299,9 @@ def run_loop(
         stats={
             "pose_age_mean_s": float(np.mean(ages)),
             "pose_age_max_s": float(np.max(ages)),
+            "actuation_delay_s": rig.drawn_actuation.delay_s,
+            "steering_trim_deg": math.degrees(rig.drawn_actuation.trim_rad),
+            "servo_tau_s": rig.params.servo_tau_s,
             **stack.info(),
         },
     )

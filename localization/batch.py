@@ -4,7 +4,8 @@ The graph is the one the online pass built (same keys and factors: priors, Combi
 bias random walk, wheel-speed body-velocity factors, GPS with lever arm), started from the online
 estimate. GPS fixes are gated twice: by the online innovation test, then against the smoothed track
 (a fix rejected online is taken back if the smoothed track agrees with it); the fixes are moved to
-their state times with the smoothed antenna velocity before the final solve.
+their state times with the smoothed antenna velocity before the final solve. The IMU orientation's
+attitude factors (``sensors.imu.use_orientation``) are rebuilt from the states' records.
 """
 
 from __future__ import annotations
@@ -42,6 +43,11 @@ def _graph(
     for s in est.log.states:
         if s.wheel is not None:
             graph.add(m.wheel_factor(s.k, s.wheel))
+        if s.yaw_rate is not None:
+            graph.add(m.yaw_rate_factor(s.k, s.omega_base, s.yaw_rate))
+        if s.attitude is not None:
+            for f in m.orientation_factors(s.k, s.attitude):
+                graph.add(f)
     for rec in fixes:
         pose = values.atPose3(X(rec.k))
         vel = values.atVector(gtsam.symbol("v", rec.k))

@@ -19,6 +19,8 @@ def localize_main(cfg: LocalizeConfig) -> None:
         f"rejected {rep['gps_fixes_rejected']}, no-fix {rep['gps_fixes_no_fix']}, "
         f"outages {rep['outages_s']}, {rep['run_time_s']} s -> {cfg.out}.tum/.json/.bag"
     )
+    if rep["frame"] != "enu":
+        print(f"no GPS: poses in frame {rep['frame']} ({rep['frame_description']})")
     if "withheld_fix_error_horizontal" in rep:
         w = rep["withheld_fix_error_horizontal"]
         print(

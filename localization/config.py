@@ -15,12 +15,19 @@ from twopoint.autorally import CCRF_ORIGIN_LLA
 
 @dataclass
 class TopicsConfig:
-    """Topic names and the wheel-speed message kind."""
+    """Topic names and the wheel-speed message kind.
+
+    ``gps=null`` runs without GPS (dead reckoning; output frame: origin at the first pose, see
+    :mod:`twopoint.localization.online`). ``odometry``, when set, is a nav_msgs/Odometry topic
+    whose body twist (``twist.twist.linear.x``, base_link m/s) replaces ``wheel``/``wheel_kind``.
+    An empty name is refused; a topic of the wrong message type is refused.
+    """
 
     imu: str = ar.TOPIC_IMU
-    gps: str = ar.TOPIC_GPS
+    gps: str | None = ar.TOPIC_GPS
     wheel: str = ar.TOPIC_WHEELS
     wheel_kind: str = "wheelSpeeds"  # "wheelSpeeds" (autorally_msgs) | "odometry" (nav_msgs twist)
+    odometry: str | None = None
     ground_truth: str = ar.TOPIC_GROUND_TRUTH
 
 
@@ -40,6 +47,14 @@ class ImuConfig:
     integration_sigma: float = 1e-4
     accel_bias_prior_sigma: float = 0.05  # m/s^2
     gyro_bias_prior_sigma: float = 0.005  # rad/s
+    # the IMU's own attitude estimate (sensor_msgs/Imu.orientation: world_R_imu, valid when
+    # orientation_covariance[0] >= 0) as a factor on every state, through base_rpy_imu_rad: yaw with
+    # orientation_yaw_sigma_rad, roll and pitch (the gravity direction in base_link, rad) with
+    # orientation_tilt_sigma_rad (<= 0: tilt from the accelerometers alone). Without GPS the output
+    # axes are then those of the IMU's reference; with GPS that reference is taken to be ENU.
+    use_orientation: bool = False
+    orientation_yaw_sigma_rad: float = 0.5
+    orientation_tilt_sigma_rad: float = 0.0
 
 
 @dataclass
@@ -78,6 +93,11 @@ class WheelConfig:
     sigma_lateral_mps: float = 0.5
     sigma_vertical_mps: float = 0.05
     max_gap_s: float = 0.3  # no factor for a state farther than this from any wheel sample
+    # > 0: an Odometry source's twist.angular.z (base_link yaw rate, rad/s) measures the gyro bias
+    # on every state: the state interval's mean gyro minus the bias against the odometry's mean rate
+    # around the state, Huber at 3 sigma. Without GPS or an absolute yaw this is what keeps the
+    # gyro bias from trading against a lateral accelerometer bias (b_lat = bias_z * speed). 0: off
+    yaw_rate_sigma_rps: float = 0.0
     # a bag without wheel speeds is refused unless this is true; then the estimator runs on IMU + GPS
     # alone: yaw at the start from the GPS course (of contact_p_m), then the constraint below
     optional: bool = False

@@ -13,7 +13,12 @@ import numpy as np
 from gtsam.symbol_shorthand import B, V, X
 
 from twopoint.localization.config import EstimatorConfig, SensorsConfig
-from twopoint.localization.factors import body_velocity_factor
+from twopoint.localization.factors import (
+    body_velocity_factor,
+    tilt_factor,
+    yaw_factor,
+    yaw_rate_factor,
+)
 from twopoint.localization.measurements import rot_from_rpy
 
 __all__ = ["B", "V", "X", "GraphModel", "cross3"]
@@ -82,6 +87,31 @@ class GraphModel:
     # ----- factors --------------------------------------------------------------------------
     def wheel_factor(self, k: int, measured: np.ndarray) -> gtsam.CustomFactor:
         return body_velocity_factor(X(k), V(k), measured, self.wheel_sigmas)
+
+    def yaw_rate_factor(
+        self, k: int, omega_base: np.ndarray, measured_rps: float
+    ) -> gtsam.CustomFactor:
+        """The odometry yaw rate (rad/s) against the raw mean base gyro ``omega_base`` on B(k)."""
+        return yaw_rate_factor(
+            B(k),
+            self.base_R_imu[2],
+            float(omega_base[2]),
+            measured_rps,
+            self.sensors.wheel.yaw_rate_sigma_rps,
+        )
+
+    def base_attitude(self, world_R_imu: np.ndarray) -> np.ndarray:
+        """world_R_base from the IMU's own orientation world_R_imu (its reference frame)."""
+        return np.asarray(world_R_imu, dtype=float) @ self.base_R_imu.T
+
+    def orientation_factors(self, k: int, world_R_base: np.ndarray) -> list[gtsam.CustomFactor]:
+        """The IMU orientation's factors on X(k): yaw, and tilt when its sigma is positive."""
+        imu = self.sensors.imu
+        yaw = float(np.arctan2(world_R_base[1, 0], world_R_base[0, 0]))
+        out = [yaw_factor(X(k), yaw, imu.orientation_yaw_sigma_rad)]
+        if imu.orientation_tilt_sigma_rad > 0:
+            out.append(tilt_factor(X(k), world_R_base, imu.orientation_tilt_sigma_rad))
+        return out
 
     def gps_factor(
         self, k: int, antenna_enu: np.ndarray, sigma: np.ndarray

@@ -1,7 +1,9 @@
 """Localise a bag and write its outputs (``twopoint localize bag=<in.bag> out=<stem> mode=<batch|online>``).
 
 Writes ``<stem>.tum`` (base_link in ENU, IMU rate), ``<stem>.json`` (origin, counts, outages, run
-time) and ``<stem>.bag`` (/pose_estimate nav_msgs/Odometry).
+time) and ``<stem>.bag`` (/pose_estimate nav_msgs/Odometry). Without GPS the poses are in the frame
+the JSON states (``frame``, ``frame_description``: origin at the first pose) and
+``enu_origin_lla`` is null.
 """
 
 from __future__ import annotations
@@ -29,7 +31,9 @@ def report(res: LocalizationResult, bag: str, lever_m: list[float] | None = None
     out: dict[str, Any] = {
         "bag": str(bag),
         "mode": res.mode,
-        "enu_origin_lla": list(res.origin_lla),
+        "enu_origin_lla": list(res.origin_lla) if res.origin_lla is not None else None,
+        "frame": res.frame[0],
+        "frame_description": res.frame[1],
         "poses": len(res.trajectory),
         "states": res.states,
         "gps_fixes_used": res.gps_used,

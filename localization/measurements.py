@@ -1,7 +1,9 @@
 """Bag messages -> typed sensor samples (IMU, GPS in ENU, wheel speed), with input bookkeeping.
 
 The same parser serves the batch reader and :class:`twopoint.localization.online.OnlineEstimator`,
-so both see identical measurements. Times are header stamps in integer ns.
+so both see identical measurements. Times are header stamps in integer ns. It also checks the
+topic configuration: an empty topic name is refused naming its key, a topic whose messages are of
+another type than its key expects is refused naming the topic and the type.
 """
 
 from __future__ import annotations
@@ -13,18 +15,23 @@ from typing import Any
 import numpy as np
 import pymap3d
 
-from twopoint.bags import stamp_ns
+from twopoint.bags import IMU, NAVSATFIX, ODOMETRY, WHEEL_SPEEDS, stamp_ns
 from twopoint.errors import TwopointError
 from twopoint.localization.config import CCRF_ORIGIN_LLA, SensorsConfig
 
 
 @dataclass(frozen=True)
 class ImuSample:
-    """Gyro (rad/s) and specific force (m/s^2, gravity included) in the IMU frame."""
+    """Gyro (rad/s) and specific force (m/s^2, gravity included) in the IMU frame.
+
+    ``orientation``: the IMU's own attitude world_R_imu (3x3, its reference frame), only when
+    ``sensors.imu.use_orientation`` and the message marks it valid.
+    """
 
     t_ns: int
     gyro: np.ndarray
     accel: np.ndarray
+    orientation: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -38,10 +45,15 @@ class GpsSample:
 
 @dataclass(frozen=True)
 class WheelSample:
-    """Forward speed of the no-side-slip contact point (m/s, base_link x)."""
+    """Forward speed of the no-side-slip contact point (m/s, base_link x); yaw rate (rad/s).
+
+    ``yaw_rate_rps``: an Odometry twist's angular.z (base_link) when
+    ``sensors.wheel.yaw_rate_sigma_rps`` > 0, else nan.
+    """
 
     t_ns: int
     speed_mps: float
+    yaw_rate_rps: float = math.nan
 
 
 @dataclass
@@ -49,6 +61,7 @@ class InputStats:
     """Counts of what the parser saw and dropped."""
 
     imu: int = 0
+    imu_orientation: int = 0  # IMU samples with a valid orientation (counted when it is used)
     gps: int = 0
     wheel: int = 0
     gps_no_fix: int = 0
@@ -56,6 +69,21 @@ class InputStats:
 
 
 Sample = ImuSample | GpsSample | WheelSample
+
+WHEEL_TYPES = {"wheelSpeeds": WHEEL_SPEEDS, "odometry": ODOMETRY}
+
+
+def _quat_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """Rotation matrix of a quaternion (normalised here)."""
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 class MessageParser:
@@ -77,15 +105,58 @@ class MessageParser:
             raise TwopointError(
                 f"sensors.enu_origin={kind}: expected ccrf, first_fix or lla (with enu_origin_lla)"
             )
-        if sensors.topics.wheel_kind not in ("wheelSpeeds", "odometry"):
+        t = sensors.topics
+        if t.wheel_kind not in WHEEL_TYPES:
             raise TwopointError(
-                f"sensors.topics.wheel_kind={sensors.topics.wheel_kind}: expected wheelSpeeds or odometry"
+                f"sensors.topics.wheel_kind={t.wheel_kind}: expected wheelSpeeds or odometry"
             )
-        self.topics = {
-            sensors.topics.imu: "imu",
-            sensors.topics.gps: "gps",
-            sensors.topics.wheel: "wheel",
-        }
+        for key in ("imu", "gps", "wheel", "odometry"):
+            name = getattr(t, key)
+            if name is not None and not str(name).strip():
+                why = (
+                    " (null: no GPS)"
+                    if key == "gps"
+                    else " (null: unset)"
+                    if key == "odometry"
+                    else ""
+                )
+                raise TwopointError(f"sensors.topics.{key}: empty topic name; give a topic{why}")
+        # the body-velocity source: the Odometry topic when set, else the wheel topic of its kind
+        if t.odometry is not None:
+            self.wheel_topic, self.wheel_kind, self.wheel_key = t.odometry, "odometry", "odometry"
+        else:
+            self.wheel_topic, self.wheel_kind, self.wheel_key = t.wheel, t.wheel_kind, "wheel"
+        self.has_gps = t.gps is not None
+        if sensors.wheel.yaw_rate_sigma_rps > 0 and self.wheel_kind != "odometry":
+            raise TwopointError(
+                "sensors.wheel.yaw_rate_sigma_rps > 0 needs a nav_msgs/Odometry velocity source "
+                f"(sensors.topics.odometry); {self.wheel_topic} is {self.wheel_kind}"
+            )
+        # (topic, kind, config key, expected message type) of every configured source
+        self.sources: list[tuple[str, str, str, str]] = [
+            (topic, kind, key, typ)
+            for topic, kind, key, typ in (
+                (t.imu, "imu", "imu", IMU),
+                (t.gps, "gps", "gps", NAVSATFIX),
+                (self.wheel_topic, "wheel", self.wheel_key, WHEEL_TYPES[self.wheel_kind]),
+            )
+            if topic is not None
+        ]
+        self.topics: dict[str, str] = {}
+        for topic, kind, _, _ in self.sources:
+            self.topics.setdefault(topic, kind)
+        self._checked: set[str] = set()
+
+    def check_type(self, topic: str, msgtype: str | None, where: str = "") -> None:
+        """Refuse a topic whose message type is not the one each key naming it needs."""
+        if msgtype is None:
+            return
+        for name, _, key, typ in self.sources:
+            if name == topic and msgtype != typ:
+                raise TwopointError(
+                    f"{where}sensors.topics.{key}={topic}: the topic carries {msgtype}, "
+                    f"expected {typ}"
+                )
 
     def _in_order(self, topic: str, t_ns: int) -> bool:
         last = self._last.get(topic)
@@ -100,6 +171,9 @@ class MessageParser:
         kind = self.topics.get(topic)
         if kind is None:
             return None
+        if topic not in self._checked:
+            self.check_type(topic, getattr(msg, "__msgtype__", None))
+            self._checked.add(topic)
         hdr = getattr(msg, "header", None)
         t = stamp_ns(hdr) if hdr is not None and (hdr.stamp.sec or hdr.stamp.nanosec) else int(t_ns)
         if kind == "imu":
@@ -109,17 +183,26 @@ class MessageParser:
             w, a = msg.angular_velocity, msg.linear_acceleration
             imu = self.sensors.imu
             gyro = np.array([w.x, w.y, w.z]) * imu.gyro_scale
-            return ImuSample(t, gyro, np.array([a.x, a.y, a.z]) * imu.accel_scale)
+            orientation = None
+            if imu.use_orientation and float(msg.orientation_covariance[0]) >= 0.0:
+                q = msg.orientation
+                if q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w > 0.25:
+                    orientation = _quat_matrix(q.x, q.y, q.z, q.w)
+                    self.stats.imu_orientation += 1
+            return ImuSample(t, gyro, np.array([a.x, a.y, a.z]) * imu.accel_scale, orientation)
         if kind == "wheel":
             if not self._in_order(topic, t):
                 return None
             self.stats.wheel += 1
-            return WheelSample(t, self._wheel_speed(msg))
+            rate = math.nan
+            if self.sensors.wheel.yaw_rate_sigma_rps > 0:
+                rate = float(msg.twist.twist.angular.z)
+            return WheelSample(t, self._wheel_speed(msg), rate)
         return self._gps(topic, t, msg)
 
     def _wheel_speed(self, msg: Any) -> float:
         w = self.sensors.wheel
-        if self.sensors.topics.wheel_kind == "odometry":
+        if self.wheel_kind == "odometry":
             v = float(msg.twist.twist.linear.x)
         else:
             try:

@@ -13,6 +13,13 @@ from the antenna track corrected for the lever arm and the gyro-integrated yaw c
 driving forwards. Each state's wheel factor is replaced by the non-holonomic pseudo-measurement
 (zero lateral and vertical velocity of ``sensors.wheel.nhc_p_m``), which keeps yaw observable from
 the GPS track while driving. Wheel samples arriving after such a start are ignored.
+
+Without GPS (``sensors.topics.gps=null``) the estimator dead-reckons on the IMU and the wheel or
+odometry speed. It starts once the IMU has spanned ``GRAVITY_WINDOW_S``: the first state at the
+first grid time at or after the first IMU sample, roll and pitch from gravity, position 0 and yaw 0
+(tight priors: they define the output frame, origin at the first pose, x the initial heading,
+z up); with ``sensors.imu.use_orientation`` the attitude and every state's yaw come from the IMU's
+own orientation (the axes are then those of its reference frame). See :func:`output_frame`.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
+from twopoint.errors import TwopointError
 from twopoint.localization.config import EstimatorConfig, LocalizeConfig, SensorsConfig
 from twopoint.localization.graph import B, GraphModel, V, X, cross3
 from twopoint.localization.measurements import (
@@ -39,6 +47,36 @@ NS = 1e-9
 # span (s) of the GPS chords the wheel-less start takes its yaw from: on six simulated 40 s starts
 # (rest, then 1 m while turning up to 30 deg) 0.05 s chords left 0.2-2.7 deg, 0.5 s 0.0-1.2 deg
 COURSE_CHORD_S = 0.5
+# specific force averaged for the starting roll and pitch (s of IMU data)
+GRAVITY_WINDOW_S = 1.0
+# sigma of the first state's position (m) and yaw (rad) without GPS: they define the output frame
+FRAME_SIGMA = 1e-3
+
+
+def output_frame(sensors: SensorsConfig) -> tuple[str, str]:
+    """The output frame of a run with these sensors: (kind, description)."""
+    if sensors.topics.gps is not None:
+        return "enu", "local ENU (x east, y north, z up) about enu_origin_lla"
+    if sensors.imu.use_orientation:
+        return (
+            "first_pose_imu_orientation",
+            "origin at the first pose; axes those of the IMU's orientation reference "
+            "(sensor_msgs/Imu.orientation through sensors.imu.base_rpy_imu_rad)",
+        )
+    return (
+        "first_pose_initial_heading",
+        "origin at the first pose; x the initial heading (horizontal), z up (gravity)",
+    )
+
+
+def _attitude_between(a: ImuSample, b: ImuSample, t_ns: int) -> np.ndarray | None:
+    """The IMU orientation world_R_imu at ``t_ns`` between two samples (slerp), or None."""
+    if a.orientation is None or b.orientation is None:
+        return a.orientation if b.orientation is None else b.orientation
+    if b.t_ns <= a.t_ns:
+        return b.orientation
+    f = float(np.clip((t_ns - a.t_ns) / (b.t_ns - a.t_ns), 0.0, 1.0))
+    return gtsam.Rot3(a.orientation).slerp(f, gtsam.Rot3(b.orientation)).matrix()
 
 
 @dataclass(frozen=True)
@@ -78,6 +116,8 @@ class StateRecord:
     bias: gtsam.imuBias.ConstantBias | None = None
     wheel: np.ndarray | None = None  # body-frame velocity measurement (m/s)
     wheel_done: bool = False
+    attitude: np.ndarray | None = None  # world_R_base from the IMU's orientation (when used)
+    yaw_rate: float | None = None  # odometry yaw rate around t (rad/s, when used)
 
 
 @dataclass
@@ -171,6 +211,8 @@ class OnlineEstimator:
         self._latest: EstimatedPose | None = None
         self._pub_t_ns: int | None = None
         self._no_wheels = False  # set at initialisation when no wheel speed was buffered
+        self.has_gps = sensors.topics.gps is not None
+        self._attitude_next: np.ndarray | None = None  # IMU orientation at the next state time
         self._nhc_p: np.ndarray | None = None  # no-side-slip point (base_link, m) of the NHC
         # current state (newest optimised) and its estimates
         self.k = -1
@@ -192,6 +234,8 @@ class OnlineEstimator:
             self._buffer.append(s)
             if isinstance(s, GpsSample):
                 self._try_initialise()
+            elif not self.has_gps and isinstance(s, ImuSample):
+                self._try_initialise_without_gps()
             return
         if isinstance(s, ImuSample):
             self._on_imu(s)
@@ -240,6 +284,47 @@ class OnlineEstimator:
         if len(imus) < 2:
             return
         self._initialise(fixes, imus, wheels)
+
+    def _try_initialise_without_gps(self) -> None:
+        """No GPS: start once the buffered IMU data span ``GRAVITY_WINDOW_S``."""
+        imus = [s for s in self._buffer if isinstance(s, ImuSample)]
+        if len(imus) < 2 or (imus[-1].t_ns - imus[0].t_ns) * NS < GRAVITY_WINDOW_S:
+            return
+        m = self.model
+        imu = m.sensors.imu
+        wheels = [s for s in self._buffer if isinstance(s, WheelSample)]
+        k0 = -(-imus[0].t_ns // m.period_ns)  # the first grid time at or after the first sample
+        t0 = m.state_time(k0)
+        i0 = int(np.searchsorted([s.t_ns for s in imus], t0))  # imus[i0 - 1].t_ns <= t0
+        before, after = imus[max(i0 - 1, 0)], imus[min(i0, len(imus) - 1)]
+        acc = np.array([s.accel for s in imus if s.t_ns <= imus[0].t_ns + GRAVITY_WINDOW_S * 1e9])
+        u = m.base_R_imu @ acc.mean(axis=0)
+        roll = math.atan2(u[1], u[2])
+        pitch = math.atan2(-u[0], math.hypot(u[1], u[2]))
+        yaw, yaw_sigma = 0.0, FRAME_SIGMA
+        if imu.use_orientation:
+            att = _attitude_between(before, after, t0)
+            if att is None:
+                raise TwopointError(
+                    f"{m.sensors.topics.imu}: no orientation in the first {GRAVITY_WINDOW_S} s "
+                    "(orientation_covariance[0] < 0); set sensors.imu.use_orientation=false"
+                )
+            r_m = gtsam.Rot3(m.base_attitude(att))
+            yaw, yaw_sigma = r_m.yaw(), imu.orientation_yaw_sigma_rad
+            if imu.orientation_tilt_sigma_rad > 0:
+                roll, pitch = r_m.roll(), r_m.pitch()
+        rot = gtsam.Rot3.Ypr(yaw, pitch, roll)
+        pose = gtsam.Pose3(rot, np.zeros(3))
+        omega0 = m.base_gyro(before.gyro)
+        speed = 0.0
+        if wheels:
+            tw = np.array([w.t_ns for w in wheels], dtype=float)
+            speed = float(np.interp(float(t0), tw, [w.speed_mps for w in wheels]))
+        vel0 = rot.matrix() @ m.wheel_measurement(speed, omega0)
+        est = m.estimator
+        att_sigma = np.array([est.init_attitude_sigma_rad, est.init_attitude_sigma_rad, yaw_sigma])
+        priors = self._priors(k0, pose, vel0, np.full(3, FRAME_SIGMA), att_sigma)
+        self._start(k0, t0, pose, vel0, omega0, priors)
 
     def _initialise(
         self, fixes: list[GpsSample], imus: list[ImuSample], wheels: list[WheelSample]
@@ -369,19 +454,28 @@ class OnlineEstimator:
         self._start(k0, t0, pose, vel0, omega0, self._priors(k0, pose, vel0, sig))
 
     def _priors(
-        self, k0: int, pose: gtsam.Pose3, vel0: np.ndarray, position_sigma_m: np.ndarray
+        self,
+        k0: int,
+        pose: gtsam.Pose3,
+        vel0: np.ndarray,
+        position_sigma_m: np.ndarray,
+        attitude_sigma_rad: np.ndarray | None = None,
     ) -> list[gtsam.NonlinearFactor]:
-        """Priors on the first state: pose (attitude rad, position m), velocity (m/s), zero bias."""
+        """Priors on the first state: pose (attitude rad, position m), velocity (m/s), zero bias.
+
+        ``attitude_sigma_rad`` (roll, pitch, yaw; body axes) defaults to the GPS start's.
+        """
         m = self.model
         est = m.estimator
-        pose_sigmas = np.r_[
-            [
-                est.init_attitude_sigma_rad,
-                est.init_attitude_sigma_rad,
-                m.sensors.gps.init_yaw_sigma_rad,
-            ],
-            position_sigma_m,
-        ]
+        if attitude_sigma_rad is None:
+            attitude_sigma_rad = np.array(
+                [
+                    est.init_attitude_sigma_rad,
+                    est.init_attitude_sigma_rad,
+                    m.sensors.gps.init_yaw_sigma_rad,
+                ]
+            )
+        pose_sigmas = np.r_[attitude_sigma_rad, position_sigma_m]
         imu = m.sensors.imu
         return [
             gtsam.PriorFactorPose3(X(k0), pose, gtsam.noiseModel.Diagonal.Sigmas(pose_sigmas)),
@@ -427,7 +521,11 @@ class OnlineEstimator:
         # replay the buffer from the first state on
         buffered, self._buffer = self._buffer, []
         before = [s for s in buffered if isinstance(s, ImuSample) and s.t_ns <= t0]
-        self._last_imu = ImuSample(t0, before[-1].gyro, before[-1].accel) if before else None
+        self._last_imu = (
+            ImuSample(t0, before[-1].gyro, before[-1].accel, before[-1].orientation)
+            if before
+            else None
+        )
         self._publish(t0)
         for s in buffered:
             if isinstance(s, WheelSample):
@@ -460,6 +558,7 @@ class OnlineEstimator:
             t = end
             if t < t_next:
                 break
+            self._attitude_next = _attitude_between(prev, s, t_next)
             self._close_state()
         self._last_imu = s
         self._publish(s.t_ns)
@@ -502,6 +601,11 @@ class OnlineEstimator:
         self._pending_factors = gtsam.NonlinearFactorGraph()
         graph.add(factor)
         self._flush_gps(graph)
+        att, self._attitude_next = self._attitude_next, None
+        if att is not None:
+            self.log.states[-1].attitude = m.base_attitude(att)
+            for f in m.orientation_factors(k1, self.log.states[-1].attitude):
+                graph.add(f)
         values = gtsam.Values()
         values.insert(X(k1), nav1.pose())
         values.insert(V(k1), nav1.velocity())
@@ -553,6 +657,10 @@ class OnlineEstimator:
                     continue
             r.wheel = m.wheel_measurement(speed, r.omega_base)
             self._pending_factors.add(m.wheel_factor(r.k, r.wheel))
+            rates = [w.yaw_rate_rps for w in ws if math.isfinite(w.yaw_rate_rps)]
+            if rates and r.k > self.log.states[0].k:  # the first state has no gyro interval
+                r.yaw_rate = float(np.mean(rates))
+                self._pending_factors.add(m.yaw_rate_factor(r.k, r.omega_base, r.yaw_rate))
         # drop wheel samples no state needs any more
         keep_from = self.log.states[-1].t_ns - 2 * max_gap - m.period_ns
         while len(self._wheels) > 2 and self._wheels[1].t_ns < keep_from:

@@ -1,4 +1,7 @@
-"""Bag -> samples -> online pass (and batch smoothing) -> IMU-rate base_link trajectory in ENU."""
+"""Bag -> samples -> online pass (and batch smoothing) -> IMU-rate base_link trajectory.
+
+The trajectory is in ENU with GPS; without GPS in the frame of :func:`online.output_frame`.
+"""
 
 from __future__ import annotations
 
@@ -17,7 +20,7 @@ from twopoint.localization import batch
 from twopoint.localization.config import EstimatorConfig, SensorsConfig
 from twopoint.localization.graph import B, V, X
 from twopoint.localization.measurements import GpsSample, ImuSample, MessageParser, Sample
-from twopoint.localization.online import NS, OnlineEstimator
+from twopoint.localization.online import GRAVITY_WINDOW_S, NS, OnlineEstimator, output_frame
 from twopoint.poses import Trajectory
 
 
@@ -27,7 +30,7 @@ class LocalizationResult:
 
     mode: str
     trajectory: Trajectory
-    origin_lla: tuple[float, float, float]
+    origin_lla: tuple[float, float, float] | None  # None without GPS
     gps_used: int
     gps_rejected: int
     gps_no_fix: int
@@ -41,6 +44,7 @@ class LocalizationResult:
     update_latency_s: list[float] = field(default_factory=list)
     withheld_fixes: list[GpsSample] = field(default_factory=list)
     estimator: OnlineEstimator | None = None
+    frame: tuple[str, str] = ("enu", "")  # (kind, description), online.output_frame
 
 
 def read_samples(
@@ -49,23 +53,30 @@ def read_samples(
     """All IMU, GPS and wheel samples of ``bag`` in stamp order, and the parser (counts, origin).
 
     A bag without wheel speeds (no ``sensors.topics.wheel`` topic, or no message on it) is refused
-    unless ``sensors.wheel.optional``; then the estimator runs on IMU + GPS alone.
+    unless ``sensors.wheel.optional``; then the estimator runs on IMU + GPS alone. Without GPS
+    (``sensors.topics.gps=null``) the wheel or odometry topic is required whatever ``optional``
+    says: it is what bounds the drift. A configured topic of another message type is refused.
     """
+    parser = MessageParser(sensors)  # checks the topic names first
     topics = bag_topics(bag)
     t = sensors.topics
-    missing = [name for name in (t.imu, t.gps) if name not in topics]
+    wheel, key = parser.wheel_topic, f"sensors.topics.{parser.wheel_key}"
+    missing = [name for name in (t.imu, t.gps) if name is not None and name not in topics]
+    if not parser.has_gps and wheel not in topics:
+        missing.append(wheel)
     if missing:
         have = ", ".join(f"{k} ({v})" for k, v in sorted(topics.items())) or "none"
         raise TwopointError(
             f"{bag}: missing topic(s) {', '.join(missing)} (sensors.topics); the bag has: {have}"
         )
+    for name, typ in topics.items():
+        parser.check_type(name, typ, f"{bag}: ")
     allow = "set sensors.wheel.optional=true to localise from IMU + GPS alone"
-    if t.wheel not in topics and not sensors.wheel.optional:
-        raise TwopointError(f"{bag}: no wheel topic {t.wheel} (sensors.topics.wheel); {allow}")
-    wanted = [t.imu, t.gps] + ([t.wheel] if t.wheel in topics else [])
+    if wheel not in topics and not sensors.wheel.optional:
+        raise TwopointError(f"{bag}: no wheel topic {wheel} ({key}); {allow}")
+    wanted = [name for name in (t.imu, t.gps, wheel) if name is not None and name in topics]
     with open_bag(bag) as reader:
         total = sum(c.msgcount for c in reader.connections if c.topic in wanted)
-    parser = MessageParser(sensors)
     samples: list[Sample] = []
     it = read_messages(bag, wanted)
     bar = tqdm(it, total=total, desc="read", unit="msg", disable=not progress, mininterval=1.0)
@@ -76,15 +87,25 @@ def read_samples(
     samples.sort(key=lambda s: s.t_ns)
     if not any(isinstance(s, ImuSample) for s in samples):
         raise TwopointError(f"{bag}: no IMU messages on {t.imu}")
-    if not any(isinstance(s, GpsSample) for s in samples):
+    if sensors.imu.use_orientation and parser.stats.imu_orientation == 0:
+        raise TwopointError(
+            f"{bag}: no IMU message on {t.imu} has an orientation (orientation_covariance[0] < 0); "
+            "set sensors.imu.use_orientation=false"
+        )
+    if parser.has_gps and not any(isinstance(s, GpsSample) for s in samples):
         raise TwopointError(
             f"{bag}: no valid GPS fix on {t.gps} ({parser.stats.gps_no_fix} without fix)"
         )
     if parser.stats.wheel == 0:
+        if not parser.has_gps:
+            raise TwopointError(
+                f"{bag}: no messages on {wheel} ({key}); without GPS (sensors.topics.gps=null) "
+                "the odometry is what bounds the drift"
+            )
         if not sensors.wheel.optional:
-            raise TwopointError(f"{bag}: no messages on wheel topic {t.wheel}; {allow}")
+            raise TwopointError(f"{bag}: no messages on wheel topic {wheel}; {allow}")
         print(
-            f"{bag}: no wheel speeds on {t.wheel}; localising from IMU + GPS alone "
+            f"{bag}: no wheel speeds on {wheel}; localising from IMU + GPS alone "
             "(sensors.wheel.optional=true)",
             file=sys.stderr,
         )
@@ -193,6 +214,10 @@ def localize_samples(
             withheld.append(s)
             continue
         est.add_sample(s)
+    if not est.initialised and not est.has_gps:
+        raise TwopointError(
+            f"the IMU data span less than {GRAVITY_WINDOW_S} s; cannot start without GPS"
+        )
     if not est.initialised:
         raise TwopointError(
             f"the car never moved {sensors.gps.init_distance_m} m with GPS "
@@ -214,13 +239,15 @@ def localize_samples(
     used = [r.t_ns for r in in_graph if r.accepted]
     imu_t = [s.t_ns for s in samples if isinstance(s, ImuSample)]
     t0_ns = imu_t[0]
-    outages = _outages(used, est.log.states[0].t_ns, imu_t[-1], sensors.gps.outage_s)
-    shift = (est.log.states[0].t_ns - t0_ns) * NS
-    outages = [(a + shift, b + shift) for a, b in outages]
+    outages = []  # without GPS none is expected, so none is reported
+    if est.has_gps:
+        outages = _outages(used, est.log.states[0].t_ns, imu_t[-1], sensors.gps.outage_s)
+        shift = (est.log.states[0].t_ns - t0_ns) * NS
+        outages = [(a + shift, b + shift) for a, b in outages]
     return LocalizationResult(
         mode=mode,
         trajectory=traj,
-        origin_lla=tuple(parser.origin_lla),  # type: ignore[arg-type]
+        origin_lla=tuple(parser.origin_lla) if est.has_gps else None,  # type: ignore[arg-type]
         gps_used=len(used),
         gps_rejected=sum(not r.accepted for r in in_graph),
         gps_no_fix=parser.stats.gps_no_fix,
@@ -234,4 +261,5 @@ def localize_samples(
         states=len(est.log.states),
         update_latency_s=list(est.log.update_s),
         estimator=est,
+        frame=output_frame(sensors),
     )

@@ -4,7 +4,8 @@ All drivers hold the car at rest with the brake for ``rest_s`` first (the locali
 it), then steer by pure pursuit towards a look-ahead point on a path parallel to the centerline and
 hold a speed with a PI loop on throttle.
 
-- SurveyDriver: on the centerline, slow (2.5 m/s), short look-ahead.
+- SurveyDriver: on the centerline, slow (2.5 m/s), short look-ahead; in the field world with a
+  person's wander about it (``people.survey_lateral_sigma_m``, ``people.survey_wander_tau_s``).
 - HumanDriver: lateral offset and speed wander slowly (Ornstein-Uhlenbeck processes, seeded),
   the offset clipped so that the whole car stays on the surface.
 - FollowDriver: near the centerline, speed set to keep a wandering gap (2.5-4.5 m along the
@@ -182,10 +183,29 @@ class PathDriver:
 
 
 class SurveyDriver(PathDriver):
-    """Centerline, slow."""
+    """Centerline, slow; a person's wander about it (an OU offset) when ``lateral_sigma_m`` > 0."""
+
+    def __init__(
+        self,
+        track: Track,
+        params: VehicleParams,
+        cfg: DriverConfig,
+        rng: np.random.Generator | None = None,
+        lateral_sigma_m: float = 0.0,
+        wander_tau_s: float = 3.0,
+    ) -> None:
+        super().__init__(track, params, cfg)
+        self.lat: _OU | None = None
+        if lateral_sigma_m > 0:
+            if rng is None:
+                raise ValueError("SurveyDriver: a wander needs an rng")
+            self.lat = _OU(
+                rng, lateral_sigma_m, wander_tau_s, lateral_sigma_m * float(rng.standard_normal())
+            )
 
     def targets(self, st: VehicleState, dt_s: float) -> tuple[float, float]:
-        return 0.0, self.cfg.survey_speed_mps
+        lat = 0.0 if self.lat is None else self.lat.step(dt_s)
+        return lat, self.cfg.survey_speed_mps
 
 
 class HumanDriver(PathDriver):

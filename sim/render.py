@@ -6,13 +6,22 @@ bands that sample coarser pyramid levels towards the horizon; the sky is a cylin
 indexed by azimuth and elevation; other cars are boxes (sim/car_model.py) filled with
 cv2.fillConvexPoly after back-face culling and clipping against the near plane, far to near, over a
 soft contact shadow. Per-frame Gaussian sensor noise is added from a seeded bank of noise images at
-random offsets. Body roll and pitch of the pose are ignored (only x, y, yaw are used). The camera
-model (intrinsics, mount) is :class:`twopoint.camera.CameraModel`.
+random offsets. The camera model (intrinsics, mount) is :class:`twopoint.camera.CameraModel`.
+
+Poses with roll and pitch (uneven ground, sim/terrain.py) render in 6-DoF with one approximation:
+the ground stays a horizontal plane at the local ground height (base_link ``AXLE_HEIGHT_M`` above
+it), so the horizon and the lane move with the body's pitch and roll, but the terrain's own relief
+is not drawn. That path (built on the first tilted pose) draws the ground bands from
+``TILT_MARGIN_DEG`` worth of rows above the level horizon, the sky shifted by the pitch (its tilt
+with the roll is ignored: it is smooth), and puts the sky back above the true, tilted horizon line.
+Other cars keep their roll and pitch and stand on the same plane. Level poses take the flat path.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
 
 import cv2
 import numpy as np
@@ -42,6 +51,7 @@ class CameraRenderer:
     NOISE_BANK = 4
     NOISE_PAD = 32
     SKY_PHASES = 4
+    TILT_MARGIN_DEG = 10.0  # largest roll / pitch the tilted path draws without clipping
 
     def __init__(
         self,
@@ -76,21 +86,24 @@ class CameraRenderer:
         self.horizon_row = float(v_h)
         self.ground_row0 = int(np.clip(np.floor(v_h) + 1, 0, H))
         self._bands = self._ground_bands(R, Kinv)
+        self._tilt: dict[str, object] | None = None  # the tilted path's tables, built on first use
         self._build_sky(R, Kinv)
         self._build_noise()
         self._mesh = CarMesh.build(car_parts(car_bgr))
 
     # ----- precomputation ---------------------------------------------------------------------
-    def _ground_bands(self, R: np.ndarray, Kinv: np.ndarray) -> list[tuple[int, int, int, int]]:
+    def _ground_bands(
+        self, R: np.ndarray, Kinv: np.ndarray, row0: int | None = None
+    ) -> list[tuple[int, int, int, int]]:
         """Row bands (r0, r1, pyramid level, reduction) of the ground, coarser towards the horizon.
 
         Also fills ``self._band_T``: per band the texel <- world map of its level and the
-        full-image <- band-pixel map of its reduction.
+        full-image <- band-pixel map of its reduction. ``row0``: the first row (the level horizon's).
         """
         cam = self.camera
         h_cam = AXLE_HEIGHT_M + cam.base_T_cam[2, 3]
         u = (cam.width - 1) / 2.0
-        rows = np.arange(self.ground_row0, cam.height, dtype=float)
+        rows = np.arange(self.ground_row0 if row0 is None else row0, cam.height, dtype=float)
         if len(rows) == 0:
             return []
 
@@ -138,15 +151,23 @@ class CameraRenderer:
         return [tuple(b) for b in bands]
 
     def _build_sky(self, R: np.ndarray, Kinv: np.ndarray) -> None:
-        cam = self.camera
-        n_sky = self.ground_row0
-        if n_sky == 0:
+        if self.ground_row0 == 0:
             self._sky = None
             return
+        self._sky, self._sky_scale, self._sky_rows, self._sky_maps = self._sky_tables(
+            R, Kinv, self.ground_row0, 0.0
+        )
+
+    def _sky_tables(
+        self, R: np.ndarray, Kinv: np.ndarray, n_sky: int, pad_el: float
+    ) -> tuple[Any, int, int, list[tuple[np.ndarray, np.ndarray]]]:
+        """Panorama, scale, rows and remap tables of the sky in rows [0, n_sky); with ``pad_el``
+        the level pose's panorama (``self._sky``) padded by ``pad_el`` rad of its top row (the maps
+        index it that far below its top)."""
+        cam = self.camera
         # large frames render the (smooth) sky at half resolution and upsample it
         sc = 2 if cam.width >= 1000 and cam.width % 2 == 0 else 1
-        self._sky_scale = sc
-        self._sky_rows = min(int(np.ceil(n_sky / sc)) * sc, cam.height)
+        sky_rows = min(int(np.ceil(n_sky / sc)) * sc, cam.height)
         vs, us = np.mgrid[0 : int(np.ceil(n_sky / sc)), 0 : cam.width // sc].astype(np.float64)
         uu, vv = sc * us + (sc - 1) / 2.0, sc * vs + (sc - 1) / 2.0
         rays = np.stack([uu, vv, np.ones_like(uu)], axis=-1) @ (R @ Kinv).T  # base_link directions
@@ -155,18 +176,24 @@ class CameraRenderer:
         ppr = max(cam.fx, cam.fy) / sc
         top = float(el.max()) + 0.02
         bottom = min(float(el.min()), 0.0) - 0.02
-        pano = build_sky_panorama(
-            self.lighting, self.seed, ppr, top, bottom, float(np.abs(az).max()) + 0.02
-        )
-        self._sky = pano
+        if pad_el > 0 and self._sky is not None:
+            flat = self._sky
+            k0 = int(round(pad_el * flat.px_per_rad))
+            image = cv2.copyMakeBorder(flat.image, k0, 0, 0, 0, cv2.BORDER_REPLICATE)
+            pano = replace(flat, image=image, elev_top_rad=flat.elev_top_rad + k0 / flat.px_per_rad)
+        else:
+            pano = build_sky_panorama(
+                self.lighting, self.seed, ppr, top, bottom, float(np.abs(az).max()) + 0.02
+            )
         # fixed-point remap tables for SKY_PHASES sub-pixel yaw offsets; a frame picks one and
         # shifts the panorama by whole columns, which keeps the per-frame work to one remap
         mx = (az * ppr + pano.pad).astype(np.float32)
         my = ((top - el) * ppr).astype(np.float32)
-        self._sky_maps = [
+        maps = [
             cv2.convertMaps(mx + np.float32(p / self.SKY_PHASES), my, cv2.CV_16SC2)
             for p in range(self.SKY_PHASES)
         ]
+        return pano, sc, sky_rows, maps
 
     def _build_noise(self) -> None:
         cam = self.camera
@@ -194,10 +221,17 @@ class CameraRenderer:
         """
         rng = self._rng if rng is None else rng
         out = self._out
-        T = flatten(world_T_base)
-        c_T_w = np.linalg.inv(T @ self.camera.base_T_cam)
-        self._draw_sky(out, T)
-        self._draw_ground(out, c_T_w)
+        Tin = np.asarray(world_T_base, dtype=float)
+        if Tin.shape == (4, 4) and (Tin[2, 0] != 0.0 or Tin[2, 1] != 0.0):
+            T = Tin.copy()  # tilted: 6-DoF over the local ground plane
+            T[2, 3] = AXLE_HEIGHT_M
+            c_T_w = np.linalg.inv(T @ self.camera.base_T_cam)
+            self._draw_tilted(out, T, c_T_w)
+        else:
+            T = flatten(world_T_base)
+            c_T_w = np.linalg.inv(T @ self.camera.base_T_cam)
+            self._draw_sky(out, T)
+            self._draw_ground(out, c_T_w)
         if others is not None and len(others):
             self._draw_cars(out, c_T_w, others)
         if self._noise:
@@ -238,12 +272,111 @@ class CameraRenderer:
                 : self._sky_rows
             ]
 
-    def _draw_ground(self, out: np.ndarray, c_T_w: np.ndarray) -> None:
+    def _build_tilt(self) -> dict[str, object]:
+        """Tables of the tilted path: ground bands and sky rows TILT_MARGIN_DEG around the level
+        horizon."""
+        cam = self.camera
+        W, H = cam.width, cam.height
+        R = cam.base_T_cam[:3, :3]
+        Kinv = np.linalg.inv(cam.K)
+        tan_m = float(np.tan(np.radians(self.TILT_MARGIN_DEG)))
+        margin = int(np.ceil(cam.fy * tan_m + 0.5 * W * tan_m)) + 2
+        g0 = int(np.clip(self.ground_row0 - margin, 0, H))
+        s1 = int(np.clip(self.ground_row0 + margin, 0, H))
+        # the level pose's bands below its horizon; above it, thin bands at the coarsest level
+        # (far ground), skipped when the tilted horizon lies below them
+        top = len(self.ground.levels) - 1
+        tex_T_world = self.ground.texture_T_world(top)
+        bands: list[tuple[int, int, int, int]] = []
+        band_T: list[tuple[np.ndarray, np.ndarray]] = []
+        for r0 in range(g0, self.ground_row0, 8):
+            bands.append((r0, min(r0 + 8, self.ground_row0), top, 1))
+            band_T.append((tex_T_world, np.array([[1.0, 0, 0], [0, 1.0, r0], [0, 0, 1.0]])))
+        bands += self._bands
+        band_T += self._band_T
+        sky = self._sky_tables(R, Kinv, s1, np.radians(self.TILT_MARGIN_DEG)) if s1 > 0 else None
+        sky_rows = sky[2] if sky is not None else 0
+        self._tilt = {
+            "g0": g0,
+            "s1": min(s1, sky_rows),
+            "bands": bands,
+            "band_T": band_T,
+            "sky": sky,
+            "buf": np.empty((max(sky_rows, 1), W, 3), np.uint8),
+            "uu": np.arange(W, dtype=np.float64),
+            "Kinv": Kinv,
+        }
+        return self._tilt
+
+    def _draw_tilted(self, out: np.ndarray, T: np.ndarray, c_T_w: np.ndarray) -> None:
+        """Sky and ground of a tilted pose (see the module docstring)."""
+        tl = self._tilt if self._tilt is not None else self._build_tilt()
+        g0, s1 = int(tl["g0"]), int(tl["s1"])  # type: ignore[call-overload]
+        sky = tl["sky"]
+        W = self.camera.width
+        # the tilted horizon: sky where the ray through the pixel points up, a u + b v + c > 0;
+        # rows [g0, lo) wholly sky, rows [lo, hi) crossed by the horizon line
+        w_R_c = c_T_w[:3, :3].T
+        a, b, c = w_R_c[2] @ tl["Kinv"]  # type: ignore[operator]
+        lo, hi = g0, s1
+        if b < -1e-12:
+            v_l, v_r = -c / b, -(a * (W - 1) + c) / b
+            lo = int(np.clip(np.floor(min(v_l, v_r)), g0, s1))
+            hi = int(np.clip(np.ceil(max(v_l, v_r)) + 1, lo, s1))
+        if sky is None:
+            lo = hi = 0
+        self._draw_ground(out, c_T_w, tl["bands"], tl["band_T"], lo)  # type: ignore[arg-type]
+        if sky is None:
+            return
+        pano, sc, sky_rows, maps = sky  # type: ignore[misc]
+        pitch = float(np.arcsin(np.clip(-T[2, 0], -1.0, 1.0)))  # nose down positive
+        k0 = int(round(np.radians(self.TILT_MARGIN_DEG) * pano.px_per_rad))
+        shift = int(np.clip(round(pitch * pano.px_per_rad), -k0, k0))
+        yaw = float(np.arctan2(T[1, 0], T[0, 0])) % (2.0 * np.pi)
+        offset = yaw * pano.px_per_rad
+        col = int(np.floor(offset))
+        phase = int(round((offset - col) * self.SKY_PHASES))
+        if phase == self.SKY_PHASES:
+            col, phase = col + 1, 0
+        m1, m2 = maps[phase]
+        src = pano.image[k0 + shift :, col:]
+        flags, border = cv2.INTER_LINEAR, cv2.BORDER_REPLICATE
+        if sc == 1:
+            if lo > 0:
+                cv2.remap(src, m1[:lo], m2[:lo], flags, dst=out[:lo], borderMode=border)
+            part = (
+                cv2.remap(src, m1[lo:hi], m2[lo:hi], flags, borderMode=border) if hi > lo else None
+            )
+        else:
+            buf: np.ndarray = tl["buf"]  # type: ignore[assignment]
+            small = cv2.remap(src, m1, m2, flags, borderMode=border)
+            size = (W, small.shape[0] * sc)
+            buf[:sky_rows] = cv2.resize(small, size, interpolation=cv2.INTER_LINEAR)[:sky_rows]
+            out[:lo] = buf[:lo]
+            part = buf[lo:hi]
+        if part is not None:
+            uu: np.ndarray = tl["uu"]  # type: ignore[assignment]
+            vv = np.arange(lo, hi, dtype=np.float64)
+            above = (b * vv[:, None] + (a * uu + c)[None, :]) > 0.0
+            np.copyto(out[lo:hi], part, where=above[..., None])
+
+    def _draw_ground(
+        self,
+        out: np.ndarray,
+        c_T_w: np.ndarray,
+        bands: list[tuple[int, int, int, int]] | None = None,
+        band_T: list[tuple[np.ndarray, np.ndarray]] | None = None,
+        min_row: int = 0,
+    ) -> None:
         world_T_img = np.linalg.inv(self.camera.K @ c_T_w[:3, [0, 1, 3]])  # image -> world plane
         W = self.camera.width
         for (r0, r1, lev, sc), (tex_T_world, full_T_small) in zip(
-            self._bands, self._band_T, strict=True
+            self._bands if bands is None else bands,
+            self._band_T if band_T is None else band_T,
+            strict=True,
         ):
+            if r1 <= min_row:  # wholly above the (tilted) horizon: the sky covers it
+                continue
             M = tex_T_world @ world_T_img @ full_T_small  # band pixel -> texel
             size = (W // sc, (r1 - r0) // sc)
             flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
@@ -338,7 +471,7 @@ class CameraRenderer:
         W, H = self.camera.width, self.camera.height
         cars = []
         for pose in others:
-            c_T_car = c_T_w @ flatten(pose)
+            c_T_car = c_T_w @ _on_plane(pose)
             pc = corners @ c_T_car[:3, :3].T + c_T_car[:3, 3]
             if pc[:, 2].max() < NEAR_M:  # entirely behind the near plane
                 continue
@@ -357,3 +490,14 @@ class CameraRenderer:
             self._draw_shadow(out, c_T_car)
         for _, c_T_car in cars:
             self._draw_car(out, c_T_car, w_R_c)
+
+
+def _on_plane(world_T_base: np.ndarray) -> np.ndarray:
+    """A car's pose as drawn: level poses flattened; tilted ones keep roll and pitch, base_link
+    ``AXLE_HEIGHT_M`` above the drawn ground plane."""
+    T = np.asarray(world_T_base, dtype=float)
+    if T.shape == (4, 4) and (T[2, 0] != 0.0 or T[2, 1] != 0.0):
+        T = T.copy()
+        T[2, 3] = AXLE_HEIGHT_M
+        return T
+    return flatten(T)

@@ -7,20 +7,25 @@
 
 Every car is a :class:`CarRig`; each command period the lead steps first, then the trailing car,
 so the trailing camera can look the lead's pose up at its frame times.
+
+Where a person puts a car down (``people.start_lateral_sigma_m``, ``start_heading_sigma_deg``;
+0 in the ideal world) is drawn per car from a stream of its own, spawned after the others.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from twopoint.errors import TwopointError
-from twopoint.sim.drivers import DriverConfig, FollowDriver, HumanDriver, PathDriver, SurveyDriver
+from twopoint.sim.drivers import FollowDriver, HumanDriver, PathDriver, SurveyDriver
 from twopoint.sim.rig import CarRig, InitialState, Message
-from twopoint.sim.sensors import CameraConfig, CameraSensor, SensorConfig
-from twopoint.sim.vehicle import VehicleParams
+from twopoint.sim.sensors import CameraSensor
+from twopoint.sim.terrain import Ground
+from twopoint.sim.world import WorldConfig, sensor_config
 from twopoint.track import Track
 
 SCENARIOS = ("survey", "solo", "follow")
@@ -33,15 +38,33 @@ class Car:
     rig: CarRig
     driver: PathDriver
     others: list[CarRig] = field(default_factory=list)
+    start_lateral_m: float = 0.0  # where the person put the car: left of the centerline ...
+    start_heading_rad: float = 0.0  # ... and its heading error (left positive)
+
+
+def start_pose(
+    track: Track, s_m: float, world: WorldConfig, rng: np.random.Generator
+) -> tuple[InitialState, float, float]:
+    """The car put down at arc length ``s_m`` by a person: (state, lateral m, heading error rad)."""
+    people = world.people
+    lat = head = 0.0
+    if people.start_lateral_sigma_m > 0:
+        lat = people.start_lateral_sigma_m * float(rng.standard_normal())
+        # on the surface: the body (0.6 m wide) inside the edges
+        width = float(np.interp(s_m % track.length_m, track.s_m, track.width_m))
+        half = max(0.5 * width - 0.4, 0.0)
+        lat = min(max(lat, -half), half)
+    if people.start_heading_sigma_deg > 0:
+        head = math.radians(people.start_heading_sigma_deg) * float(rng.standard_normal())
+    init = InitialState.on_track(track, s_m, lat)
+    init.yaw_rad += head
+    return init, lat, head
 
 
 def build_cars(
     scenario: str,
     track: Track,
-    vehicle: VehicleParams,
-    sensors: SensorConfig,
-    driver: DriverConfig,
-    camera: CameraConfig,
+    world: WorldConfig,
     seed: int,
     start_s_m: float = 0.0,
     follow_start_gap_m: float = 3.5,
@@ -49,9 +72,16 @@ def build_cars(
     """Cars of ``scenario`` in stepping order (a leading car before the car that follows it)."""
     if scenario not in SCENARIOS:
         raise TwopointError(f"scenario={scenario}: unknown; choose one of {', '.join(SCENARIOS)}")
+    vehicle, driver, camera = world.vehicle, world.driver, world.camera
+    sensors = sensor_config(world)
     root = np.random.default_rng(seed)
     g_ego, g_lead = root.spawn(2)
     ego_rig_rng, ego_drv_rng, ego_cam_rng = g_ego.spawn(3)
+    (g_people,) = root.spawn(1)  # after the cars' streams, which stay as they were
+    g_start_ego, g_start_lead, g_survey = g_people.spawn(3)
+    (g_ground,) = root.spawn(1)  # after the above: one ground per run, shared by its cars
+    ground = Ground(world.terrain, world.surface, g_ground, vehicle)
+    ego_start, ego_lat, ego_head = start_pose(track, start_s_m, world, g_start_ego)
 
     def make_camera(rng: np.random.Generator) -> CameraSensor | None:
         if not camera.enabled:
@@ -63,30 +93,44 @@ def build_cars(
                 f"camera.enabled=true but the camera renderer is unavailable: {exc}"
             ) from None
 
-    sensors.camera_hz = camera.rate_hz
     if scenario in ("survey", "solo"):
         rig = CarRig(
             track,
             vehicle,
             sensors,
             ego_rig_rng,
-            InitialState.on_track(track, start_s_m),
+            ego_start,
             make_camera(ego_cam_rng),
+            actuation=world.actuation,
+            ground=ground,
         )
         drv: PathDriver
         if scenario == "survey":
-            drv = SurveyDriver(track, vehicle, driver)
+            people = world.people
+            drv = SurveyDriver(
+                track,
+                vehicle,
+                driver,
+                g_survey,
+                people.survey_lateral_sigma_m,
+                people.survey_wander_tau_s,
+            )
         else:
             drv = HumanDriver(track, vehicle, driver, ego_drv_rng)
-        return [Car(scenario, rig, drv)]
+        return [Car(scenario, rig, drv, start_lateral_m=ego_lat, start_heading_rad=ego_head)]
 
     lead_rig_rng, lead_drv_rng = g_lead.spawn(2)
+    lead_start, lead_lat, lead_head = start_pose(
+        track, start_s_m + follow_start_gap_m, world, g_start_lead
+    )
     lead_rig = CarRig(
         track,
         vehicle,
         sensors,
         lead_rig_rng,
-        InitialState.on_track(track, start_s_m + follow_start_gap_m),
+        lead_start,
+        actuation=world.actuation,
+        ground=ground,
     )
     lead_drv = HumanDriver(track, vehicle, driver, lead_drv_rng)
     ego_rig = CarRig(
@@ -94,13 +138,18 @@ def build_cars(
         vehicle,
         sensors,
         ego_rig_rng,
-        InitialState.on_track(track, start_s_m),
+        ego_start,
         make_camera(ego_cam_rng),
+        actuation=world.actuation,
+        ground=ground,
     )
     ego_drv = FollowDriver(
         track, vehicle, driver, ego_drv_rng, lead=lambda: (lead_drv.s_m, lead_rig.vehicle.s[3])
     )
-    return [Car("follow_lead", lead_rig, lead_drv), Car("follow", ego_rig, ego_drv, [lead_rig])]
+    return [
+        Car("follow_lead", lead_rig, lead_drv, [], lead_lat, lead_head),
+        Car("follow", ego_rig, ego_drv, [lead_rig], ego_lat, ego_head),
+    ]
 
 
 def run(

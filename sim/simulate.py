@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 from contextlib import ExitStack
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from tqdm import tqdm
@@ -18,27 +18,15 @@ from tqdm import tqdm
 from twopoint.bags import AtomicBagWriter
 from twopoint.errors import TwopointError
 from twopoint.sim import scenario as sc
-from twopoint.sim.drivers import DriverConfig
-from twopoint.sim.sensors import (
-    CameraConfig,
-    GpsSimConfig,
-    ImuSimConfig,
-    SensorConfig,
-    WheelSimConfig,
-    parse_outages,
-)
+from twopoint.sim.sensors import parse_outages
 from twopoint.sim.tracks import load_track
-from twopoint.sim.vehicle import VehicleParams
+from twopoint.sim.world import WorldConfig
 
 
 @dataclass
-class RatesConfig:
-    chassis_state_hz: float = 50.0
-    ground_truth_hz: float = 200.0
+class SimulateConfig(WorldConfig):
+    """``twopoint simulate``: the run (scenario, length, seed, track, output) in a world."""
 
-
-@dataclass
-class SimulateConfig:
     scenario: str = "solo"  # survey | solo | follow
     laps: float = 2.0
     duration_s: float | None = None  # overrides laps when set
@@ -49,24 +37,6 @@ class SimulateConfig:
     follow_start_gap_m: float = 3.5
     command_period_s: float = 0.025  # 40 Hz chassis commands
     progress: bool = True
-    vehicle: VehicleParams = field(default_factory=VehicleParams)
-    imu: ImuSimConfig = field(default_factory=ImuSimConfig)
-    gps: GpsSimConfig = field(default_factory=GpsSimConfig)
-    wheels: WheelSimConfig = field(default_factory=WheelSimConfig)
-    rates: RatesConfig = field(default_factory=RatesConfig)
-    camera: CameraConfig = field(default_factory=CameraConfig)
-    driver: DriverConfig = field(default_factory=DriverConfig)
-
-
-def sensor_config(cfg: SimulateConfig) -> SensorConfig:
-    return SensorConfig(
-        imu=cfg.imu,
-        gps=cfg.gps,
-        wheels=cfg.wheels,
-        chassis_state_hz=cfg.rates.chassis_state_hz,
-        ground_truth_hz=cfg.rates.ground_truth_hz,
-        camera_hz=cfg.camera.rate_hz,
-    )
 
 
 def output_paths(cfg: SimulateConfig) -> list[Path]:
@@ -102,15 +72,7 @@ def simulate(cfg: SimulateConfig) -> list[Path]:
     _check(cfg)
     track = load_track(cfg.track)
     cars = sc.build_cars(
-        cfg.scenario,
-        track,
-        cfg.vehicle,
-        sensor_config(cfg),
-        cfg.driver,
-        cfg.camera,
-        cfg.seed,
-        cfg.start_s_m,
-        cfg.follow_start_gap_m,
+        cfg.scenario, track, cfg, cfg.seed, cfg.start_s_m, cfg.follow_start_gap_m
     )
     paths = output_paths(cfg)  # _check made sure that none of them exists
     try:

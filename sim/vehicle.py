@@ -16,6 +16,11 @@ Model (fixed step, Heun / RK2, default 400 Hz, plain floats for speed):
   the car never reverses (vx >= 0);
 - below ``kin_speed_lo_mps`` the kinematic bicycle model holds (``r = vx tan(delta) / L``,
   ``vy = lr r``), above ``kin_speed_hi_mps`` the dynamic one; linear blend in between;
+- uneven ground (sim/terrain.py, set by the rig): gravity along the slope ``g sin(pitch)``,
+  ``-g sin(roll) cos(pitch)`` adds to the body-x / body-y accelerations (``grade_x``, ``grade_y``;
+  held by brake and motor at rest with the throttle off); ``mu_scale`` multiplies the tyres' mu
+  (dirt patches) and divides the slip stiffness. The planar single-track model stays: the body's
+  height, roll and pitch follow the ground quasi-statically (no suspension dynamics);
 - steering servo: first-order lag ``servo_tau_s`` with a rate limit ``servo_rate_rps``;
   ``delta_cmd = -steering * max_steer`` (AutoRally: steering +1 turns right).
 
@@ -92,6 +97,14 @@ class VehicleState:
     rf_mps: float = 0.0
     lb_mps: float = 0.0
     rb_mps: float = 0.0
+    # 6-DoF on uneven ground (sim/terrain.py; the flat world's values by default): base_link height,
+    # roll and pitch (ZYX Euler, FLU), the body twist, and the IMU's true specific force and rate
+    z_m: float = ar.AXLE_HEIGHT_M
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    v_body_mps: tuple[float, float, float] | None = None  # None: (vx, vy, 0)
+    w_body_rps: tuple[float, float, float] | None = None  # None: (0, 0, yaw rate)
+    imu_truth: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
 
 
 def _ssign(v: float) -> float:
@@ -110,6 +123,11 @@ class Vehicle:
         self.s = [x_m, y_m, yaw_rad, max(vx_mps, 0.0), 0.0, 0.0, 0.0]
         self.cmd = ChassisCommand()
         self._ax_prev = 0.0
+        # the ground under the car (set by the rig each step; 0 / 1 on flat uniform ground):
+        # gravity along body x, y (m/s^2) and the friction factor on the tyres' mu
+        self.grade_x = 0.0
+        self.grade_y = 0.0
+        self.mu_scale = 1.0
         self._k1: tuple[list[float], tuple[float, float, float, float]] | None = None
 
     # ----- model -------------------------------------------------------------------------------
@@ -135,6 +153,9 @@ class Vehicle:
         fx_f = p.drive_front_fraction * f_drive - fb
         fx_r = (1.0 - p.drive_front_fraction) * f_drive
         f_res = p.rolling_resistance * m * GRAVITY_MPS2 * sg + p.drag_coeff_nspm * vx * abs(vx)
+        gx, gy = self.grade_x, self.grade_y
+        if gx != 0.0 and thr <= 0.0 and vx < 0.05:
+            gx = 0.0  # at rest with the throttle off, the brake / motor holds the car on a slope
 
         transfer = m * self._ax_prev * p.cog_height_m / L
         fz_f = max(m * GRAVITY_MPS2 * p.lr_m / L - transfer, 0.1 * m * GRAVITY_MPS2)
@@ -147,6 +168,8 @@ class Vehicle:
 
         # kinematic bicycle (no tyre slip), relaxed onto its manifold
         vx_dot_k = (fx_f * cos_d + fx_r - f_res) / m
+        if gx != 0.0:
+            vx_dot_k += gx
         tan_d = sin_d / cos_d
         r_k = vx * tan_d / L
         r_dot_k = (vx_dot_k * tan_d + vx * d_dot / (cos_d * cos_d)) / L
@@ -157,12 +180,16 @@ class Vehicle:
             vxs = max(vx, 0.5)
             alpha_f = d - math.atan2(vy + p.lf_m * r, vxs)
             alpha_r = -math.atan2(vy - p.lr_m * r, vxs)
-            fxf, fyf = combined_forces_n(fx_f, alpha_f, fz_f, p.tyre_front)
-            fxr, fyr = combined_forces_n(fx_r, alpha_r, fz_r, p.tyre_rear)
+            ms = self.mu_scale
+            fxf, fyf = combined_forces_n(fx_f, alpha_f, fz_f, p.tyre_front, ms)
+            fxr, fyr = combined_forces_n(fx_r, alpha_r, fz_r, p.tyre_rear, ms)
             fy_front = fxf * sin_d + fyf * cos_d
             vx_dot_d = (fxf * cos_d - fyf * sin_d + fxr - f_res) / m + r * vy
             vy_dot_d = (fy_front + fyr) / m - r * vx
             r_dot_d = (p.lf_m * fy_front - p.lr_m * fyr) / p.yaw_inertia_kgm2
+            if gx != 0.0 or gy != 0.0:
+                vx_dot_d += gx
+                vy_dot_d += gy
             vx_dot = w * vx_dot_d + (1.0 - w) * vx_dot
             vy_dot = w * vy_dot_d + (1.0 - w) * vy_dot
             r_dot = w * r_dot_d + (1.0 - w) * r_dot
@@ -183,6 +210,12 @@ class Vehicle:
 
     def set_command(self, cmd: ChassisCommand) -> None:
         self.cmd = cmd
+        self._k1 = None
+
+    def set_ground(self, grade_x: float, grade_y: float, mu_scale: float) -> None:
+        """The ground under the car (held over the next step): gravity along body x, y
+        (m/s^2) and the factor on the tyres' mu."""
+        self.grade_x, self.grade_y, self.mu_scale = grade_x, grade_y, mu_scale
         self._k1 = None
 
     def step(self, dt_s: float) -> None:
@@ -221,8 +254,9 @@ class Vehicle:
         fx_f, fx_r, fz_f, fz_r = aux
         _, _, _, vx, vy, r, d = self.s
         half = 0.5 * p.track_width_m
-        kf = min(max(fx_f / (p.slip_stiffness * fz_f), -0.3), 0.3)
-        kr = min(max(fx_r / (p.slip_stiffness * fz_r), -0.3), 0.3)
+        ks = p.slip_stiffness * self.mu_scale  # less grip, more slip for the same force
+        kf = min(max(fx_f / (ks * fz_f), -0.3), 0.3)
+        kr = min(max(fx_r / (ks * fz_r), -0.3), 0.3)
         cos_d = math.cos(d)
         sin_d = math.sin(d)
         vyf = vy + r * p.lf_m

@@ -17,6 +17,7 @@ def make_sim_config(
 ) -> SimulateConfig:
     """configs/simulate.yaml composed with keyword overrides, as the CLI would; ``__`` separates nesting levels
     (``camera__enabled=False`` is ``camera.enabled=false``, ``gps__outages=[[5.0, 8.0]]``)."""
+    overrides.setdefault("world", "ideal")  # the tests of the ideal world's figures; opt into field
     dotted = [f"{k.replace('__', '.')}={_yaml(v)}" for k, v in overrides.items()]
     fixed = {
         "scenario": scenario,

@@ -236,6 +236,8 @@ def _check_config(dcfg: DictConfig, schema: type, prog: str, require_values: boo
             raise TwopointError(f"{names} {'is' if len(missing) == 1 else 'are'} required")
         return OmegaConf.to_object(dcfg)
     except OmegaConfBaseException as exc:  # e.g. an interpolation ${...} that does not resolve
+        if "HydraConfig was not set" in str(exc):
+            return None  # ${hydra:...} resolves only inside the job Hydra starts: checked there
         raise TwopointError(_omegaconf_error_line(exc, [], schema, prog)) from None
 
 

@@ -30,6 +30,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "twopoint.localization.commands:survey_main",
         "Turn a survey lap into a centerline CSV",
     ),
+    "sensitivity": (
+        "twopoint.experiments.commands:sensitivity_main",
+        "The sim-to-real gap: drive over swept delay, RTK correlation, model, survey",
+    ),
     "drive": (
         "twopoint.experiments.commands:drive_main",
         "Closed-loop driving of the simulated car",

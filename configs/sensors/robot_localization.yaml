@@ -1,11 +1,11 @@
 # robot_localization_test1.bag (Clearpath Husky): Microstrain 3DM-GX2 at ~30 Hz mounted rotated,
 # wheel odometry twist, SBAS GPS (sigma ~0.9 m from the NavSatFix covariance), no lever arm given.
+# sensors.topics.gps=null dead-reckons on the IMU and the odometry alone.
 name: robot_localization
 topics:
   imu: /imu/data
   gps: /fix
-  wheel: /husky_velocity_controller/odom
-  wheel_kind: odometry
+  odometry: /husky_velocity_controller/odom
   ground_truth: ""
 imu:
   base_p_imu_m: [0.0, -0.3, 0.52]
@@ -19,6 +19,12 @@ imu:
   gyro_bias_rw: 0.00002
   accel_bias_prior_sigma: 0.3
   gyro_bias_prior_sigma: 0.02
+  # the IMU's own orientation (use_orientation=true) is magnetometer-referenced: against the all-GPS
+  # track its yaw is offset by -125 deg in the first 180 s, then wanders to -85..-105 deg (20 s
+  # windows scatter 1-4 deg); no per-state sigma represents a 40 deg wander, so it stays off here.
+  # Without GPS it took the final drift from 3.1 % to 18.5 % of the distance (sigma 0.5 rad)
+  use_orientation: false
+  orientation_yaw_sigma_rad: 0.5
 gps:
   base_p_antenna_m: [0.0, 0.0, 0.0]
   sigma_m: 0.9
@@ -49,4 +55,9 @@ wheel:
   sigma_lateral_mps: 0.2
   sigma_vertical_mps: 0.1
   max_gap_s: 0.3
+  # the controller's yaw rate: raw gyro = 0.989 odometry rate - 0.0004 rad/s over the bag, residual
+  # 0.03-0.08 rad/s at 10 Hz. Without GPS it keeps the gyro bias from trading against the lateral
+  # accelerometer bias (final drift 40.6 % of the distance without it, 3.1 % with it); with GPS
+  # the figures are unchanged (1.46 m RMS from the fixes, 5.24 m after the last 60 s withheld)
+  yaw_rate_sigma_rps: 0.1
 enu_origin: first_fix

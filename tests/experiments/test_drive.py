@@ -20,7 +20,8 @@ from twopoint.track import Track
 def drive_config(**fields: object) -> DriveConfig:
     """configs/drive.yaml as the CLI composes it, with ``controller=`` picked and fields set."""
     controller = str(fields.pop("controller", "tpvdcm"))
-    cfg = compose("drive", [f"controller={controller}"])
+    world = str(fields.pop("world", "ideal"))
+    cfg = compose("drive", [f"controller={controller}", f"world={world}"])
     for k, v in fields.items():
         setattr(cfg, k, v)
     return cfg
@@ -160,11 +161,13 @@ def _stack_and_run(tmp_path: Path, to_car: bool) -> tuple[object, list[tuple[flo
     from twopoint.experiments.drive import build_stack
     from twopoint.experiments.loop import run_loop
 
-    cfg = drive_config(duration_s=10.0, centerline="truth", progress=False, write_bag=False)
+    cfg = drive_config(
+        duration_s=10.0, centerline="truth", progress=False, write_bag=False, world="field"
+    )
     cfg.ground_truth_to_car = to_car
     track = paper_oval()
     stack = build_stack(cfg, track)
-    res = run_loop(track, stack, cfg.world, cfg, cfg.seed)
+    res = run_loop(track, stack, cfg, cfg, cfg.seed)
     return stack, [(c.steering, c.throttle) for c in res.commands]
 
 

@@ -301,7 +301,7 @@ def test_real_bag_end_to_end_within_gps() -> None:
 
 
 @pytest.mark.skipif(not REAL_BAG.is_file(), reason=f"real data not present at {REAL_BAG}")
-def test_real_bag_last_minute_without_gps_is_reported() -> None:
+def test_real_bag_last_minute_without_gps_is_reported(real_all_gps) -> None:  # type: ignore[no-untyped-def]
     cfg = localize_cfg("sensors=robot_localization")
     samples, parser = read_samples(REAL_BAG, cfg.sensors, progress=False)
     res = localize_samples(samples, parser, cfg.sensors, cfg.estimator, "batch", 335.0)
@@ -310,5 +310,12 @@ def test_real_bag_last_minute_without_gps_is_reported() -> None:
     w = rep["withheld_fix_error_horizontal"]
     assert w["rms_m"] <= w["max_m"] and w["final_m"] <= w["max_m"]
     # 60 s (~50 m) of odometry + gyro dead reckoning: 8.7 m at the last fix (was 10.1 m); the goal
-    # of 5 m is not reached (see configs/localize/robot_localization.yaml)
+    # of 5 m is not reached (see configs/sensors/robot_localization.yaml)
     assert w["final_m"] <= 9.5, w
+    # restated: the withheld run's final position against the all-GPS smoothed track at the same
+    # stamp (both ENU about the same first fix): measured 5.24 m
+    tr = res.trajectory
+    ref = real_all_gps.trajectory.at(int(tr.t_ns[-1]))
+    final_m = float(np.hypot(*(tr.world_T_base[-1, :2, 3] - ref[:2, 3])))
+    assert real_all_gps.origin_lla == res.origin_lla
+    assert final_m <= 6.0, final_m

@@ -16,7 +16,7 @@ from twopoint.images import decode_image
 from twopoint.poses import planar_matrix as pose_matrix
 from twopoint.sim import sensors as S
 from twopoint.sim.scenario import build_cars
-from twopoint.sim.simulate import sensor_config, simulate
+from twopoint.sim.simulate import simulate
 from twopoint.sim.tracks import load_track
 
 
@@ -97,9 +97,7 @@ def test_follow_camera_sees_the_lead_car_at_its_true_pose(sim_bag, sim_config) -
         )
     cfg = sim_config("follow", 6.0, 2, path.parent / "unused")
     track = load_track(cfg.track)
-    cars = build_cars(
-        cfg.scenario, track, cfg.vehicle, sensor_config(cfg), cfg.driver, cfg.camera, cfg.seed
-    )
+    cars = build_cars(cfg.scenario, track, cfg, cfg.seed)
     renderer = cars[-1].rig.camera.renderer  # the same textures and lighting as in the bag
     with_lead = renderer.render(poses["ego"], [poses["lead"]], np.random.default_rng(0)).astype(
         float
@@ -133,7 +131,12 @@ def _one_line_error(proc: subprocess.CompletedProcess[str], needle: str) -> None
 def test_survey_through_the_cli_and_bad_input(tmp_path: Path) -> None:
     out = tmp_path / "run"
     ok = _cli(
-        "scenario=survey", "duration_s=6", "camera.enabled=false", f"out={out}", "progress=false"
+        "world=ideal",  # the survey lap on the true centerline (the field world's wanders)
+        "scenario=survey",
+        "duration_s=6",
+        "camera.enabled=false",
+        f"out={out}",
+        "progress=false",
     )
     assert ok.returncode == 0, ok.stderr
     gt = _gt(out / "survey.bag")

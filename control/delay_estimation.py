@@ -1,0 +1,120 @@
+"""Online identification of the actuation delay from the commanded steering and the IMU yaw rate.
+
+Nothing tells the car how long its commands take to act (compute, serial link, the chassis's loop,
+a servo slower than its datasheet). This finds out while driving: over the last ``window_s`` of
+control ticks it predicts the yaw rate each candidate delay D would give — the command delayed by
+D, through the nominal servo lag and the chassis's yaw response (the vehicle model's steady gain
+``v tan(delta) / (L (1 + K_us v^2))`` and its first-order lag) — and keeps the D whose prediction
+matches the gyro best (least squares, a constant yaw-rate offset allowed for trim and gyro bias).
+The estimate is the median of the last few fits, and stays at the configured nominal until the
+steering has varied enough to tell delays apart. The servo's own lag error folds into D, which is
+what the compensation needs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import lfilter
+
+
+@dataclass
+class DelayEstimationConfig:
+    """Settings of the online actuation-delay fit (s, rad)."""
+
+    enabled: bool = True
+    window_s: float = 6.0  # ticks used per fit
+    update_s: float = 1.0  # fit this often
+    max_delay_s: float = 0.25  # candidates 0 .. max in steps of step_s
+    step_s: float = 0.0025
+    min_steer_std_rad: float = 0.004  # wheel-angle variation a fit needs
+    min_speed_mps: float = 1.0
+    keep: int = 5  # the estimate is the median of the last ``keep`` fits
+
+
+class DelayEstimator:
+    """Feeds on (tick time, commanded wheel angle, gyro yaw rate, speed); :attr:`delay_s` out."""
+
+    def __init__(
+        self,
+        cfg: DelayEstimationConfig,
+        dt_s: float,
+        nominal_delay_s: float,
+        servo_tau_s: float,
+        wheelbase_m: float,
+        understeer_factor: float,
+        yaw_lag_s: float,
+    ) -> None:
+        self.cfg, self.dt_s = cfg, dt_s
+        self.delay_s = nominal_delay_s
+        self.tau_s, self.wb, self.us, self.lag_s = (
+            servo_tau_s,
+            wheelbase_m,
+            understeer_factor,
+            yaw_lag_s,
+        )
+        n = max(8, round(cfg.window_s / dt_s))
+        self._wheel: deque[float] = deque(maxlen=n)
+        self._gyro: deque[float] = deque(maxlen=n)
+        self._speed: deque[float] = deque(maxlen=n)
+        self._age: deque[float] = deque(maxlen=n)
+        self._every = max(1, round(cfg.update_s / dt_s))
+        self._count = 0
+        self._fits: deque[float] = deque(maxlen=max(1, cfg.keep))
+        self.fits = 0  # how many fits were made
+
+    def record(
+        self, wheel_cmd_rad: float, gyro_z_rps: float, speed_mps: float, gyro_age_s: float = 0.0
+    ) -> float:
+        """One driving tick: the wheel angle commanded now, the latest gyro rate and how old it is
+        (s), the speed. Returns the current estimate."""
+        self._age.append(gyro_age_s)
+        self._wheel.append(wheel_cmd_rad)
+        self._gyro.append(gyro_z_rps)
+        self._speed.append(speed_mps if math.isfinite(speed_mps) else 0.0)
+        self._count += 1
+        if (
+            self.cfg.enabled
+            and self._count % self._every == 0
+            and len(self._wheel) == self._wheel.maxlen
+        ):
+            est = self.fit()
+            if est is not None:
+                self._fits.append(est)
+                self.fits += 1
+                self.delay_s = float(np.median(self._fits))
+        return self.delay_s
+
+    def fit(self) -> float | None:
+        """The best delay over the window, or None if the window cannot tell."""
+        cfg = self.cfg
+        u = np.asarray(self._wheel)
+        r = np.asarray(self._gyro)
+        v = np.asarray(self._speed)
+        if u.std() < cfg.min_steer_std_rad or v.min() < cfg.min_speed_mps:
+            return None
+        sub = 10  # fine steps per tick
+        h = self.dt_s / sub
+        t_fine = np.arange(len(u) * sub) * h
+        cands = np.arange(0.0, cfg.max_delay_s + 1e-9, cfg.step_s)
+        # the command acting at fine time t under delay D was issued at tick floor((t - D)/dt)
+        idx = np.floor((t_fine[None, :] - cands[:, None]) / self.dt_s + 1e-9).astype(int)
+        acting = np.where(idx >= 0, u[np.clip(idx, 0, len(u) - 1)], u[0])
+        a_s = math.exp(-h / self.tau_s)  # servo lag, then the chassis's yaw lag (first order each)
+        wheel = lfilter(
+            [1.0 - a_s], [1.0, -a_s], acting, axis=1, zi=np.full((len(cands), 1), u[0] * a_s)
+        )[0]
+        v_f = np.repeat(v, sub)
+        r_ss = v_f * np.tan(wheel) / (self.wb * self.us)
+        a_y = math.exp(-h / max(self.lag_s, 1e-6))
+        r_hat = lfilter([1.0 - a_y], [1.0, -a_y], r_ss, axis=1, zi=r_ss[:, :1] * a_y)[0]
+        at_ticks = r_hat[:, ::sub]
+        skip = int(math.ceil((cfg.max_delay_s + 0.2) / self.dt_s))  # filter start-up
+        res = at_ticks[:, skip:] - r[None, skip:]
+        res -= res.mean(axis=1, keepdims=True)
+        sse = np.einsum("ij,ij->i", res, res)
+        # the gyro reading is older than the tick: the delay it shows is that much too long
+        return max(float(cands[int(np.argmin(sse))]) - float(np.mean(self._age)), 0.0)

@@ -1,0 +1,189 @@
+"""A real camera's imperfections as a cheap OpenCV post-process of the rendered BGR frame.
+
+Applied by :class:`twopoint.sim.sensors.CameraSensor` before the JPEG encoding, in this order:
+
+- motion blur: a box along the image motion during the exposure (``exposure_time_s``),
+  one per band of ground rows below the horizon (grows with the forward speed and the yaw
+  rate) and one for the far scene above it (yaw rate only); skipped below 1.5 px;
+- auto-exposure and white balance: the overall gain drifts as an Ornstein-Uhlenbeck process on its
+  logarithm (``exposure_sigma``, ``exposure_tau_s``), the blue and red gains against green likewise
+  (``white_balance_sigma``, ``white_balance_tau_s``);
+- vignetting: a fixed radial gain ``1 - vignetting * r^2`` (r = 1 in the corners).
+
+The gains and the vignette are one uint8 gain map applied with a single ``cv2.multiply`` (the map
+is rebuilt when the white balance has moved by more than 0.5 %, the exposure is the scalar scale),
+so the whole post-process costs about a millisecond a frame on one core. The car's motion comes
+from consecutive frame poses. The renderer adds the sensor noise (``CameraRenderer.noise_std``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import cv2
+import numpy as np
+
+from twopoint.autorally import AXLE_HEIGHT_M
+from twopoint.camera import CameraModel
+from twopoint.poses import planar_of
+
+MAP_HEADROOM = 1.6  # largest channel gain the uint8 map holds (the map stores gain / headroom)
+
+
+def any_effect(cfg: Any) -> bool:
+    """Whether the camera config ``cfg`` (a ``CameraConfig``) asks for any image effect."""
+    return bool(
+        cfg.exposure_sigma > 0
+        or cfg.white_balance_sigma > 0
+        or cfg.exposure_time_s > 0
+        or cfg.vignetting > 0
+    )
+
+
+class _LogOU:
+    """exp of an Ornstein-Uhlenbeck process (stationary std ``sigma`` of the log, time ``tau``)."""
+
+    def __init__(self, rng: np.random.Generator, sigma: float, tau_s: float, n: int) -> None:
+        self.rng, self.sigma, self.tau = rng, sigma, tau_s
+        self.x = sigma * rng.standard_normal(n) if sigma > 0 else np.zeros(n)
+
+    def step(self, dt_s: float) -> np.ndarray:
+        if self.sigma > 0 and dt_s > 0:
+            a = math.exp(-dt_s / self.tau)
+            self.x = a * self.x + self.sigma * math.sqrt(1 - a * a) * self.rng.standard_normal(
+                len(self.x)
+            )
+        return np.exp(self.x)
+
+
+def box_lengths(dx_px: float, dy_px: float, max_px: int) -> tuple[int, int]:
+    """Box-blur lengths (horizontal, vertical; 1 = none) of the motion (dx, dy) px, capped at
+    ``max_px`` along the motion; a length under 1.5 px is none."""
+    length = math.hypot(dx_px, dy_px)
+    if length < 1.5:
+        return 1, 1
+    f = min(1.0, max_px / length)
+    kx, ky = round(abs(dx_px) * f), round(abs(dy_px) * f)
+    return (kx if kx >= 2 else 1), (ky if ky >= 2 else 1)
+
+
+def _box_blur(img: np.ndarray, kx: int, ky: int) -> np.ndarray:
+    """The motion blur as a box of kx x ky px (a line along an axis; for diagonal motion the
+    rectangle it spans): O(1) a pixel whatever the length, unlike a dense line kernel."""
+    if kx == 1 and ky == 1:
+        return img
+    return cv2.blur(img, (kx, ky), borderType=cv2.BORDER_REPLICATE)
+
+
+class ImageEffects:
+    """The post-process of one camera (see module docstring); ``apply`` is called frame by frame."""
+
+    GROUND_BANDS = 4
+
+    def __init__(self, cfg: Any, camera: CameraModel, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.camera = camera
+        H, W = camera.height, camera.width
+        self.exposure = _LogOU(rng, cfg.exposure_sigma, cfg.exposure_tau_s, 1)
+        self.white = _LogOU(rng, cfg.white_balance_sigma, cfg.white_balance_tau_s, 2)
+        yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+        r2 = ((xx - (W - 1) / 2) ** 2 + (yy - (H - 1) / 2) ** 2) / (
+            ((W - 1) / 2) ** 2 + ((H - 1) / 2) ** 2
+        )
+        self._vignette = (1.0 - cfg.vignetting * r2).astype(np.float32)
+        self._wb_map: np.ndarray | None = None
+        self._wb = np.ones(3)
+        self._prev: tuple[int, float, float, float] | None = None
+        # the ground below the horizon in GROUND_BANDS bands of rows, each blurred with the motion
+        # of its middle row's ground point; the far scene above them with the yaw rate alone
+        R = camera.base_T_cam[:3, :3]
+        a, b, c = R[2] @ np.linalg.inv(camera.K)  # world-vertical part of the ray through (u, v)
+        horizon = -(a * (W - 1) / 2.0 + c) / b if abs(b) > 1e-9 else H / 2.0
+        top = int(np.clip(np.ceil(horizon) + 2, 0, H - 1))
+        edges = np.linspace(top, H, self.GROUND_BANDS + 1).round().astype(int)
+        self.split_row = int(edges[0])
+        self._bands = [
+            (int(r0), int(r1), self._ground_point(0.5 * (r0 + r1 - 1)))
+            for r0, r1 in zip(edges[:-1], edges[1:], strict=True)
+            if r1 > r0
+        ]
+        self.last_gain_bgr = np.ones(3)  # the gains of the last frame (for tests)
+        self.last_blur_px = (0.0, 0.0)  # blur length (ground, far) of the last frame
+
+    # ----- geometry -----------------------------------------------------------------------------
+    def _ground_point(self, row: float) -> np.ndarray | None:
+        """The flat-ground point (base_link) seen at image row ``row``, centre column."""
+        cam = self.camera
+        ray_c = np.linalg.inv(cam.K) @ np.array([(cam.width - 1) / 2.0, row, 1.0])
+        R, t = cam.base_T_cam[:3, :3], cam.base_T_cam[:3, 3]
+        ray_b = R @ ray_c
+        if ray_b[2] >= -1e-6:
+            return None
+        s = (-AXLE_HEIGHT_M - t[2]) / ray_b[2]
+        return t + s * ray_b
+
+    def _image_motion(self, p_base: np.ndarray, v_mps: float, w_rps: float, dt: float) -> float:
+        """Pixels the image of the static point ``p_base`` moves in ``dt`` at twist (v, w)."""
+        cam = self.camera
+        # the car moves by (v dt, 0) and turns by w dt: the point moves the other way in base_link
+        a = -w_rps * dt
+        c, s = math.cos(a), math.sin(a)
+        x, y = p_base[0] - v_mps * dt, p_base[1]
+        q = np.array([c * x - s * y, s * x + c * y, p_base[2]])
+        cam_T_base = np.linalg.inv(cam.base_T_cam)
+
+        def project(p: np.ndarray) -> np.ndarray:
+            pc = cam_T_base[:3, :3] @ p + cam_T_base[:3, 3]
+            uvw = cam.K @ pc
+            return uvw[:2] / uvw[2]
+
+        d = project(q) - project(p_base)
+        return d
+
+    # ----- per frame ----------------------------------------------------------------------------
+    def apply(self, img: np.ndarray, t_ns: int, world_T_base: np.ndarray) -> np.ndarray:
+        """The frame with the effects (``img`` may be modified in place)."""
+        cfg = self.cfg
+        x, y, yaw = planar_of(world_T_base)
+        dt = 0.0
+        v = w = 0.0
+        if self._prev is not None:
+            t0, x0, y0, yaw0 = self._prev
+            dt = (t_ns - t0) * 1e-9
+            if dt > 0:
+                v = (math.cos(yaw0) * (x - x0) + math.sin(yaw0) * (y - y0)) / dt
+                w = math.atan2(math.sin(yaw - yaw0), math.cos(yaw - yaw0)) / dt
+        self._prev = (t_ns, x, y, yaw)
+        if cfg.exposure_time_s > 0:
+            img = self._blur(img, v, w)
+        exposure = float(self.exposure.step(dt)[0])
+        br = self.white.step(dt)
+        wb = np.array([br[0], 1.0, br[1]])
+        if self._wb_map is None or np.max(np.abs(wb / self._wb - 1.0)) > 0.005:
+            self._wb = wb
+            # per channel: vignette * gain, rounded to uint8 (about 0.5 ms for the three)
+            chans = [
+                cv2.convertScaleAbs(self._vignette, alpha=255.0 * g / MAP_HEADROOM) for g in wb
+            ]
+            self._wb_map = cv2.merge(chans)
+        self.last_gain_bgr = exposure * self._wb
+        return cv2.multiply(img, self._wb_map, scale=exposure * MAP_HEADROOM / 255.0)
+
+    def _blur(self, img: np.ndarray, v: float, w: float) -> np.ndarray:
+        cfg = self.cfg
+        T = cfg.exposure_time_s
+        ground = 0.0
+        for r0, r1, p in self._bands:
+            if p is None:
+                continue
+            d = self._image_motion(p, v, w, T)
+            ground = max(ground, float(math.hypot(*d)))
+            kx, ky = box_lengths(float(d[0]), float(d[1]), cfg.max_blur_px)
+            img[r0:r1] = _box_blur(img[r0:r1], kx, ky)
+        r = self.split_row
+        far = abs(self.camera.fx * w * T)  # a distant point: the yaw rate alone
+        kx, _ = box_lengths(far, 0.0, cfg.max_blur_px)
+        img[:r] = _box_blur(img[:r], kx, 1)
+        self.last_blur_px = (ground, far)
+        return img

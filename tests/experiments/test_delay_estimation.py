@@ -1,0 +1,70 @@
+"""The car-side actuation-delay fit finds the simulated car's delay from commands and the gyro."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from twopoint.autorally import TOPIC_IMU, TOPIC_WHEELS, ChassisCommand
+from twopoint.control.delay_estimation import DelayEstimationConfig, DelayEstimator
+from twopoint.control.steering import yaw_response
+from twopoint.control.vehicle_model import VehicleModelConfig
+from twopoint.sim.rig import CarRig, InitialState
+from twopoint.sim.sensors import SensorConfig
+from twopoint.sim.tracks import paper_oval
+from twopoint.sim.vehicle import VehicleParams
+from twopoint.sim.world import ActuationConfig
+
+DT_S = 0.025
+
+
+def _estimate(delay_s: float, steer_sigma: float, seconds: float = 25.0) -> DelayEstimator:
+    """Drive the simulated chassis open loop (a random smooth steering, 4 m/s) and fit its delay
+    from what the car sees: the commands it sent, the gyro and the wheel speeds."""
+    model = VehicleModelConfig()  # the car's nominal model, not the simulated one
+    yr = yaw_response(model, 4.0)
+    est = DelayEstimator(
+        DelayEstimationConfig(),
+        DT_S,
+        model.actuation_delay_s,
+        model.servo_tau_s,
+        model.wheelbase_m,
+        yr.understeer_factor,
+        yr.lag_s,
+    )
+    act = ActuationConfig(delay_s=[delay_s, delay_s])
+    rig = CarRig(
+        paper_oval(),
+        VehicleParams(),
+        SensorConfig(),
+        np.random.default_rng(0),
+        InitialState(0.0, 0.0, 0.0, 4.0),
+        actuation=act,
+    )
+    rng = np.random.default_rng(1)
+    gz, t_gyro, v, steer = 0.0, rig.t_ns, 4.0, 0.0
+    for _ in range(round(seconds / DT_S)):
+        steer = 0.97 * steer + 0.03 * float(rng.normal(0.0, steer_sigma))
+        age = (rig.t_ns - t_gyro) * 1e-9
+        est.record(-steer * math.radians(model.max_steer_deg), gz, v, age)
+        cmd = ChassisCommand(steering=steer, throttle=0.12 + 0.3 * (4.0 - v), sender="test")
+        for topic, t_ns, m in rig.step(cmd, DT_S):
+            if topic == TOPIC_IMU:
+                gz, t_gyro = m.angular_velocity.z, t_ns
+            elif topic == TOPIC_WHEELS:
+                v = 0.25 * (m.lfSpeed + m.rfSpeed + m.lbSpeed + m.rbSpeed)
+    return est
+
+
+@pytest.mark.parametrize("delay_s", [0.03, 0.09])
+def test_the_fit_finds_the_delay(delay_s: float) -> None:
+    est = _estimate(delay_s, 0.6)
+    assert est.fits > 10
+    assert est.delay_s == pytest.approx(delay_s, abs=0.01)
+
+
+def test_without_steering_the_estimate_stays_nominal() -> None:
+    est = _estimate(0.09, 0.0, seconds=10.0)
+    assert est.fits == 0 and est.delay_s == VehicleModelConfig().actuation_delay_s
