@@ -110,16 +110,11 @@ class MessageParser:
             raise TwopointError(
                 f"sensors.topics.wheel_kind={t.wheel_kind}: expected wheelSpeeds or odometry"
             )
+        null_means = {"gps": " (null: no GPS)", "odometry": " (null: the wheel topic)"}
         for key in ("imu", "gps", "wheel", "odometry"):
             name = getattr(t, key)
             if name is not None and not str(name).strip():
-                why = (
-                    " (null: no GPS)"
-                    if key == "gps"
-                    else " (null: unset)"
-                    if key == "odometry"
-                    else ""
-                )
+                why = null_means.get(key, "")
                 raise TwopointError(f"sensors.topics.{key}: empty topic name; give a topic{why}")
         # the body-velocity source: the Odometry topic when set, else the wheel topic of its kind
         if t.odometry is not None:

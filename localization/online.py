@@ -20,6 +20,7 @@ first grid time at or after the first IMU sample, roll and pitch from gravity, p
 (tight priors: they define the output frame, origin at the first pose, x the initial heading,
 z up); with ``sensors.imu.use_orientation`` the attitude and every state's yaw come from the IMU's
 own orientation (the axes are then those of its reference frame). See :func:`output_frame`.
+With ``sensors.wheel.yaw_rate_sigma_rps`` an Odometry twist's yaw rate also measures the gyro bias.
 """
 
 from __future__ import annotations

@@ -228,8 +228,8 @@ class CarRig:
                 st = st or self.state
                 out.append((ar.TOPIC_GROUND_TRUTH, t_ns, S.ground_truth_message(t_ns, st)))
             if sched["wheels"].due(t_ns):
-                st = st or self._planar_state()
-                out.append((ar.TOPIC_WHEELS, t_ns, self.wheels.message(t_ns, st)))
+                wst = st or self._planar_state()  # planar suffices (GPS below gets the 6-DoF)
+                out.append((ar.TOPIC_WHEELS, t_ns, self.wheels.message(t_ns, wst)))
                 if odom_topic:
                     out.append((odom_topic, t_ns, self.wheels.odometry_message(t_ns)))
             if sched["chassis"].due(t_ns):

@@ -294,10 +294,18 @@ class Imu:
 
 
 def antenna_enu_m(st: VehicleState, mount_m: Sequence[float]) -> tuple[float, float, float]:
-    """True antenna position (ENU, m) for the ground-truth state."""
-    c, s = math.cos(st.yaw_rad), math.sin(st.yaw_rad)
+    """True antenna position (ENU, m) for the ground-truth state (6-DoF on uneven ground)."""
     mx, my, mz = mount_m
-    return st.x_m + c * mx - s * my, st.y_m + s * mx + c * my, AXLE_HEIGHT_M + mz
+    if st.roll_rad == 0.0 and st.pitch_rad == 0.0 and st.z_m == AXLE_HEIGHT_M:
+        c, s = math.cos(st.yaw_rad), math.sin(st.yaw_rad)  # the flat world's exact old path
+        return st.x_m + c * mx - s * my, st.y_m + s * mx + c * my, AXLE_HEIGHT_M + mz
+    cr, sr = math.cos(st.roll_rad), math.sin(st.roll_rad)
+    cp, sp = math.cos(st.pitch_rad), math.sin(st.pitch_rad)
+    cy, sy = math.cos(st.yaw_rad), math.sin(st.yaw_rad)
+    # R = Rz(yaw) Ry(pitch) Rx(roll) applied to the mount
+    x1, y1, z1 = mx, cr * my - sr * mz, sr * my + cr * mz
+    x2, z2 = cp * x1 + sp * z1, -sp * x1 + cp * z1
+    return st.x_m + cy * x2 - sy * y1, st.y_m + sy * x2 + cy * y1, st.z_m + z2
 
 
 def parse_outages(outages: Sequence[Any]) -> list[tuple[float, float]]:

@@ -19,12 +19,10 @@ imu:
   gyro_bias_rw: 0.00002
   accel_bias_prior_sigma: 0.3
   gyro_bias_prior_sigma: 0.02
-  # the IMU's own orientation (use_orientation=true) is magnetometer-referenced: against the all-GPS
-  # track its yaw is offset by -125 deg in the first 180 s, then wanders to -85..-105 deg (20 s
-  # windows scatter 1-4 deg); no per-state sigma represents a 40 deg wander, so it stays off here.
-  # Without GPS it took the final drift from 3.1 % to 18.5 % of the distance (sigma 0.5 rad)
-  use_orientation: false
-  orientation_yaw_sigma_rad: 0.5
+  # use_orientation stays off (the default): the IMU's own orientation is magnetometer-referenced;
+  # against the all-GPS track its yaw is offset by -125 deg in the first 180 s, then wanders to
+  # -85..-105 deg (20 s windows scatter 1-4 deg), and no per-state sigma represents a 40 deg wander.
+  # Without GPS it takes the final drift from 3.1 % to 18.5 % of the distance (sigma 0.5 rad)
 gps:
   base_p_antenna_m: [0.0, 0.0, 0.0]
   sigma_m: 0.9

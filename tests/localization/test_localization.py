@@ -317,5 +317,8 @@ def test_real_bag_last_minute_without_gps_is_reported(real_all_gps) -> None:  # 
     tr = res.trajectory
     ref = real_all_gps.trajectory.at(int(tr.t_ns[-1]))
     final_m = float(np.hypot(*(tr.world_T_base[-1, :2, 3] - ref[:2, 3])))
+    print(
+        f"\nlast 60 s withheld: final {final_m:.2f} m from the all-GPS track, {w['final_m']:.2f} m from the fix"
+    )
     assert real_all_gps.origin_lla == res.origin_lla
     assert final_m <= 6.0, final_m

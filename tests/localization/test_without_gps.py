@@ -6,7 +6,8 @@ and x along the initial heading), as a fraction of the reference's path length. 
 - robot_localization_test1.bag, ``sensors=robot_localization sensors.topics.gps=null``, against
   the all-GPS smoothed track: final 11.0 m = 3.1 % of 353.7 m (the maximum); online 12.8 m final;
   without the odometry's yaw rate (``sensors.wheel.yaw_rate_sigma_rps=0``) 143.7 m = 40.6 %; with
-  the IMU's orientation (``sensors.imu.use_orientation=true``) 65.3 m = 18.5 %.
+  the IMU's orientation (``sensors.imu.use_orientation=true``) 65.3 m = 18.5 % (its magnetometer
+  yaw wanders 40 deg against the GPS track), its end point 15 m from robot_localization's own.
 - the simulated solo lap (ideal world, seeds 1-3) as an IMU + /odom bag, ``sensors=odometry_imu``,
   against the ground truth: final 0.08 m = 0.11-0.12 % of 70 m, max 0.14-0.21 m = 0.20-0.30 %
   (online: final 0.11 %, max 0.30 %).
@@ -287,11 +288,16 @@ def test_sim_imu_and_odometry_dead_reckon(
     err, length = aligned_errors(est, gt)
     assert length > 50.0
     final_pct, max_pct = 100 * err[-1] / length, 100 * err.max() / length
-    assert final_pct <= limit_pct and max_pct <= limit_pct, (final_pct, max_pct, length)
     # the online pass (what the car would run) within the same limit
     samples, parser = read_samples(bag, cfg.sensors, progress=False)
     online = localize_samples(samples, parser, cfg.sensors, cfg.estimator, "online")
     err_online, _ = aligned_errors(online.trajectory, gt)
+    print(
+        f"\nsim {world} IMU + /odom over {length:.1f} m: batch final {err[-1]:.3f} m "
+        f"({final_pct:.2f} %), max {err.max():.3f} m ({max_pct:.2f} %); online final "
+        f"{100 * err_online[-1] / length:.2f} %, max {100 * err_online.max() / length:.2f} %"
+    )
+    assert final_pct <= limit_pct and max_pct <= limit_pct, (final_pct, max_pct, length)
     assert 100 * err_online.max() / length <= limit_pct
 
 
@@ -310,6 +316,10 @@ def test_real_bag_without_gps_against_the_all_gps_track(
     est = read_tum(stem.with_suffix(".tum"))
     assert np.abs(est.world_T_base[0, :2, 3]).max() < 0.01
     err, length = aligned_errors(est, real_all_gps.trajectory)
+    print(
+        f"\nreal bag, GPS withheld: final {err[-1]:.2f} m = {100 * err[-1] / length:.2f} % of "
+        f"{length:.1f} m, max {err.max():.2f} m"
+    )
     assert 330.0 < length < 380.0  # measured 353.7 m
     # measured 11.0 m = 3.1 % (without the odometry's yaw rate 143.7 m = 40.6 %)
     assert 100 * err[-1] / length <= 5.0, (err[-1], length)
@@ -325,7 +335,7 @@ def test_real_bag_without_gps_with_the_imu_orientation(real_all_gps: Localizatio
     assert res.frame[0] == "first_pose_imu_orientation"
     tr = res.trajectory
     # the axes are the IMU's reference: on average the yaw is the IMU's own (through the mount);
-    # measured mean 0.00 deg, RMS 9.0 deg (the initial-heading frame: mean 4.8, RMS 15.1 deg)
+    # measured mean -0.35 deg, RMS 9.5 deg (the initial-heading frame: mean 4.8, RMS 15.1 deg)
     est = res.estimator
     assert est is not None
     dev = []
@@ -342,4 +352,10 @@ def test_real_bag_without_gps_with_the_imu_orientation(real_all_gps: Localizatio
     assert math.dist(tr.world_T_base[-1, :2, 3], RL_FINAL_XY_M) <= 20.0
     # the magnetometer yaw wanders 40 deg against the GPS track: measured 65.3 m = 18.5 %
     err, length = aligned_errors(tr, real_all_gps.trajectory)
+    print(
+        f"\nreal bag, GPS withheld, IMU orientation: final {err[-1]:.2f} m = "
+        f"{100 * err[-1] / length:.2f} % of {length:.1f} m; end point "
+        f"{math.dist(tr.world_T_base[-1, :2, 3], RL_FINAL_XY_M):.1f} m from robot_localization's; "
+        f"yaw - IMU's yaw: mean {dev_deg.mean():.2f} deg, RMS {np.sqrt(np.mean(dev_deg**2)):.1f}"
+    )
     assert 100 * err[-1] / length <= 25.0, (err[-1], length)
