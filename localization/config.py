@@ -64,7 +64,7 @@ class GpsConfig:
     base_p_antenna_m: list[float] = field(default_factory=lambda: list(ar.GPS_MOUNT_M))
     sigma_m: float = 0.02  # horizontal, per axis
     vertical_sigma_m: float = 0.04
-    use_covariance: bool = False  # take sigma from NavSatFix position_covariance when it has one
+    use_covariance: bool = True  # take sigma from NavSatFix position_covariance when it has one (RTK float: decimetres)
     # floor on the vertical sigma (m): SBAS altitude wanders by tens of metres over minutes
     vertical_sigma_min_m: float = 0.0
     # factor sigma = fix sigma * sigma_scale: fixes whose errors are correlated over tau seconds at

@@ -104,7 +104,14 @@ def errors(
     dyaw = np.angle(np.exp(1j * (_yaw(E) - _yaw(G))))
     rel = np.einsum("nji,njk->nik", G[:, :3, :3], E[:, :3, :3])
     ang = np.linalg.norm(Rotation.from_matrix(rel).as_rotvec(), axis=1)
+    # roll and pitch as tf2 fixed-axis angles (R = Rz(yaw) Ry(pitch) Rx(roll)) of each pose
+    eul_e = Rotation.from_matrix(E[:, :3, :3]).as_euler("ZYX")
+    eul_g = Rotation.from_matrix(G[:, :3, :3]).as_euler("ZYX")
+    d_pitch = np.angle(np.exp(1j * (eul_e[:, 1] - eul_g[:, 1])))
+    d_roll = np.angle(np.exp(1j * (eul_e[:, 2] - eul_g[:, 2])))
     return {
+        "roll_rmse_deg": float(np.degrees(np.sqrt(np.mean(d_roll**2)))),
+        "pitch_rmse_deg": float(np.degrees(np.sqrt(np.mean(d_pitch**2)))),
         "pairs": int(len(ie)),
         "covered_s": covered,  # first to last associated ground-truth stamp
         "ground_truth_s": span,  # first to last ground-truth stamp (in the window)
@@ -130,6 +137,8 @@ def table(res: dict[str, Any]) -> str:
         ("horizontal RMSE (m)", f"{res['horizontal_rmse_m']:.4f}"),
         ("heading RMSE (deg)", f"{res['heading_rmse_deg']:.3f}"),
         ("heading max (deg)", f"{res['heading_max_deg']:.3f}"),
+        ("roll RMSE (deg)", f"{res['roll_rmse_deg']:.3f}"),
+        ("pitch RMSE (deg)", f"{res['pitch_rmse_deg']:.3f}"),
         ("rotation RMSE (deg)", f"{res['rotation_rmse_deg']:.3f}"),
     ]
     w = max(len(a) for a, _ in rows)

@@ -25,6 +25,14 @@ from twopoint.localization.pipeline import (
 from twopoint.poses import write_tum
 
 
+def _latency_ms(lat_ns: list[int]) -> dict[str, float] | None:
+    """Median and max of a receiver's latency: a fix's record (arrival) time minus its stamp."""
+    if not lat_ns:
+        return None
+    a = np.asarray(lat_ns, dtype=float) * 1e-6
+    return {"median": float(np.median(a)), "max": float(a.max())}
+
+
 def report(res: LocalizationResult, bag: str, lever_m: list[float] | None = None) -> dict[str, Any]:
     """The JSON summary of a run."""
     lat = np.array(res.update_latency_s) * 1e3
@@ -39,6 +47,9 @@ def report(res: LocalizationResult, bag: str, lever_m: list[float] | None = None
         "gps_fixes_used": res.gps_used,
         "gps_fixes_rejected": res.gps_rejected,
         "gps_fixes_no_fix": res.gps_no_fix,
+        "gps_fixes_by_status": {str(k): v for k, v in sorted(res.gps_by_status.items())},
+        "gps_fixes_not_rtk_fixed": sum(v for k, v in res.gps_by_status.items() if k < 2),
+        "gps_latency_ms": _latency_ms(res.gps_latency_ns),
         "gps_fixes_before_first_state": res.gps_before_first_state,
         "gps_fixes_withheld": res.gps_withheld,
         "out_of_order_stamps": res.out_of_order,

@@ -65,6 +65,8 @@ class InputStats:
     gps: int = 0
     wheel: int = 0
     gps_no_fix: int = 0
+    gps_by_status: dict[int, int] = field(default_factory=dict)  # NavSatStatus -> valid fixes
+    gps_latency_ns: list[int] = field(default_factory=list)  # record (arrival) time - stamp
     out_of_order: dict[str, int] = field(default_factory=dict)
 
 
@@ -193,7 +195,7 @@ class MessageParser:
             if self.sensors.wheel.yaw_rate_sigma_rps > 0:
                 rate = float(msg.twist.twist.angular.z)
             return WheelSample(t, self._wheel_speed(msg), rate)
-        return self._gps(topic, t, msg)
+        return self._gps(topic, t, msg, int(t_ns))
 
     def _wheel_speed(self, msg: Any) -> float:
         w = self.sensors.wheel
@@ -206,13 +208,16 @@ class MessageParser:
                 raise TwopointError(f"sensors.wheel.wheels: {exc}") from None
         return w.scale * v
 
-    def _gps(self, topic: str, t: int, msg: Any) -> GpsSample | None:
+    def _gps(self, topic: str, t: int, msg: Any, t_record_ns: int) -> GpsSample | None:
         lat, lon, alt = float(msg.latitude), float(msg.longitude), float(msg.altitude)
         if int(msg.status.status) < 0 or not all(map(math.isfinite, (lat, lon, alt))):
             self.stats.gps_no_fix += 1
             return None
         if not self._in_order(topic, t):
             return None
+        status = int(msg.status.status)  # 2 RTK fixed (GBAS), 1 float/SBAS, 0 single point
+        self.stats.gps_by_status[status] = self.stats.gps_by_status.get(status, 0) + 1
+        self.stats.gps_latency_ns.append(t_record_ns - t)
         if self.origin_lla is None:
             self.origin_lla = (lat, lon, alt)
         self.stats.gps += 1

@@ -34,6 +34,8 @@ class LocalizationResult:
     gps_used: int
     gps_rejected: int
     gps_no_fix: int
+    gps_by_status: dict[int, int]
+    gps_latency_ns: list[int]
     gps_before_first_state: int
     gps_withheld: int
     out_of_order: dict[str, int]
@@ -251,6 +253,8 @@ def localize_samples(
         gps_used=len(used),
         gps_rejected=sum(not r.accepted for r in in_graph),
         gps_no_fix=parser.stats.gps_no_fix,
+        gps_by_status=dict(parser.stats.gps_by_status),
+        gps_latency_ns=list(parser.stats.gps_latency_ns),
         gps_before_first_state=parser.stats.gps - len(withheld) - len(in_graph),
         gps_withheld=len(withheld),
         withheld_fixes=withheld,

@@ -71,9 +71,7 @@ def simulate(cfg: SimulateConfig) -> list[Path]:
     """Run the scenario and write its bag(s); returns their paths (ego car last)."""
     _check(cfg)
     track = load_track(cfg.track)
-    cars = sc.build_cars(
-        cfg.scenario, track, cfg, cfg.seed, cfg.start_s_m, cfg.follow_start_gap_m
-    )
+    cars = sc.build_cars(cfg.scenario, track, cfg, cfg.seed, cfg.start_s_m, cfg.follow_start_gap_m)
     paths = output_paths(cfg)  # _check made sure that none of them exists
     try:
         with ExitStack() as stack:
