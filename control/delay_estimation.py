@@ -26,8 +26,8 @@ class DelayEstimationConfig:
     """Settings of the online actuation-delay fit (s, rad)."""
 
     enabled: bool = True
-    window_s: float = 6.0  # ticks used per fit
-    update_s: float = 1.0  # fit this often
+    window_s: float = 4.0  # ticks used per fit
+    update_s: float = 0.5  # fit this often
     max_delay_s: float = 0.25  # candidates 0 .. max in steps of step_s
     step_s: float = 0.0025
     min_steer_std_rad: float = 0.004  # wheel-angle variation a fit needs

@@ -27,7 +27,9 @@ class VehicleModelConfig:
     max_steer_deg: float = ar.MAX_STEER_DEG  # wheel angle at steering command +-1
     servo_tau_s: float = ar.SERVO_TAU_S  # steering servo first-order lag
     servo_rate_rps: float = ar.SERVO_RATE_RPS  # steering servo rate limit (wheel angle)
-    actuation_delay_s: float = 0.005  # tick -> command at the chassis (compute + serial link)
+    # tick -> command at the chassis (compute, serial link, the chassis's loop): a prior, mid-range
+    # of what hobby-servo cars show; the online fit (control/delay_estimation.py) replaces it
+    actuation_delay_s: float = 0.04
 
     @property
     def wheelbase_m(self) -> float:

@@ -44,14 +44,15 @@ def demo_main(cfg: DemoConfig) -> None:
     failed = [s.name for s in runner.stages if not s.ok]
     d = runner.get("drive tpvdcm")
     ours = (
-        f"mean |lateral error| {d['mean_abs_lateral_error_m']:.4f} m (std "
-        f"{d['std_abs_lateral_error_m']:.4f}), {d['boundary_contacts']} boundary contacts"
+        f"mean |lateral error| {d['mean_abs_lateral_error_surveyed_m']:.4f} m from the surveyed "
+        f"centerline, {d['mean_abs_lateral_error_m']:.4f} m (std {d['std_abs_lateral_error_m']:.4f}) "
+        f"from the true one, {d['boundary_contacts']} boundary contacts"
         if d
         else "no drive result"
     )
     status = "ok" if not failed else f"FAILED: {', '.join(failed)}"
     print(
-        f"twopoint demo: {status}; TPVDCM {cfg.laps} laps on the surveyed centerline: {ours}; "
+        f"twopoint demo: {status}; {cfg.world_name} world, TPVDCM {cfg.laps} laps: {ours}; "
         f"paper {PAPER_MEAN_M} m (std {PAPER_STD_M}); {time.perf_counter() - t0:.0f} s; {report}"
     )
     if failed:

@@ -169,23 +169,25 @@ def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
         "",
         "## Result",
         "",
-        "| | mean abs lateral error [m] | std [m] | max [m] | boundary contacts |",
-        "|---|---|---|---|---|",
-        f"| paper (real AutoRally, ground-truth features) | {PAPER_MEAN_M} | {PAPER_STD_M} | n/a | 0 |",
+        "The paper measured the error from its surveyed centerline (its ground truth); we report it "
+        "from the surveyed centerline and from the true one (the simulator's): a person's survey lap "
+        "lies off the true line by its wander.",
+        "",
+        "| | mean abs lateral error from the surveyed centerline [m] | from the true centerline [m] "
+        "| std (true) [m] | max (true) [m] | boundary contacts | full lock |",
+        "|---|---|---|---|---|---|---|",
+        f"| paper (real AutoRally, ground-truth features) | {PAPER_MEAN_M} (std {PAPER_STD_M}) | n/a "
+        "| n/a | n/a | 0 | n/a |",
     ]
-    if d:
-        L.append(
-            f"| ours (simulated AutoRally, TPVDCM) | {_fmt(d['mean_abs_lateral_error_m'])} | "
-            f"{_fmt(d['std_abs_lateral_error_m'])} | {_fmt(d['max_abs_lateral_error_m'], 3)} | "
-            f"{d['boundary_contacts']} |"
-        )
-    for b in cfg.baselines:
-        bd = runner.get(f"drive {b}")
-        if bd:
+    rows = [("ours (simulated AutoRally, TPVDCM)", d)]
+    rows += [(f"ours, baseline {b}", runner.get(f"drive {b}")) for b in cfg.baselines]
+    for name, m in rows:
+        if m:
             L.append(
-                f"| ours, baseline {b} | {_fmt(bd['mean_abs_lateral_error_m'])} | "
-                f"{_fmt(bd['std_abs_lateral_error_m'])} | {_fmt(bd['max_abs_lateral_error_m'], 3)} | "
-                f"{bd['boundary_contacts']} |"
+                f"| {name} | {_fmt(m.get('mean_abs_lateral_error_surveyed_m', float('nan')))} | "
+                f"{_fmt(m['mean_abs_lateral_error_m'])} | {_fmt(m['std_abs_lateral_error_m'])} | "
+                f"{_fmt(m['max_abs_lateral_error_m'], 3)} | {m['boundary_contacts']} | "
+                f"{100 * m.get('full_lock_fraction', float('nan')):.1f} % |"
             )
     if d:
         L += [
@@ -198,6 +200,9 @@ def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
             "(actuation, half the 40 Hz period, the chassis yaw lag), so that the only delay in the "
             "loop the "
             "driver model sees is its own T_P. See docs/steering.md.",
+            "",
+            f"Actuation delay: drawn {1000 * d['actuation_delay_s']:.0f} ms, estimated online "
+            f"{1000 * d['estimated_actuation_delay_s']:.0f} ms (the car is not told the drawn one).",
             "",
             f"Lap times [s]: {', '.join(f'{v:.2f}' for v in d['lap_times_s'])}; mean speed "
             f"{d['mean_speed_mps']:.2f} m/s; min clearance of the body to the edge "

@@ -36,7 +36,7 @@ def test_demo_runs_every_stage_and_writes_the_report(tmp_path: Path) -> None:
     for png in ("trajectory.png", "signals.png"):
         assert (tmp_path / "d" / "drive_tpvdcm" / png).stat().st_size > 1000
         assert f"drive_tpvdcm/{png}" in report
-    assert "camera is off" in report
+    assert "camera is off" in report and "World `field`" in report  # the default world
     assert "FAILED" not in report
 
 

@@ -359,3 +359,32 @@ def test_real_bag_without_gps_with_the_imu_orientation(real_all_gps: Localizatio
         f"yaw - IMU's yaw: mean {dev_deg.mean():.2f} deg, RMS {np.sqrt(np.mean(dev_deg**2)):.1f}"
     )
     assert 100 * err[-1] / length <= 25.0, (err[-1], length)
+
+
+@pytest.mark.parametrize(("world", "limit_pct"), [("ideal", 1.0), ("field", 3.0)])
+def test_sim_native_odom_without_gps(sim_bag, tmp_path: Path, world: str, limit_pct: float) -> None:  # type: ignore[no-untyped-def]
+    """The simulator's own /odom (a wheel controller's twist from the Hall sensors) and the IMU,
+    no GPS topic at all: dead reckoning within ``limit_pct`` of the distance travelled."""
+    bag = sim_bag(
+        "solo",
+        None,
+        1,
+        camera__enabled=False,
+        laps=1,
+        world=world,
+        wheels__odometry_topic=ODOM,
+        gps__rate_hz=0,
+    )
+    assert ar.TOPIC_GPS not in bag_topics(bag) and ODOM in bag_topics(bag)
+    stem = tmp_path / "dr"
+    cfg = localize_cfg(
+        f"bag={bag}", f"out={stem}", "sensors=odometry_imu", f"sensors.topics.imu={ar.TOPIC_IMU}"
+    )
+    localize_cmd.run(cfg)
+    err, length = aligned_errors(read_tum(stem.with_suffix(".tum")), read_ground_truth(bag))
+    final_pct, max_pct = 100 * err[-1] / length, 100 * err.max() / length
+    print(
+        f"\nsim {world} native /odom over {length:.1f} m: final {final_pct:.2f} %, max {max_pct:.2f} %"
+    )
+    assert length > 50.0
+    assert final_pct <= limit_pct and max_pct <= limit_pct, (final_pct, max_pct)
