@@ -70,6 +70,10 @@ class GpsConfig:
     # factor sigma = fix sigma * sigma_scale: fixes whose errors are correlated over tau seconds at
     # rate f carry about 1 / (tau f) independent samples each, so scale by sqrt(tau f); gates unchanged
     sigma_scale: float = 1.0
+    # a fix that is not RTK fixed (NavSatStatus < 2: float, SBAS, single point) counts its reported
+    # sigma times this: an RTK float error is one offset wandering over the episode, not white,
+    # so ~20 Hz x ~5 s of fixes carry about one fix's worth: sqrt(100) = 10
+    float_sigma_scale: float = 10.0
     huber_k: float = 3.0  # robust kernel threshold in sigmas (0 = plain Gaussian)
     gate_m: float = 0.5  # reject a fix this far (horizontal) from the prediction ...
     gate_sigmas: float = 6.0  # ... or this many of its sigmas, whichever is larger

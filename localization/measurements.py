@@ -231,6 +231,8 @@ class MessageParser:
             and np.all(cov[[0, 4, 8]] > 0)
         ):
             sigma = np.sqrt(cov[[0, 4, 8]])
+        if status < 2:  # not RTK fixed: a float solution's error is a slowly wandering offset
+            sigma = sigma * g.float_sigma_scale
         sigma[2] = max(sigma[2], g.vertical_sigma_min_m)
         return GpsSample(t, enu, sigma)
 

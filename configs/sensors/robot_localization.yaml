@@ -36,6 +36,8 @@ gps:
   # minute without GPS from 8.7 m to 6.8 m (with sigma_lateral_mps 0.1) but leaves the track 2.1 m
   # RMS from the fixes it smooths (> the 1.5 m asked), so the fixes keep their own sigma here
   sigma_scale: 1.0
+  # an SBAS receiver: never RTK fixed, its covariance is all there is
+  float_sigma_scale: 1.0
   huber_k: 4.0
   gate_m: 5.0
   gate_sigmas: 5.0
