@@ -71,9 +71,12 @@ class GpsConfig:
     # rate f carry about 1 / (tau f) independent samples each, so scale by sqrt(tau f); gates unchanged
     sigma_scale: float = 1.0
     # a fix that is not RTK fixed (NavSatStatus < 2: float, SBAS, single point) counts its reported
-    # sigma times this: an RTK float error is one offset wandering over the episode, not white,
-    # so ~20 Hz x ~5 s of fixes carry about one fix's worth: sqrt(100) = 10
-    float_sigma_scale: float = 10.0
+    # sigma times this: an RTK float error is one offset wandering over the episode, not white.
+    # Measured on field drives (online pose through a 8-15 s float episode): x1 follows the float
+    # offset (0.63 m max), x10 leaves it to dead reckoning, which is good late in a run (0.18 m)
+    # and bad early, before the biases have settled (1.2 m); x3 is the compromise (0.43 / 0.36 m).
+    # The fix is a wheel-scale and a GPS-bias state (not built).
+    float_sigma_scale: float = 3.0
     huber_k: float = 3.0  # robust kernel threshold in sigmas (0 = plain Gaussian)
     gate_m: float = 0.5  # reject a fix this far (horizontal) from the prediction ...
     gate_sigmas: float = 6.0  # ... or this many of its sigmas, whichever is larger
