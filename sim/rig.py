@@ -10,11 +10,13 @@ keeps its measurement stamp in the header and is returned at its delivery time (
 tuple, the bag's record time), possibly from a later ``step``: the car-side stack sees it late.
 
 On uneven ground (``ground``, sim/terrain.py, one per run shared by its cars) the planar chassis
-model gets the slope's gravity and the surface's friction factor every ``GROUND_EVERY`` steps; the
-body's height, roll and pitch follow the ground quasi-statically, so the state (``state``), the pose
-(``world_T_base``, ``world_T_base_at``: the camera's 6-DoF pose), ``/ground_truth/state`` and the
-IMU's true specific force and body rate are 6-DoF. Flat uniform ground (the ideal world) keeps the
-planar path exactly.
+model gets the slope's gravity (of the tyres' contact plane) and the surface's friction factor
+every ``GROUND_EVERY`` steps; the body's height, roll and pitch ride on the suspension
+(``terrain.suspension_*_hz``; sim/terrain.py ``Suspension``, advanced every vehicle step from the
+contact plane under the new planar state) or follow the contact plane quasi-statically (0 Hz), so
+the state (``state``), the pose (``world_T_base``, ``world_T_base_at``: the camera's 6-DoF pose),
+``/ground_truth/state`` and the IMU's true specific force and body rate are 6-DoF, all of the
+body. Flat uniform ground (the ideal world) keeps the planar path exactly.
 """
 
 from __future__ import annotations
@@ -35,7 +37,14 @@ from twopoint.autorally import ChassisCommand
 from twopoint.poses import planar_matrix
 from twopoint.sim import sensors as S
 from twopoint.sim.actuation import Actuator, draw_actuation
-from twopoint.sim.terrain import BodyKinematics, Ground, body_kinematics, pose_matrix
+from twopoint.sim.terrain import (
+    BodyKinematics,
+    Ground,
+    Suspension,
+    body_kinematics,
+    body_pose_matrix,
+    pose_matrix,
+)
 from twopoint.sim.vehicle import Vehicle, VehicleParams, VehicleState
 from twopoint.sim.world import ActuationConfig
 from twopoint.track import Track
@@ -120,7 +129,13 @@ class CarRig:
             "gps": S.Schedule(sensors.gps.rate_hz, t0_ns),
             "camera": S.Schedule(sensors.camera_hz if camera is not None else 0.0, t0_ns),
         }
-        self._history: deque[tuple[int, float, float, float]] = deque(maxlen=256)
+        # the body's heave, roll and pitch on its suspension over uneven ground (None: rigid)
+        self.suspension: Suspension | None = None
+        if self.ground is not None and self.ground.suspended:
+            self.suspension = Suspension(self.ground, self.params.dt_s)
+            self.suspension.reset(*self._contact_plane())
+        # (t_ns, x, y, yaw) and with a suspension the body's (z, roll, pitch)
+        self._history: deque[tuple[float, ...]] = deque(maxlen=256)
         # messages measured but not yet delivered: (delivery ns, order, frame job or messages)
         self._late: list[tuple[int, int, Future[list[Message]] | list[Message]]] = []
         self._late_seq = itertools.count()
@@ -159,15 +174,31 @@ class CarRig:
         # d/dt of the world velocity: the body-frame rates plus the rotation of the frame
         axb, ayb = k1[3] - r * vy, k1[4] + r * vx
         acc = (axb * c - ayb * s_, axb * s_ + ayb * c)
-        return body_kinematics(self.ground, x, y, yaw, vel, acc, r, k1[5], self.cfg.imu.mount_m)
+        body = self.suspension.states() if self.suspension is not None else None
+        return body_kinematics(
+            self.ground, x, y, yaw, vel, acc, r, k1[5], self.cfg.imu.mount_m, body=body
+        )
 
-    def _pose(self, x: float, y: float, yaw: float) -> np.ndarray:
+    def _contact_plane(
+        self,
+    ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """The ground's contact plane (z, roll, pitch) under the car now and its rates."""
+        assert self.ground is not None
+        x, y, yaw, vx, vy, r, _ = self.vehicle.s
+        c, s_ = math.cos(yaw), math.sin(yaw)
+        return self.ground.contact_plane(x, y, yaw, vx * c - vy * s_, vx * s_ + vy * c, r)
+
+    def _pose(self, x: float, y: float, yaw: float, *body: float) -> np.ndarray:
+        if body:  # the sprung body's z, roll, pitch
+            return body_pose_matrix(x, y, yaw, *body)
         if self.ground is None or self.ground.flat:
             return planar_matrix(x, y, yaw)
         return pose_matrix(self.ground, x, y, yaw)
 
     def world_T_base(self) -> np.ndarray:
         x, y, yaw = self.vehicle.s[0], self.vehicle.s[1], self.vehicle.s[2]
+        if self.suspension is not None:
+            return self._pose(x, y, yaw, *self.suspension.q)
         return self._pose(x, y, yaw)
 
     def world_T_base_at(self, t_ns: int) -> np.ndarray:
@@ -183,14 +214,19 @@ class CarRig:
                 a, b = h[i - 1], h[i]
                 f = (t_ns - ta) / (tb - ta)
                 dyaw = math.atan2(math.sin(b[3] - a[3]), math.cos(b[3] - a[3]))
+                body = [u + f * (v - u) for u, v in zip(a[4:], b[4:], strict=True)]
                 return self._pose(
-                    a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]), a[3] + f * dyaw
+                    a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]), a[3] + f * dyaw, *body
                 )
         return self._pose(*h[-1][1:])
 
     def _record_pose(self) -> None:
         s = self.vehicle.s
-        self._history.append((self.t_ns, s[0], s[1], s[2]))
+        if self.suspension is None:
+            self._history.append((self.t_ns, s[0], s[1], s[2]))
+        else:
+            q = self.suspension.q
+            self._history.append((self.t_ns, s[0], s[1], s[2], q[0], q[1], q[2]))
 
     # ----- stepping ------------------------------------------------------------------------------
     def step(
@@ -261,6 +297,8 @@ class CarRig:
                 else:
                     pending.append((len(out), frame, None))
             self.vehicle.step(self.params.dt_s)
+            if self.suspension is not None:
+                self.suspension.advance(*self._contact_plane())
             self.step_i += 1
             self._record_pose()
             while late and late[0][0] < self.t_ns:  # delivered before the next step's time
@@ -279,7 +317,9 @@ class CarRig:
         assert g is not None
         x, y, yaw = self.vehicle.s[0], self.vehicle.s[1], self.vehicle.s[2]
         gx, gy = 0.0, 0.0
-        if not g.flat:
+        if self.suspension is not None:  # the contact plane under the car now (sprung body)
+            gx, gy = g.gravity_body(self.suspension.u[1], self.suspension.u[2])
+        elif not g.flat:
             att = g.attitude(x, y, yaw)
             gx, gy = g.gravity_body(att.roll_rad, att.pitch_rad)
         self.vehicle.set_ground(gx, gy, g.mu_scale(x, y))

@@ -6,11 +6,16 @@ bumps (``bump_m`` amplitude, i.e. std ``bump_m / sqrt 2``, around ``bump_wavelen
 Friction is ``mu * k(x, y)`` with ``k = 1 + friction_variation * n(x, y)`` (``n`` a unit-std field of
 the same kind, half-wavelengths around ``patch_length_m``; k clipped to [0.3, 1.7]).
 
-The car's body follows the ground quasi-statically (:meth:`Ground.attitude`): pitch from the front
-vs rear axle heights over the wheelbase, roll from left vs right wheels over the track width,
-base_link ``AXLE_HEIGHT_M`` above the contact plane (along its normal) at the centre of gravity.
-:func:`body_kinematics` gives the 6-DoF pose, the body twist and the IMU's true specific force and
-angular rate from a planar state by central differences along the car's local path.
+The tyres follow the ground; their contact plane (:meth:`Ground.attitude`,
+:meth:`Ground.contact_plane` with its rates) has the pitch of the front vs rear axle heights over
+the wheelbase, the roll of left vs right wheels over the track width, and base_link
+``AXLE_HEIGHT_M`` above it (along its normal) at the centre of gravity. The body either follows
+that plane rigidly (quasi-static; ``TerrainConfig.suspension_*_hz`` 0) or rides on a suspension
+(:class:`Suspension`: heave, roll and pitch each a mass-spring-damper excited by the contact
+plane, integrated exactly per vehicle step). :func:`body_kinematics` gives the 6-DoF pose, the
+body twist and the IMU's true specific force and angular rate from a planar state and the body's
+states by central differences along the car's local path (second-order expansions). The chassis'
+gravity along the slope comes from the contact plane (the tyres' forces lie in it), not the body.
 
 Everything is plain NumPy on a few points, vectorised over the modes: evaluated at 400 Hz.
 """
@@ -60,6 +65,18 @@ class _Field:
         arg += np.multiply.outer(y, self.ky)
         arg += self.ph
         return np.cos(arg, out=arg) @ self.amp  # type: ignore[no-any-return]
+
+    def value_rate(
+        self, x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``f`` at points (x, y) moving with velocities (vx, vy), and its time derivative."""
+        arg = np.multiply.outer(x, self.kx)
+        arg += np.multiply.outer(y, self.ky)
+        arg += self.ph
+        rate = np.multiply.outer(vx, self.kx)
+        rate += np.multiply.outer(vy, self.ky)
+        rate *= np.sin(arg)
+        return np.cos(arg, out=arg) @ self.amp, -(rate @ self.amp)
 
 
 @dataclass
@@ -111,6 +128,14 @@ class Ground:
         self._bx = np.array([lf_m, lf_m, -lr_m, -lr_m])
         self._by = np.array([self.half_w, -self.half_w, self.half_w, -self.half_w])
         self.contacts = [(float(a), float(b)) for a, b in zip(self._bx, self._by, strict=True)]
+        # the body's suspension (Hz per mode heave, roll, pitch; 0: the body follows the ground)
+        hz = tuple(
+            float(getattr(terrain, f"suspension_{m}_hz", 0.0)) for m in ("heave", "roll", "pitch")
+        )
+        if any(f > 0 for f in hz) and not all(f > 0 for f in hz):
+            raise ValueError(f"terrain.suspension_*_hz: all positive or all 0 (rigid), got {hz}")
+        self.suspension_hz = hz
+        self.suspension_damping = float(getattr(terrain, "suspension_damping", 0.6))
 
     @property
     def flat(self) -> bool:
@@ -120,6 +145,12 @@ class Ground:
     def trivial(self) -> bool:
         """Flat ground of uniform friction: the ideal world (the rig then keeps its planar path)."""
         return self.flat and self.uniform_friction
+
+    @property
+    def suspended(self) -> bool:
+        """Uneven ground under a sprung body (:class:`Suspension`); else the body follows the
+        ground rigidly (quasi-static contact plane)."""
+        return not self.flat and self.suspension_hz[0] > 0
 
     @property
     def uniform_friction(self) -> bool:
@@ -166,12 +197,109 @@ class Ground:
         z, roll, pitch = self.attitude4(self.height(np.array(px), np.array(py)).tolist())
         return Attitude(z, roll, pitch)
 
+    def contact_plane(
+        self, x_m: float, y_m: float, yaw_rad: float, vx_w: float, vy_w: float, yaw_rate: float
+    ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """(z, roll, pitch) of the contact plane under the planar pose (as :meth:`attitude`) and
+        their time derivatives as base_link moves with world velocity (vx_w, vy_w) and yaw rate."""
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        px, py, pvx, pvy = [], [], [], []
+        for bx, by in self.contacts:
+            ox, oy = c * bx - s * by, s * bx + c * by
+            px.append(x_m + ox)
+            py.append(y_m + oy)
+            pvx.append(vx_w - yaw_rate * oy)
+            pvy.append(vy_w + yaw_rate * ox)
+        h_a, hd_a = self.height.value_rate(np.array(px), np.array(py), np.array(pvx), np.array(pvy))
+        h, hd = h_a.tolist(), hd_a.tolist()
+        L, W = self.wheelbase, 2.0 * self.half_w
+        dp = 0.5 * (h[2] + h[3] - h[0] - h[1])  # rear minus front
+        dr = 0.5 * (h[0] + h[2] - h[1] - h[3])  # left minus right
+        dp_d = 0.5 * (hd[2] + hd[3] - hd[0] - hd[1])
+        dr_d = 0.5 * (hd[0] + hd[2] - hd[1] - hd[3])
+        pitch, roll = math.atan2(dp, L), math.atan2(dr, W)
+        pitch_d = L * dp_d / (L * L + dp * dp)
+        roll_d = W * dr_d / (W * W + dr * dr)
+        f = self.lr / self.wheelbase
+        hr, hf = 0.5 * (h[2] + h[3]), 0.5 * (h[0] + h[1])
+        hr_d, hf_d = 0.5 * (hd[2] + hd[3]), 0.5 * (hd[0] + hd[1])
+        cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        z = hr + (hf - hr) * f + AXLE_HEIGHT_M * cr * cp
+        z_d = hr_d + (hf_d - hr_d) * f - AXLE_HEIGHT_M * (sr * cp * roll_d + cr * sp * pitch_d)
+        return (z, roll, pitch), (z_d, roll_d, pitch_d)
+
     def gravity_body(self, roll_rad: float, pitch_rad: float) -> tuple[float, float]:
         """Gravity's acceleration along body x and y (m/s^2) at this roll and pitch."""
         return (
             GRAVITY_MPS2 * math.sin(pitch_rad),
             -GRAVITY_MPS2 * math.sin(roll_rad) * math.cos(pitch_rad),
         )
+
+
+class Suspension:
+    """The body's heave, roll and pitch on springs and dampers over the ground's contact plane.
+
+    Per mode (``q`` = base_link z, roll, pitch; ``u`` = the same of the contact plane,
+    :meth:`Ground.contact_plane`), a mass-spring-damper excited through its base:
+    ``q'' = wn^2 (u - q) + 2 zeta wn (u' - q')`` (spring and damper between the body and the
+    tyres' contact plane; the tyres follow the ground). Integrated exactly per vehicle step for an
+    input that is the cubic Hermite interpolant of ``(u, u')`` at the step's ends: the error
+    ``e = q - u`` obeys ``e'' + 2 zeta wn e' + wn^2 e = -u''`` with ``u''`` linear over the step,
+    whose transition matrix (4x4 matrix exponential) is computed once. The body's acceleration
+    ``q''`` at a step time follows from the states (no differencing): the IMU's truth.
+    One per car (the ground is shared).
+    """
+
+    def __init__(self, ground: Ground, dt_s: float) -> None:
+        from scipy.linalg import expm
+
+        zeta = ground.suspension_damping
+        self.dt = dt_s
+        self.k: list[float] = []  # wn^2
+        self.c: list[float] = []  # 2 zeta wn
+        self.phi: list[tuple[float, ...]] = []  # (e, e') <- (e0, e0', f0, f1) per mode
+        for hz in ground.suspension_hz:
+            wn = 2.0 * math.pi * hz
+            k, c = wn * wn, 2.0 * zeta * wn
+            M = np.array(
+                [[0.0, 1.0, 0.0, 0.0], [-k, -c, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.0] * 4]
+            )
+            E = expm(M * dt_s)[:2]
+            self.k.append(k)
+            self.c.append(c)
+            self.phi.append(tuple(float(v) for v in E.ravel()))
+        self.q = [0.0, 0.0, 0.0]
+        self.qd = [0.0, 0.0, 0.0]
+        self.u = [0.0, 0.0, 0.0]
+        self.ud = [0.0, 0.0, 0.0]
+
+    def reset(self, u: tuple[float, float, float], ud: tuple[float, float, float]) -> None:
+        """At equilibrium on the contact plane ``u`` moving at ``ud`` (the start of a run)."""
+        self.q, self.qd = list(u), list(ud)
+        self.u, self.ud = list(u), list(ud)
+
+    def advance(self, u1: tuple[float, float, float], ud1: tuple[float, float, float]) -> None:
+        """One step of ``dt`` to the contact plane ``u1`` moving at ``ud1`` (after the step)."""
+        h = self.dt
+        for i in range(3):
+            u0, v0, v1 = self.u[i], self.ud[i], ud1[i]
+            du = (u1[i] - u0) / h
+            a2 = (3.0 * du - 2.0 * v0 - v1) / h
+            a3 = (v0 + v1 - 2.0 * du) / (h * h)
+            e, ed, f0, f1 = self.q[i] - u0, self.qd[i] - v0, -2.0 * a2, -6.0 * a3
+            P = self.phi[i]
+            self.q[i] = u1[i] + P[0] * e + P[1] * ed + P[2] * f0 + P[3] * f1
+            self.qd[i] = v1 + P[4] * e + P[5] * ed + P[6] * f0 + P[7] * f1
+        self.u, self.ud = list(u1), list(ud1)
+
+    def states(self) -> tuple[tuple[float, float, float], ...]:
+        """(q, q', q'') of heave z, roll, pitch now."""
+        out = []
+        for i in range(3):
+            q, qd = self.q[i], self.qd[i]
+            qdd = self.k[i] * (self.u[i] - q) + self.c[i] * (self.ud[i] - qd)
+            out.append((q, qd, qdd))
+        return tuple(out)
 
 
 def rotation_rpy(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
@@ -256,28 +384,34 @@ def body_kinematics(
     yaw_acc: float,
     imu_mount_m: tuple[float, float, float] | list[float],
     delta_s: float = KIN_DELTA_S,
+    body: tuple[tuple[float, float, float], ...] | None = None,
 ) -> BodyKinematics:
     """6-DoF kinematics of a car whose planar state moves with the given velocity/acceleration.
 
     The planar path is expanded to second order over ``t +- delta_s``; the body follows the ground
-    (:meth:`Ground.attitudes`). Specific force at the IMU: ``R^T (a_imu - g)``, ``a_imu`` the second
-    central difference of the mount's world position (lever-arm terms included); angular rate:
-    ``vee(R^T dR/dt)`` by central difference. Plain floats, one height evaluation (12 points).
+    (:meth:`Ground.attitudes`) or, with ``body`` (``(q, q', q'')`` of z, roll, pitch: the
+    :class:`Suspension`'s states), its own heave, roll and pitch, expanded to second order too.
+    Specific force at the IMU: ``R^T (a_imu - g)``, ``a_imu`` the second central difference of the
+    mount's world position (lever-arm terms included); angular rate: ``vee(R^T dR/dt)`` by central
+    difference. Plain floats; one height evaluation (12 points) without ``body``, none with it.
     """
     d = delta_s
     ts = (-d, 0.0, d)
     dxs = [vel_world[0] * t + 0.5 * acc_world[0] * t * t for t in ts]
     dys = [vel_world[1] * t + 0.5 * acc_world[1] * t * t for t in ts]
     yaws = [yaw_rad + yaw_rate * t + 0.5 * yaw_acc * t * t for t in ts]
-    px: list[float] = []
-    py: list[float] = []
-    for dx, dy, yaw in zip(dxs, dys, yaws, strict=True):
-        c, s = math.cos(yaw), math.sin(yaw)
-        for bx, by in ground.contacts:
-            px.append(x_m + dx + c * bx - s * by)
-            py.append(y_m + dy + s * bx + c * by)
-    h = ground.height(np.array(px), np.array(py)).tolist()
-    att = [ground.attitude4(h[4 * k : 4 * k + 4]) for k in range(3)]
+    if body is not None:
+        att = [tuple(q + qd * t + 0.5 * qdd * t * t for q, qd, qdd in body) for t in ts]
+    else:
+        px: list[float] = []
+        py: list[float] = []
+        for dx, dy, yaw in zip(dxs, dys, yaws, strict=True):
+            c, s = math.cos(yaw), math.sin(yaw)
+            for bx, by in ground.contacts:
+                px.append(x_m + dx + c * bx - s * by)
+                py.append(y_m + dy + s * bx + c * by)
+        h = ground.height(np.array(px), np.array(py)).tolist()
+        att = [ground.attitude4(h[4 * k : 4 * k + 4]) for k in range(3)]
     Rs = [_rot(a[1], a[2], yaw) for a, yaw in zip(att, yaws, strict=True)]
     mx, my, mz = (float(v) for v in imu_mount_m)
     z1 = att[1][0]
@@ -313,9 +447,16 @@ def body_kinematics(
 
 
 def pose_matrix(ground: Ground, x_m: float, y_m: float, yaw_rad: float) -> np.ndarray:
-    """4x4 world_T_base of the planar pose (x, y, yaw) on the ground."""
+    """4x4 world_T_base of the planar pose (x, y, yaw) on the ground (the body rigid on it)."""
     z, roll, pitch = ground.attitudes(np.array([x_m]), np.array([y_m]), np.array([yaw_rad]))
+    return body_pose_matrix(x_m, y_m, yaw_rad, float(z[0]), float(roll[0]), float(pitch[0]))
+
+
+def body_pose_matrix(
+    x_m: float, y_m: float, yaw_rad: float, z_m: float, roll_rad: float, pitch_rad: float
+) -> np.ndarray:
+    """4x4 world_T_base of base_link at (x, y, z) with ZYX Euler angles (roll, pitch, yaw)."""
     T = np.eye(4)
-    T[:3, :3] = rotation_rpy(roll[0], pitch[0], np.float64(yaw_rad))
-    T[0, 3], T[1, 3], T[2, 3] = x_m, y_m, z[0]
+    T[:3, :3] = rotation_rpy(np.float64(roll_rad), np.float64(pitch_rad), np.float64(yaw_rad))
+    T[0, 3], T[1, 3], T[2, 3] = x_m, y_m, z_m
     return T

@@ -19,8 +19,9 @@ Model (fixed step, Heun / RK2, default 400 Hz, plain floats for speed):
 - uneven ground (sim/terrain.py, set by the rig): gravity along the slope ``g sin(pitch)``,
   ``-g sin(roll) cos(pitch)`` adds to the body-x / body-y accelerations (``grade_x``, ``grade_y``;
   held by brake and motor at rest with the throttle off); ``mu_scale`` multiplies the tyres' mu
-  (dirt patches) and divides the slip stiffness. The planar single-track model stays: the body's
-  height, roll and pitch follow the ground quasi-statically (no suspension dynamics);
+  (dirt patches) and divides the slip stiffness; both from the tyres' contact plane. The planar
+  single-track model stays: the body's height, roll and pitch (on its suspension or rigid on the
+  contact plane, sim/terrain.py) do not act back on it (no load transfer from them);
 - steering servo: first-order lag ``servo_tau_s`` with a rate limit ``servo_rate_rps``;
   ``delta_cmd = -steering * max_steer`` (AutoRally: steering +1 turns right).
 

@@ -35,12 +35,19 @@ class RatesConfig:
 
 @dataclass
 class TerrainConfig:
-    """A smooth seeded height field over the track (0: flat ground)."""
+    """A smooth seeded height field over the track (0: flat ground), and the body's suspension
+    over it: natural frequency per mode (heave, roll, pitch) and damping ratio of a
+    mass-spring-damper between the body and the tyres' contact plane (sim/terrain.py
+    ``Suspension``); frequencies 0: the body follows the contact plane rigidly."""
 
     undulation_m: float = 0.0  # std of the long-wave height (several cm over metres in the field)
     undulation_wavelength_m: float = 8.0
     bump_m: float = 0.0  # amplitude of ruts and bumps (1-3 cm in the field)
     bump_wavelength_m: float = 0.8
+    suspension_heave_hz: float = 0.0  # all three > 0 (about 3 Hz for a 1/5-scale car) or all 0
+    suspension_roll_hz: float = 0.0
+    suspension_pitch_hz: float = 0.0
+    suspension_damping: float = 0.6  # damping ratio zeta of each mode
 
 
 @dataclass

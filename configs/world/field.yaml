@@ -32,6 +32,7 @@ camera:  # frames delivered late, auto exposure and white balance drifting, blur
   white_balance_tau_s: 20.0
   exposure_time_s: 0.006  # shutter time of the motion blur
   vignetting: 0.3
+  cloud_shadows: 0.8  # cloud shadows on the ground (sim/texture.py): 80 % of the direct sun blocked
 people:  # the survey lap driven by hand, the car put down by hand
   survey_lateral_sigma_m: 0.15
   survey_wander_tau_s: 3.0
@@ -42,6 +43,12 @@ terrain:  # a smooth seeded height field: the car pitches and rolls (sim/terrain
   undulation_wavelength_m: 8.0
   bump_m: 0.015  # ruts and bumps, wavelengths about 0.8 m
   bump_wavelength_m: 0.8
+  # the body on coil-over dampers and pneumatic tyres (1/5-scale, AutoRally-class figures, not
+  # measured on the car): heave, roll and pitch about 3 Hz, damping ratio 0.6 (0 Hz: rigid)
+  suspension_heave_hz: 3.0
+  suspension_roll_hz: 3.0
+  suspension_pitch_hz: 3.0
+  suspension_damping: 0.6
 surface:  # dirt patches: the tyres' mu times 1 + 0.1 n(x, y), patches of about 6 m
   friction_variation: 0.1
   patch_length_m: 6.0

@@ -1,9 +1,12 @@
-"""The field world's ground (terrain, dirt patches) and IMU errors, checked from the bags.
+"""The field world's ground (terrain, dirt patches), the body's suspension and IMU errors.
 
 A shared 25 s ``solo`` bag per world (camera off): the car drives over the field world's seeded
 height field, so base_link's height, roll and pitch (``/ground_truth/state``) vary and the IMU
 measures the 3-D specific force and body rate; in the ideal world all of it is planar and exact.
-The camera's 6-DoF pose is checked on the renderer (a pitched frame against the level one).
+A third bag drives the same ground with the suspension off (the body rigid on the contact plane):
+the suspension passes the undulation, amplifies its ~3 Hz resonance and filters what is above.
+The suspension's discretisation and its settling on a slope are checked on the model itself; the
+camera's 6-DoF pose on the renderer (a pitched frame against the level one).
 """
 
 from __future__ import annotations
@@ -15,6 +18,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
+from scipy.signal import welch
 from scipy.spatial.transform import Rotation
 
 from twopoint import autorally as ar
@@ -23,7 +28,7 @@ from twopoint.camera import CameraModel
 from twopoint.poses import planar_matrix
 from twopoint.sim.render import CameraRenderer
 from twopoint.sim.sensors import Imu, ImuSimConfig
-from twopoint.sim.terrain import Ground, rotation_rpy
+from twopoint.sim.terrain import Ground, Suspension, body_kinematics, rotation_rpy
 from twopoint.sim.tracks import load_track
 from twopoint.sim.tyres import TyreParams, combined_forces_n
 from twopoint.sim.vehicle import VehicleParams, VehicleState
@@ -32,13 +37,24 @@ from twopoint.sim.world import SurfaceConfig, TerrainConfig
 SEED = 3
 SOLO_S = 25.0
 G = ar.GRAVITY_MPS2
+RIGID = {f"terrain__suspension_{m}_hz": 0.0 for m in ("heave", "roll", "pitch")}
+FIELD_TERRAIN = TerrainConfig(
+    undulation_m=0.04,
+    bump_m=0.015,
+    suspension_heave_hz=3.0,
+    suspension_roll_hz=3.0,
+    suspension_pitch_hz=3.0,
+    suspension_damping=0.6,
+)
 
 
 def _read(path: Path) -> dict[str, Any]:
     gt, imu = [], []
     for m in read_messages(path, [ar.TOPIC_GROUND_TRUTH, ar.TOPIC_IMU]):
         (gt if m.topic == ar.TOPIC_GROUND_TRUTH else imu).append(m.msg)
-    p = np.array([[g.pose.pose.position.z] for g in gt])[:, 0]
+    pos = np.array(
+        [[g.pose.pose.position.x, g.pose.pose.position.y, g.pose.pose.position.z] for g in gt]
+    )
     q = np.array(
         [
             [o.x, o.y, o.z, o.w]
@@ -56,7 +72,8 @@ def _read(path: Path) -> dict[str, Any]:
     t_gt = np.array([g.header.stamp.sec * 10**9 + g.header.stamp.nanosec for g in gt])
     t_imu = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in imu])
     return {
-        "z": p,
+        "pos": pos,
+        "z": pos[:, 2],
         "q": q,
         "speed": np.hypot(lin[:, 0], lin[:, 1]),
         "w_xy": ang,
@@ -70,6 +87,12 @@ def _read(path: Path) -> dict[str, Any]:
 @pytest.fixture(scope="module")
 def field(sim_bag: Callable[..., Path]) -> dict[str, Any]:
     return _read(sim_bag("solo", SOLO_S, SEED, world="field", camera__enabled=False))
+
+
+@pytest.fixture(scope="module")
+def field_rigid(sim_bag: Callable[..., Path]) -> dict[str, Any]:
+    """The field world's bag with the body rigid on the contact plane (same seed: same ground)."""
+    return _read(sim_bag("solo", SOLO_S, SEED, world="field", camera__enabled=False, **RIGID))
 
 
 @pytest.fixture(scope="module")
@@ -116,6 +139,20 @@ def test_imu_measures_the_vertical_specific_force(
     assert float(wx_gt.std()) > 0.05
     assert np.corrcoef(wx_imu, wx_gt)[0, 1] > 0.95
     assert float(np.abs(ideal["gyr"][:, 0]).max()) < 0.05  # planar: no roll rate
+    # the IMU's specific force, rotated to the world with the ground truth's attitude, less g, is
+    # the second difference of the IMU mount's true position (heave and lever arm), to its noise
+    # (white 0.021 m/s^2, vibration 0.02 m/s^2 per m/s)
+    R = Rotation.from_quat(field["q"])
+    mount = field["pos"] + R.apply(np.array(ar.IMU_MOUNT_M))
+    dt = float(np.median(np.diff(field["t_gt"]))) * 1e-9
+    a_true = np.full_like(mount, np.nan)
+    a_true[1:-1] = (mount[2:] - 2.0 * mount[1:-1] + mount[:-2]) / dt**2
+    f_world = R[i_gt].apply(field["acc"][i_imu])
+    ok = moving & np.isfinite(a_true[i_gt, 2])
+    resid = f_world[ok, 2] - G - a_true[i_gt[ok], 2]
+    assert float(a_true[i_gt[ok], 2].std()) > 1.0
+    assert float(resid.std()) < 0.12
+    assert abs(float(resid.mean())) < 0.02
 
 
 def test_gravity_direction_at_rest_matches_the_ground_truth_attitude(
@@ -134,6 +171,135 @@ def test_gravity_direction_at_rest_matches_the_ground_truth_attitude(
     # turn-on bias 0.01 m/s^2 (0.06 deg), misalignment 0.05 deg: agreement within 0.25 deg
     assert abs(math.degrees(roll_imu - roll[0])) < 0.25
     assert abs(math.degrees(pitch_imu - pitch[0])) < 0.25
+
+
+def _band_power(x: np.ndarray, dt_s: float, lo_hz: float, hi_hz: float) -> float:
+    f, p = welch(x - x.mean(), fs=1.0 / dt_s, nperseg=512)
+    band = (f >= lo_hz) & (f < hi_hz)
+    return float(np.trapezoid(p[band], f[band]))
+
+
+def test_suspension_filters_the_contact_plane(
+    field: dict[str, Any], field_rigid: dict[str, Any]
+) -> None:
+    # same seed, same ground and driver; the chassis' slope force comes from the contact plane in
+    # both, so the planar paths agree and the rigid bag's attitude is the sprung bag's input
+    assert np.array_equal(field["t_gt"], field_rigid["t_gt"])
+    assert float(np.abs(field["speed"] - field_rigid["speed"]).max()) < 0.05
+    dt = float(np.median(np.diff(field["t_gt"]))) * 1e-9
+    moving = (field["speed"] > 1.0) & (field_rigid["speed"] > 1.0)
+    sprung, rigid = _roll_pitch(field["q"][moving]), _roll_pitch(field_rigid["q"][moving])
+    for body, plane in zip(sprung, rigid, strict=True):  # roll, pitch
+        # the undulation (< 1 Hz) passes, the ~3 Hz resonance is amplified, above 6 Hz filtered
+        # (transmissibility of zeta 0.6 at 2x / 3x the natural frequency: 0.68 / 0.46)
+        low = _band_power(body, dt, 0.0, 1.0) / _band_power(plane, dt, 0.0, 1.0)
+        res = _band_power(body, dt, 2.5, 4.0) / _band_power(plane, dt, 2.5, 4.0)
+        high = _band_power(body, dt, 6.0, 100.0) / _band_power(plane, dt, 6.0, 100.0)
+        assert 0.9 < low < 1.25, low
+        assert res > 1.2, res
+        assert high < 0.5, high
+    z_high = _band_power(field["z"][moving], dt, 6.0, 100.0)
+    assert z_high < 0.5 * _band_power(field_rigid["z"][moving], dt, 6.0, 100.0)
+    # the heave's specific force: the bumps (3-8 Hz at 4 m/s) shaken less into the body
+    i_imu, i_gt = _imu_at_gt(field)
+    j_imu, j_gt = _imu_at_gt(field_rigid)
+    az = field["acc"][i_imu[moving[i_gt]], 2]
+    az_rigid = field_rigid["acc"][j_imu[moving[j_gt]], 2]
+    assert float((az - G).std()) < 0.8 * float((az_rigid - G).std())
+
+
+def _slope_pose(ground: Ground) -> tuple[float, float, float]:
+    """A pose on the ground whose contact plane is tilted by more than 1 deg."""
+    for k in range(200):
+        x, y, yaw = 0.37 * k, -0.21 * k, 0.1 * k
+        att = ground.attitude(x, y, yaw)
+        if math.hypot(att.roll_rad, att.pitch_rad) > math.radians(1.0):
+            return x, y, yaw
+    raise AssertionError("no slope found")
+
+
+def test_suspension_settles_on_a_slope() -> None:
+    car = VehicleParams()
+    ground = Ground(FIELD_TERRAIN, SurfaceConfig(), np.random.default_rng(5), car)
+    assert ground.suspended
+    x, y, yaw = _slope_pose(ground)
+    u, ud = ground.contact_plane(x, y, yaw, 0.0, 0.0, 0.0)
+    assert ud == (0.0, 0.0, 0.0)
+    sus = Suspension(ground, car.dt_s)
+    sus.reset(u, ud)
+    e0 = [0.02, math.radians(2.0), math.radians(-2.0)]  # put down off its equilibrium
+    sus.q = [a + b for a, b in zip(u, e0, strict=True)]
+    errs = []
+    for _ in range(round(2.0 / car.dt_s)):
+        sus.advance(u, ud)
+        errs.append([q - a for q, a in zip(sus.q, u, strict=True)])
+    e = np.array(errs) / np.array(e0)
+    # the free response of a mode of zeta 0.6 at 3 Hz: overshoot exp(-pi zeta / sqrt(1 - zeta^2))
+    # half a damped period (1 / (2 * 3 Hz * 0.8)) after the release
+    zeta = 0.6
+    overshoot = math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta * zeta))
+    t_peak = 1.0 / (2.0 * 3.0 * math.sqrt(1.0 - zeta * zeta))
+    for i in range(3):
+        k = int(np.argmin(e[:, i]))
+        assert -e[k, i] == pytest.approx(overshoot, rel=0.02)
+        assert abs((k + 1) * car.dt_s - t_peak) < 2.0 * car.dt_s
+    # settled: the body's attitude and height are the contact plane's ...
+    assert np.abs(np.array(sus.q) - np.array(u)).max() < 1e-7
+    (z, _, _), (roll, _, _), (pitch, _, _) = sus.states()
+    # ... and the IMU's gravity direction is that attitude (at rest: f = R^T (0, 0, g))
+    kin = body_kinematics(
+        ground, x, y, yaw, (0.0, 0.0), (0.0, 0.0), 0.0, 0.0, ar.IMU_MOUNT_M, body=sus.states()
+    )
+    fx, fy, fz = kin.imu_specific_force
+    assert math.hypot(fx, fy, fz) == pytest.approx(G, abs=1e-6)
+    assert math.atan2(fy, fz) == pytest.approx(roll, abs=1e-7)
+    assert math.atan2(-fx, math.hypot(fy, fz)) == pytest.approx(pitch, abs=1e-7)
+    assert (kin.z_m, kin.roll_rad, kin.pitch_rad) == (z, roll, pitch)
+    assert max(abs(w) for w in kin.imu_rate) < 1e-6
+    assert math.hypot(roll, pitch) > math.radians(1.0)
+
+
+def test_suspension_integrates_exactly() -> None:
+    """The per-step exact discretisation against an accurate ODE solver along a moving path."""
+    car = VehicleParams()
+    ground = Ground(FIELD_TERRAIN, SurfaceConfig(), np.random.default_rng(2), car)
+
+    def plane(t: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        # 4 m/s with a gentle weave; yaw along the path
+        vx, vy, ay = 4.0, 0.5 * math.cos(t), -0.5 * math.sin(t)
+        yaw, r = math.atan2(vy, vx), vx * ay / (vx * vx + vy * vy)
+        return ground.contact_plane(4.0 * t, 0.5 * math.sin(t), yaw, vx, vy, r)
+
+    sus = Suspension(ground, car.dt_s)
+    sus.reset(*plane(0.0))
+    n = 400
+    for k in range(n):
+        sus.advance(*plane((k + 1) * car.dt_s))
+    wn, c = 2.0 * math.pi * 3.0, 2.0 * 0.6 * 2.0 * math.pi * 3.0
+
+    def f(t: float, s: np.ndarray) -> list[float]:
+        u, ud = plane(t)
+        acc = [wn * wn * (u[i] - s[i]) + c * (ud[i] - s[3 + i]) for i in range(3)]
+        return [s[3], s[4], s[5], *acc]
+
+    u0, ud0 = plane(0.0)
+    ref = solve_ivp(f, (0.0, n * car.dt_s), [*u0, *ud0], method="DOP853", rtol=1e-10, atol=1e-12)
+    assert np.abs(np.array(sus.q) - ref.y[:3, -1]).max() < 1e-7
+    assert np.abs(np.array(sus.qd) - ref.y[3:, -1]).max() < 1e-6
+    assert np.abs(np.array(sus.q) - np.array(sus.u)).max() > 1e-3  # the body is not on the plane
+    # the contact plane's rates are the time derivatives of its values
+    eps = 1e-6
+    (up, _), (um, _) = plane(1.0 + eps), plane(1.0 - eps)
+    _, ud1 = plane(1.0)
+    assert np.allclose((np.array(up) - np.array(um)) / (2 * eps), ud1, rtol=1e-5, atol=1e-8)
+    # the suspension is all or nothing
+    with pytest.raises(ValueError, match="suspension"):
+        Ground(
+            TerrainConfig(undulation_m=0.04, suspension_heave_hz=3.0),
+            SurfaceConfig(),
+            np.random.default_rng(0),
+            car,
+        )
 
 
 def test_pitched_camera_moves_the_horizon() -> None:
