@@ -128,6 +128,20 @@ def _survey(cfg: SensitivityConfig, out: Path, log: Path) -> Path:
     return csv
 
 
+def _drive_args(cfg: SensitivityConfig, world: str) -> list[str]:
+    """The overrides every drive of a study shares."""
+    return [
+        f"world={world}",
+        f"track={cfg.track}",
+        f"seed={cfg.seed}",
+        f"laps={cfg.laps}",
+        f"speed={cfg.speed}",
+        "write_bag=false",
+        "fail_on_contact=false",
+        "progress=false",
+    ]
+
+
 def run_study(
     cfg: SensitivityConfig, study: StudyConfig, centerline: Path, out: Path, log: Path
 ) -> None:
@@ -139,14 +153,7 @@ def run_study(
         "-m",
         "hydra/launcher=joblib",
         f"hydra.launcher.n_jobs={cfg.n_jobs}",
-        f"world={cfg.world_name}",
-        f"track={cfg.track}",
-        f"seed={cfg.seed}",
-        f"laps={cfg.laps}",
-        f"speed={cfg.speed}",
-        "write_bag=false",
-        "fail_on_contact=false",
-        "progress=false",
+        *_drive_args(cfg, cfg.world_name),
         f"centerline={'' if study.own_survey else centerline}",
         f"{study.key}={','.join(values)}",
         f"experiment={','.join(COMPENSATION)}",
@@ -207,14 +214,7 @@ def _ideal_anchor(cfg: SensitivityConfig, out: Path, log: Path) -> dict[str, Any
         _run(
             [
                 "drive",
-                "world=ideal",
-                f"track={cfg.track}",
-                f"seed={cfg.seed}",
-                f"laps={cfg.laps}",
-                f"speed={cfg.speed}",
-                "write_bag=false",
-                "fail_on_contact=false",
-                "progress=false",
+                *_drive_args(cfg, "ideal"),
                 f"out={d}",
             ],
             log,
