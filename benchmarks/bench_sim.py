@@ -4,11 +4,13 @@ Runs the ``solo`` (and ``follow``) scenario for ``--seconds`` of simulated time,
 the camera at the default 640x512 JPEG, writing real bags to a temporary directory. Reports the
 end-to-end multiple (setup incl. texture generation + simulation + bag writing) and the steady
 multiple (without the one-off setup), and the multiple on CPU time (end to end), which is what an
-uncontended core would give when the machine is shared. Prints a table, writes benchmarks/results/sim.json
+uncontended core would give when the machine is shared (``--repeats N``: the fastest of N runs per
+row). Prints a table, writes benchmarks/results/sim.json
 (``--world field``: the field world's sensors, camera effects and people; writes sim_field.json).
 
     taskset -c 1 python benchmarks/bench_sim.py --seconds 60
     taskset -c 1 python benchmarks/bench_sim.py --world field --seconds 20
+    taskset -c 1 python benchmarks/bench_sim.py --seconds 20 --results /tmp/sim_ideal.json  # reference
 """
 
 from __future__ import annotations
@@ -73,12 +75,22 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per run")
     ap.add_argument("--no-follow", action="store_true", help="skip the follow scenario")
     ap.add_argument("--world", default="ideal", help="world=ideal|field (configs/world/)")
+    ap.add_argument(
+        "--repeats", type=int, default=1, help="runs per row; the fastest is kept (shared cores)"
+    )
+    ap.add_argument(
+        "--results", type=Path, default=None, help="JSON to write (default: results/sim*.json)"
+    )
     args = ap.parse_args()
     runs = [("solo", False), ("solo", True)] + ([] if args.no_follow else [("follow", True)])
     rows = []
     with tempfile.TemporaryDirectory() as d:
         for scenario, camera in runs:
-            rows.append(measure(scenario, camera, args.seconds, Path(d), args.world))
+            tries = [
+                measure(scenario, camera, args.seconds, Path(d) / str(k), args.world)
+                for k in range(max(1, args.repeats))
+            ]
+            rows.append(min(tries, key=lambda r: float(r["wall_s"])))
     head = [
         "world",
         "scenario",
@@ -100,9 +112,11 @@ def main() -> None:
         "cpu": platform.processor() or platform.machine(),
         "cpus_allowed": len(os.sched_getaffinity(0)),
         "load_average_1min": os.getloadavg()[0],
+        "repeats": max(1, args.repeats),
         "runs": rows,
     }
     results = RESULTS if args.world == "ideal" else RESULTS.with_name(f"sim_{args.world}.json")
+    results = args.results if args.results is not None else results
     write_json(results, info)
     print(f"wrote {results}")
 

@@ -76,6 +76,12 @@ def _box_blur(img: np.ndarray, kx: int, ky: int) -> np.ndarray:
     return cv2.blur(img, (kx, ky), borderType=cv2.BORDER_REPLICATE)
 
 
+def _box_blur_into(img: np.ndarray, kx: int, ky: int) -> None:
+    """:func:`_box_blur` written back into ``img`` (OpenCV's box filter runs in place)."""
+    if kx > 1 or ky > 1:
+        cv2.blur(img, (kx, ky), dst=img, borderType=cv2.BORDER_REPLICATE)
+
+
 class ImageEffects:
     """The post-process of one camera (see module docstring); ``apply`` is called frame by frame."""
 
@@ -108,6 +114,10 @@ class ImageEffects:
             for r0, r1 in zip(edges[:-1], edges[1:], strict=True)
             if r1 > r0
         ]
+        cam_T_base = np.linalg.inv(camera.base_T_cam)
+        self._P = camera.K @ cam_T_base[:3]  # image <- base_link (homogeneous)
+        self._band_rows = [(r0, r1) for r0, r1, p in self._bands if p is not None]
+        self._band_pts = np.array([p for _, _, p in self._bands if p is not None]).reshape(-1, 3)
         self.last_gain_bgr = np.ones(3)  # the gains of the last frame (for tests)
         self.last_blur_px = (0.0, 0.0)  # blur length (ground, far) of the last frame
 
@@ -123,23 +133,26 @@ class ImageEffects:
         s = (-AXLE_HEIGHT_M - t[2]) / ray_b[2]
         return t + s * ray_b
 
-    def _image_motion(self, p_base: np.ndarray, v_mps: float, w_rps: float, dt: float) -> float:
+    def _image_motion(
+        self, p_base: np.ndarray, v_mps: float, w_rps: float, dt: float
+    ) -> np.ndarray:
         """Pixels the image of the static point ``p_base`` moves in ``dt`` at twist (v, w)."""
-        cam = self.camera
+        return self._image_motions(np.asarray(p_base, float)[None], v_mps, w_rps, dt)[0]
+
+    def _image_motions(self, p: np.ndarray, v_mps: float, w_rps: float, dt: float) -> np.ndarray:
+        """:meth:`_image_motion` of the static points ``p`` (N, 3, base_link) at once: (N, 2)."""
         # the car moves by (v dt, 0) and turns by w dt: the point moves the other way in base_link
         a = -w_rps * dt
         c, s = math.cos(a), math.sin(a)
-        x, y = p_base[0] - v_mps * dt, p_base[1]
-        q = np.array([c * x - s * y, s * x + c * y, p_base[2]])
-        cam_T_base = np.linalg.inv(cam.base_T_cam)
+        x, y = p[:, 0] - v_mps * dt, p[:, 1]
+        q = np.stack([c * x - s * y, s * x + c * y, p[:, 2]], axis=1)
+        P = self._P  # image <- base_link, 3 x 4
 
-        def project(p: np.ndarray) -> np.ndarray:
-            pc = cam_T_base[:3, :3] @ p + cam_T_base[:3, 3]
-            uvw = cam.K @ pc
-            return uvw[:2] / uvw[2]
+        def project(pts: np.ndarray) -> np.ndarray:
+            uvw = pts @ P[:, :3].T + P[:, 3]
+            return uvw[:, :2] / uvw[:, 2:3]
 
-        d = project(q) - project(p_base)
-        return d
+        return project(q) - project(p)
 
     # ----- per frame ----------------------------------------------------------------------------
     def apply(self, img: np.ndarray, t_ns: int, world_T_base: np.ndarray) -> np.ndarray:
@@ -168,22 +181,22 @@ class ImageEffects:
             ]
             self._wb_map = cv2.merge(chans)
         self.last_gain_bgr = exposure * self._wb
-        return cv2.multiply(img, self._wb_map, scale=exposure * MAP_HEADROOM / 255.0)
+        return cv2.multiply(img, self._wb_map, dst=img, scale=exposure * MAP_HEADROOM / 255.0)
 
     def _blur(self, img: np.ndarray, v: float, w: float) -> np.ndarray:
+        """The motion blur, in place (each band blurred into itself)."""
         cfg = self.cfg
         T = cfg.exposure_time_s
         ground = 0.0
-        for r0, r1, p in self._bands:
-            if p is None:
-                continue
-            d = self._image_motion(p, v, w, T)
-            ground = max(ground, float(math.hypot(*d)))
-            kx, ky = box_lengths(float(d[0]), float(d[1]), cfg.max_blur_px)
-            img[r0:r1] = _box_blur(img[r0:r1], kx, ky)
+        if len(self._band_pts):
+            d = self._image_motions(self._band_pts, v, w, T)
+            for (r0, r1), (dx, dy) in zip(self._band_rows, d.tolist(), strict=True):
+                ground = max(ground, math.hypot(dx, dy))
+                kx, ky = box_lengths(dx, dy, cfg.max_blur_px)
+                _box_blur_into(img[r0:r1], kx, ky)
         r = self.split_row
         far = abs(self.camera.fx * w * T)  # a distant point: the yaw rate alone
         kx, _ = box_lengths(far, 0.0, cfg.max_blur_px)
-        img[:r] = _box_blur(img[:r], kx, 1)
+        _box_blur_into(img[:r], kx, 1)
         self.last_blur_px = (ground, far)
         return img

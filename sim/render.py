@@ -12,8 +12,10 @@ Poses with roll and pitch (uneven ground, sim/terrain.py) render in 6-DoF with o
 the ground stays a horizontal plane at the local ground height (base_link ``AXLE_HEIGHT_M`` above
 it), so the horizon and the lane move with the body's pitch and roll, but the terrain's own relief
 is not drawn. That path (built on the first tilted pose) draws the ground bands from
-``TILT_MARGIN_DEG`` worth of rows above the level horizon, the sky shifted by the pitch (its tilt
-with the roll is ignored: it is smooth), and puts the sky back above the true, tilted horizon line.
+``TILT_MARGIN_DEG`` worth of rows above the level horizon (those above it, the coarsest level's
+near-uniform far ground, at 1/4 resolution), the sky shifted by the pitch (its tilt with the roll
+is ignored: it is smooth; at half resolution from ``TILT_SKY_HALF_FROM_PX`` wide frames), and puts
+the sky back above the true, tilted horizon line (a polygon mask, one masked copy).
 Other cars keep their roll and pitch and stand on the same plane. Level poses take the flat path.
 """
 
@@ -46,12 +48,14 @@ class CameraRenderer:
 
     ``render(world_T_base, others, rng)`` returns a uint8 BGR (height, width, 3) frame; ``others``
     are world_T_base poses of other cars (drawn as boxes), ``rng`` draws the sensor noise.
+    ``cloud_shadows`` > 0 bakes the clouds' shadows into the ground, drawn from ``shadow_rng``.
     """
 
     NOISE_BANK = 4
     NOISE_PAD = 32
     SKY_PHASES = 4
     TILT_MARGIN_DEG = 10.0  # largest roll / pitch the tilted path draws without clipping
+    TILT_SKY_HALF_FROM_PX = 320  # the tilted path's sky at half resolution from this width up
 
     def __init__(
         self,
@@ -62,6 +66,8 @@ class CameraRenderer:
         texture_ppm: float = 50.0,
         car_bgr: tuple[float, float, float] = (30.0, 60.0, 200.0),
         noise_std: float = 2.5,
+        cloud_shadows: float = 0.0,
+        shadow_rng: np.random.Generator | None = None,
     ) -> None:
         self.track = track
         self.camera = camera
@@ -71,7 +77,15 @@ class CameraRenderer:
         self._rng = np.random.default_rng(self.seed)
         W, H = camera.width, camera.height
         self._out = np.empty((H, W, 3), np.uint8)
-        self.ground = build_ground_texture(track, self.lighting, self.seed, ppm=texture_ppm)
+        self.cloud_shadows = float(cloud_shadows)  # baked into the ground (sim/texture.py)
+        self.ground = build_ground_texture(
+            track,
+            self.lighting,
+            self.seed,
+            ppm=texture_ppm,
+            cloud_shadows=self.cloud_shadows,
+            shadow_rng=shadow_rng,
+        )
         self._far = self.ground.far_bgr
 
         # horizon row for the fixed mount: rays with zero vertical component in the world
@@ -159,14 +173,20 @@ class CameraRenderer:
         )
 
     def _sky_tables(
-        self, R: np.ndarray, Kinv: np.ndarray, n_sky: int, pad_el: float
+        self,
+        R: np.ndarray,
+        Kinv: np.ndarray,
+        n_sky: int,
+        pad_el: float,
+        half_from_px: int = 1000,
     ) -> tuple[Any, int, int, list[tuple[np.ndarray, np.ndarray]]]:
         """Panorama, scale, rows and remap tables of the sky in rows [0, n_sky); with ``pad_el``
         the level pose's panorama (``self._sky``) padded by ``pad_el`` rad of its top row (the maps
-        index it that far below its top)."""
+        index it that far below its top). Frames ``half_from_px`` wide or wider render the sky at
+        half resolution."""
         cam = self.camera
         # large frames render the (smooth) sky at half resolution and upsample it
-        sc = 2 if cam.width >= 1000 and cam.width % 2 == 0 else 1
+        sc = 2 if cam.width >= half_from_px and cam.width % 2 == 0 else 1
         sky_rows = min(int(np.ceil(n_sky / sc)) * sc, cam.height)
         vs, us = np.mgrid[0 : int(np.ceil(n_sky / sc)), 0 : cam.width // sc].astype(np.float64)
         uu, vv = sc * us + (sc - 1) / 2.0, sc * vs + (sc - 1) / 2.0
@@ -181,6 +201,8 @@ class CameraRenderer:
             k0 = int(round(pad_el * flat.px_per_rad))
             image = cv2.copyMakeBorder(flat.image, k0, 0, 0, 0, cv2.BORDER_REPLICATE)
             pano = replace(flat, image=image, elev_top_rad=flat.elev_top_rad + k0 / flat.px_per_rad)
+            # the maps index the level panorama (its top row, its resolution) whatever ``sc``
+            ppr, top = flat.px_per_rad, flat.elev_top_rad
         else:
             pano = build_sky_panorama(
                 self.lighting, self.seed, ppr, top, bottom, float(np.abs(az).max()) + 0.02
@@ -289,12 +311,18 @@ class CameraRenderer:
         tex_T_world = self.ground.texture_T_world(top)
         bands: list[tuple[int, int, int, int]] = []
         band_T: list[tuple[np.ndarray, np.ndarray]] = []
+        # (that far ground is the coarsest level's near-uniform colour: drawn at 1/4 resolution)
         for r0 in range(g0, self.ground_row0, 8):
-            bands.append((r0, min(r0 + 8, self.ground_row0), top, 1))
-            band_T.append((tex_T_world, np.array([[1.0, 0, 0], [0, 1.0, r0], [0, 0, 1.0]])))
+            r1 = min(r0 + 8, self.ground_row0)
+            sc = 4 if W % 4 == 0 and (r1 - r0) % 4 == 0 else 1
+            off = (sc - 1) / 2.0
+            bands.append((r0, r1, top, sc))
+            full_T_small = np.array([[sc, 0.0, off], [0.0, sc, off + r0], [0.0, 0.0, 1.0]])
+            band_T.append((tex_T_world, full_T_small))
         bands += self._bands
         band_T += self._band_T
-        sky = self._sky_tables(R, Kinv, s1, np.radians(self.TILT_MARGIN_DEG)) if s1 > 0 else None
+        pad = np.radians(self.TILT_MARGIN_DEG)
+        sky = self._sky_tables(R, Kinv, s1, pad, self.TILT_SKY_HALF_FROM_PX) if s1 > 0 else None
         sky_rows = sky[2] if sky is not None else 0
         self._tilt = {
             "g0": g0,
@@ -303,7 +331,7 @@ class CameraRenderer:
             "band_T": band_T,
             "sky": sky,
             "buf": np.empty((max(sky_rows, 1), W, 3), np.uint8),
-            "uu": np.arange(W, dtype=np.float64),
+            "mask": np.empty((max(s1 - g0, 1), W), np.uint8),
             "Kinv": Kinv,
         }
         return self._tilt
@@ -349,16 +377,27 @@ class CameraRenderer:
             )
         else:
             buf: np.ndarray = tl["buf"]  # type: ignore[assignment]
-            small = cv2.remap(src, m1, m2, flags, borderMode=border)
-            size = (W, small.shape[0] * sc)
-            buf[:sky_rows] = cv2.resize(small, size, interpolation=cv2.INTER_LINEAR)[:sky_rows]
+            n = min(-(-hi // sc), m1.shape[0])  # the half-resolution rows that reach row hi
+            small = cv2.remap(src, m1[:n], m2[:n], flags, borderMode=border)
+            if n * sc <= buf.shape[0]:
+                cv2.resize(small, (W, n * sc), dst=buf[: n * sc], interpolation=cv2.INTER_LINEAR)
+            else:
+                rows = buf.shape[0]
+                buf[:] = cv2.resize(small, (W, n * sc), interpolation=cv2.INTER_LINEAR)[:rows]
             out[:lo] = buf[:lo]
             part = buf[lo:hi]
-        if part is not None:
-            uu: np.ndarray = tl["uu"]  # type: ignore[assignment]
-            vv = np.arange(lo, hi, dtype=np.float64)
-            above = (b * vv[:, None] + (a * uu + c)[None, :]) > 0.0
+        if part is not None and b >= -1e-12:  # no horizon line (never within the margin)
+            uu = np.arange(W, dtype=np.float64)
+            above = (b * np.arange(lo, hi, dtype=np.float64)[:, None] + (a * uu + c)) > 0.0
             np.copyto(out[lo:hi], part, where=above[..., None])
+        elif part is not None:
+            # sky where v < v(u) = -(a u + c) / b: a uint8 mask of that polygon, one masked copy
+            mask: np.ndarray = tl["mask"][: hi - lo]  # type: ignore[index]
+            mask[:] = 0
+            v_l, v_r = -c / b - lo, -(a * (W - 1) + c) / b - lo
+            quad = np.array([[0.0, -1.0], [W - 1.0, -1.0], [W - 1.0, v_r], [0.0, v_l]])
+            cv2.fillConvexPoly(mask, np.round(quad * 16.0).astype(np.int32), 255, cv2.LINE_8, 4)
+            cv2.copyTo(part, mask, out[lo:hi])
 
     def _draw_ground(
         self,

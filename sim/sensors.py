@@ -600,7 +600,8 @@ class CameraConfig:
     Field effects (all off by default, see twopoint.sim.image_effects): ``latency_s`` [lo, hi]
     delivery after the exposure, drawn per frame (the header keeps the exposure stamp, the rig
     emits the frame at delivery); auto-exposure drift, white-balance drift, motion blur during
-    ``exposure_time_s``, vignetting.
+    ``exposure_time_s``, vignetting; ``cloud_shadows``: the clouds' shadows baked into the ground
+    texture (twopoint.sim.texture), covering the run's ``Lighting.cloud_cover``.
     """
 
     enabled: bool = True
@@ -617,6 +618,7 @@ class CameraConfig:
     exposure_time_s: float = 0.0  # shutter time of the motion blur (0: none)
     max_blur_px: int = 15
     vignetting: float = 0.0  # gain loss in the corners (radial, r^2)
+    cloud_shadows: float = 0.0  # clouds' shadows on the ground: share of the direct sun they block
 
 
 class CameraSensor:
@@ -637,9 +639,17 @@ class CameraSensor:
         g_light, g_render, self.rng = rng.spawn(3)
         # after the existing streams, which stay as they were
         g_effects, self._g_delay = rng.spawn(2)
+        (g_shadow,) = rng.spawn(1)  # after the above, which stay as they were
         lighting = Lighting.random(g_light)
         self.lighting = lighting
-        self.renderer = CameraRenderer(track, self.model, lighting, int(g_render.integers(2**31)))
+        self.renderer = CameraRenderer(
+            track,
+            self.model,
+            lighting,
+            int(g_render.integers(2**31)),
+            cloud_shadows=cfg.cloud_shadows,
+            shadow_rng=g_shadow,
+        )
         self.effects = ImageEffects(cfg, self.model, g_effects) if any_effect(cfg) else None
         lo, hi = (float(v) for v in cfg.latency_s)
         if not 0.0 <= lo <= hi:

@@ -10,7 +10,11 @@ lets the camera sample far ground without aliasing.
 Sky: a cylindrical panorama (column = world azimuth, row = elevation) with a colour gradient,
 clouds and a tree line on the horizon, so the view turns with the car.
 
-The run's :class:`~twopoint.sim.lighting.Lighting` is baked into both.
+The run's :class:`~twopoint.sim.lighting.Lighting` is baked into both. With ``cloud_shadows`` (the
+field world's ``camera.cloud_shadows``) the ground also carries the shadows of the clouds: a smooth
+seeded pattern (features of ``CLOUD_SHADOW_SCALE_M``, soft edges of about a metre) covering the
+ground in the proportion of the run's ``cloud_cover``, darkening the direct sun's share
+(``1 - ambient``) of the light by ``cloud_shadows``. Baked into the texture, it costs no frame time.
 """
 
 from __future__ import annotations
@@ -30,6 +34,43 @@ DRY_GRASS_BGR = np.array([70.0, 140.0, 138.0], dtype=np.float32)
 PIPE_BGR = (22, 22, 24)
 PIPE_HIGHLIGHT_BGR = (72, 72, 78)
 TREE_BGR = np.array([38.0, 62.0, 40.0], dtype=np.float32)
+CLOUD_SHADOW_SCALE_M = 10.0  # size of the cloud shadows' features on the ground
+CLOUD_SHADOW_CELL_M = 0.25  # resolution of the shadow map (upsampled to the texture)
+CLOUD_SHADOW_EDGE = 0.25  # soft edge, in units of the pattern's std (about a metre)
+
+
+def _cloud_shadow_grid(
+    rng: np.random.Generator, shape: tuple[int, int], ppm: float, cover: float
+) -> tuple[np.ndarray, float]:
+    """The shadow weight on a coarse grid (``CLOUD_SHADOW_CELL_M`` cells) and its cell in texels."""
+    h, w = shape
+    cell_px = CLOUD_SHADOW_CELL_M * ppm
+    gh, gw = max(2, int(np.ceil(h / cell_px)) + 1), max(2, int(np.ceil(w / cell_px)) + 1)
+    n = fractal_noise(rng, (gh, gw), CLOUD_SHADOW_SCALE_M / CLOUD_SHADOW_CELL_M, 3)
+    n = (n - n.mean()) / max(float(n.std()), 1e-6)
+    cover = float(np.clip(cover, 0.0, 1.0))
+    if cover <= 0.0:
+        return np.zeros((gh, gw), np.float32), cell_px
+    q = float(np.quantile(n, 1.0 - cover))  # the shaded share of the map is ``cover``
+    weight = np.clip(0.5 + (n - q) / (2.0 * CLOUD_SHADOW_EDGE), 0.0, 1.0)
+    return (weight * weight * (3.0 - 2.0 * weight)).astype(np.float32), cell_px  # smoothstep
+
+
+def _upsample(grid: np.ndarray, cell_px: float, shape: tuple[int, int]) -> np.ndarray:
+    """``grid`` (cell ``cell_px`` texels) bilinearly at every texel of ``shape``."""
+    h, w = shape
+    M = np.array([[1.0 / cell_px, 0.0, 0.0], [0.0, 1.0 / cell_px, 0.0]])  # texel -> grid
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    return cv2.warpAffine(grid, M, (w, h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
+
+
+def cloud_shadow_map(
+    rng: np.random.Generator, shape: tuple[int, int], ppm: float, cover: float
+) -> np.ndarray:
+    """Cloud-shadow weight in [0, 1] (1: fully shaded) of a ground texture of ``shape`` texels at
+    ``ppm``: thresholded low-frequency noise whose shaded share is about ``cover``."""
+    grid, cell_px = _cloud_shadow_grid(rng, shape, ppm, cover)
+    return _upsample(grid, cell_px, shape)
 
 
 def fractal_noise(
@@ -95,8 +136,13 @@ def build_ground_texture(
     ppm: float = 50.0,
     margin_m: float = 12.0,
     max_levels: int = 8,
+    cloud_shadows: float = 0.0,
+    shadow_rng: np.random.Generator | None = None,
 ) -> GroundTexture:
-    """Render the ground of ``track`` (dirt, grass, pipes) under ``lighting``; deterministic in seed."""
+    """Render the ground of ``track`` (dirt, grass, pipes) under ``lighting``; deterministic in seed.
+
+    ``cloud_shadows`` > 0: the clouds' shadows (module docstring), their pattern drawn from
+    ``shadow_rng`` (required then); 0 leaves the texture exactly as without them."""
     rng = np.random.default_rng(seed)
     inner, outer = track.boundaries()
     lo = outer.min(axis=0) - margin_m
@@ -114,26 +160,53 @@ def build_ground_texture(
     surface = np.zeros((h, w), np.uint8)
     cv2.fillPoly(surface, [to_px(outer)], 255, lineType=cv2.LINE_8, shift=4)
     cv2.fillPoly(surface, [to_px(inner)], 0, lineType=cv2.LINE_8, shift=4)
-    dist_out_m = cv2.distanceTransform(255 - surface, cv2.DIST_L2, 5) / ppm
+    dist_out_m = cv2.distanceTransform(255 - surface, cv2.DIST_L2, 5)
+    dist_out_m /= ppm
 
     # per-texel fields (2-D float32; colours are composed channel by channel, which is fast)
     blotch = fractal_noise(rng, (h, w), 2.5 * ppm, 3)
     mottle = fractal_noise(rng, (h, w), 0.25 * ppm, 3)
     grain = rng.standard_normal((h, w), dtype=np.float32)
-    shade = 1.0 + 0.10 * blotch + 0.06 * mottle + 0.035 * grain
+    # (in place, the same float32 operations as 1.0 + 0.10 blotch + 0.06 mottle + 0.035 grain)
+    shade = np.multiply(blotch, 0.10)
+    shade += 1.0
+    tmp = np.multiply(mottle, 0.06)
+    shade += tmp
+    shade += np.multiply(grain, 0.035, out=tmp)
     pebbles = rng.random((h, w), dtype=np.float32) < 0.012
     shade[pebbles] *= rng.uniform(0.65, 1.35, int(pebbles.sum())).astype(np.float32)
-    patch = np.clip(0.5 + 0.9 * fractal_noise(rng, (h, w), 3.0 * ppm, 3), 0.0, 1.0)
-    tuft = 1.0 + 0.14 * fractal_noise(rng, (h, w), 0.08 * ppm, 2) + 0.06 * grain
+    patch = fractal_noise(rng, (h, w), 3.0 * ppm, 3)  # clip(0.5 + 0.9 n, 0, 1), in place
+    patch *= 0.9
+    patch += 0.5
+    np.clip(patch, 0.0, 1.0, out=patch)
+    tuft = fractal_noise(rng, (h, w), 0.08 * ppm, 2)  # 1 + 0.14 n + 0.06 grain
+    tuft *= 0.14
+    tuft += 1.0
+    tuft += np.multiply(grain, 0.06, out=tmp)
     # ragged dirt edge outside the pipes: grass starts 0.1-0.6 m beyond the surface edge
-    edge = 0.1 + np.clip(0.25 * (1.0 + fractal_noise(rng, (h, w), 0.4 * ppm, 2)), 0.0, 0.5)
-    alpha = np.clip((dist_out_m - edge) / 0.12, 0.0, 1.0)
+    edge = fractal_noise(rng, (h, w), 0.4 * ppm, 2)  # 0.1 + clip(0.25 (1 + n), 0, 0.5)
+    edge += 1.0
+    edge *= 0.25
+    np.clip(edge, 0.0, 0.5, out=edge)
+    edge += 0.1
+    alpha = np.subtract(dist_out_m, edge, out=dist_out_m)  # clip((dist - edge) / 0.12, 0, 1)
+    alpha /= 0.12
+    np.clip(alpha, 0.0, 1.0, out=alpha)
     channels = []
+    # per channel, in two reused buffers (the same float32 operations as the expressions
+    # dirt = D * shade + redder * blotch, grass = (G + patch * (Y - G)) * tuft,
+    # ground = dirt + alpha * (grass - dirt), without a fresh large array per step)
+    dirt = np.empty_like(shade)
     for c, redder in enumerate((-6.0, 0.0, 6.0)):
-        dirt = DIRT_BGR[c] * shade + redder * blotch  # clay: redder or greyer blotches
-        grass = (GRASS_BGR[c] + patch * (DRY_GRASS_BGR[c] - GRASS_BGR[c])) * tuft
-        ground = dirt + alpha * (grass - dirt)
-        channels.append(np.clip(ground, 0.0, 255.0).astype(np.uint8))
+        np.multiply(shade, DIRT_BGR[c], out=dirt)
+        np.add(dirt, np.multiply(blotch, redder, out=tmp), out=dirt)  # clay: redder or greyer
+        np.multiply(patch, DRY_GRASS_BGR[c] - GRASS_BGR[c], out=tmp)
+        np.add(tmp, GRASS_BGR[c], out=tmp)
+        np.multiply(tmp, tuft, out=tmp)  # grass
+        np.subtract(tmp, dirt, out=tmp)
+        np.multiply(tmp, alpha, out=tmp)
+        np.add(dirt, tmp, out=dirt)  # ground
+        channels.append(np.clip(dirt, 0.0, 255.0, out=dirt).astype(np.uint8))
     ground_u8 = cv2.merge(channels)
 
     # faint tyre tracks along the surface: a few wandering lines
@@ -159,6 +232,14 @@ def build_ground_texture(
     level0 = cv2.multiply(
         ground_u8, tuple(float(g) for g in lighting.channel_gain) + (0.0,), dtype=cv2.CV_8U
     )
+    if cloud_shadows > 0.0:
+        if shadow_rng is None:
+            raise ValueError("build_ground_texture: cloud_shadows needs a shadow_rng")
+        grid, cell_px = _cloud_shadow_grid(shadow_rng, (h, w), ppm, lighting.cloud_cover)
+        depth = float(np.clip(cloud_shadows, 0.0, 1.0)) * (1.0 - lighting.ambient)
+        keep = cv2.convertScaleAbs(grid, alpha=-255.0 * depth, beta=255.0)  # 255 (1 - d w)
+        keep3 = _upsample(cv2.merge([keep, keep, keep]), cell_px, (h, w))  # (coarse, then up)
+        cv2.multiply(level0, keep3, dst=level0, scale=1.0 / 255.0)
     levels = [level0]
     while len(levels) < max_levels and min(levels[-1].shape[:2]) >= 32:
         levels.append(cv2.pyrDown(levels[-1]))
