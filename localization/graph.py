@@ -19,7 +19,7 @@ from twopoint.localization.factors import (
     yaw_factor,
     yaw_rate_factor,
 )
-from twopoint.localization.measurements import rot_from_rpy
+from twopoint.poses import rpy_matrix
 
 __all__ = ["B", "V", "X", "GraphModel", "cross3"]
 
@@ -43,7 +43,7 @@ class GraphModel:
         if self.estimator.rate_hz <= 0:
             raise ValueError("estimator.rate_hz must be positive")
         self.period_ns = round(1e9 / self.estimator.rate_hz)
-        self.base_R_imu = rot_from_rpy(imu.base_rpy_imu_rad)
+        self.base_R_imu = rpy_matrix(imu.base_rpy_imu_rad)
         self.base_p_imu = np.asarray(imu.base_p_imu_m, dtype=float)
         self.lever = np.asarray(self.sensors.gps.base_p_antenna_m, dtype=float)
         self.contact = np.asarray(self.sensors.wheel.contact_p_m, dtype=float)

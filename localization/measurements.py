@@ -235,20 +235,3 @@ class MessageParser:
             sigma = sigma * g.float_sigma_scale
         sigma[2] = max(sigma[2], g.vertical_sigma_min_m)
         return GpsSample(t, enu, sigma)
-
-
-def rot_from_rpy(rpy: list[float] | np.ndarray) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll) from [roll, pitch, yaw] (rad)."""
-    r, p, y = (float(v) for v in rpy)
-    cr, sr, cp, sp, cy, sy = (
-        math.cos(r),
-        math.sin(r),
-        math.cos(p),
-        math.sin(p),
-        math.cos(y),
-        math.sin(y),
-    )
-    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    return rz @ ry @ rx

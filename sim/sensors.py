@@ -299,13 +299,14 @@ def antenna_enu_m(st: VehicleState, mount_m: Sequence[float]) -> tuple[float, fl
     if st.roll_rad == 0.0 and st.pitch_rad == 0.0 and st.z_m == AXLE_HEIGHT_M:
         c, s = math.cos(st.yaw_rad), math.sin(st.yaw_rad)  # the flat world's exact old path
         return st.x_m + c * mx - s * my, st.y_m + s * mx + c * my, AXLE_HEIGHT_M + mz
-    cr, sr = math.cos(st.roll_rad), math.sin(st.roll_rad)
-    cp, sp = math.cos(st.pitch_rad), math.sin(st.pitch_rad)
-    cy, sy = math.cos(st.yaw_rad), math.sin(st.yaw_rad)
-    # R = Rz(yaw) Ry(pitch) Rx(roll) applied to the mount
-    x1, y1, z1 = mx, cr * my - sr * mz, sr * my + cr * mz
-    x2, z2 = cp * x1 + sp * z1, -sp * x1 + cp * z1
-    return st.x_m + cy * x2 - sy * y1, st.y_m + sy * x2 + cy * y1, st.z_m + z2
+    from twopoint.sim.terrain import rotation_rpy_flat  # (terrain imports this module's configs)
+
+    R = rotation_rpy_flat(st.roll_rad, st.pitch_rad, st.yaw_rad)
+    return (
+        st.x_m + R[0] * mx + R[1] * my + R[2] * mz,
+        st.y_m + R[3] * mx + R[4] * my + R[5] * mz,
+        st.z_m + R[6] * mx + R[7] * my + R[8] * mz,
+    )
 
 
 def parse_outages(outages: Sequence[Any]) -> list[tuple[float, float]]:

@@ -346,7 +346,7 @@ class BodyKinematics:
     imu_rate: tuple[float, float, float]
 
 
-def _rot(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
+def rotation_rpy_flat(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
     """world_R_base row-major (9 floats) of ZYX Euler angles."""
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
@@ -412,7 +412,7 @@ def body_kinematics(
                 py.append(y_m + dy + s * bx + c * by)
         h = ground.height(np.array(px), np.array(py)).tolist()
         att = [ground.attitude4(h[4 * k : 4 * k + 4]) for k in range(3)]
-    Rs = [_rot(a[1], a[2], yaw) for a, yaw in zip(att, yaws, strict=True)]
+    Rs = [rotation_rpy_flat(a[1], a[2], yaw) for a, yaw in zip(att, yaws, strict=True)]
     mx, my, mz = (float(v) for v in imu_mount_m)
     z1 = att[1][0]
     rel = [
