@@ -39,7 +39,7 @@ from twopoint.control.features import Feature, Features, wrap_pi
 from twopoint.control.prediction import PoseReading
 from twopoint.control.stack import CarStack, FeatureSource
 from twopoint.errors import TwopointError
-from twopoint.poses import planar_of, pose_msg_matrix, quat_from_yaw
+from twopoint.poses import odometry_pose, planar_of, quat_from_yaw
 from twopoint.sim.rig import CarRig, InitialState
 from twopoint.sim.terrain import Ground
 from twopoint.sim.world import WorldConfig, sensor_config
@@ -115,9 +115,7 @@ class GroundTruthEstimator:
     def add(self, topic: str, t_ns: int, msg: Any) -> None:
         if topic != TOPIC_GROUND_TRUTH:
             return
-        T = pose_msg_matrix(msg.pose.pose)
-        lin = msg.twist.twist.linear
-        self._last = GroundTruthPose(t_ns, T, T[:3, :3] @ np.array([lin.x, lin.y, lin.z]))
+        self._last = GroundTruthPose(t_ns, *odometry_pose(msg))
 
     def latest(self) -> GroundTruthPose | None:
         return self._last

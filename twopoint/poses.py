@@ -224,15 +224,22 @@ def write_tum(path: str | os.PathLike[str], trajectory: Trajectory) -> None:
     write_text(path, "\n".join(lines) + "\n")
 
 
+def odometry_pose(msg: Any) -> tuple[np.ndarray, np.ndarray]:
+    """world_T_base (4, 4) and the world velocity (3,) m/s of a nav_msgs/Odometry (pose in the
+    world, twist in the child frame)."""
+    T = pose_msg_matrix(msg.pose.pose)
+    lin = msg.twist.twist.linear
+    return T, T[:3, :3] @ np.array([lin.x, lin.y, lin.z])
+
+
 def read_odometry(path: str | os.PathLike[str], topic: str) -> Trajectory:
     """The nav_msgs/Odometry poses on ``topic`` of a bag, by header stamp; velocity in the world."""
     ts, mats, vels = [], [], []
     for m in read_messages(path, [topic]):
-        T = pose_msg_matrix(m.msg.pose.pose)
-        lin = m.msg.twist.twist.linear
+        T, v = odometry_pose(m.msg)
         ts.append(stamp_ns(m.msg.header))
         mats.append(T)
-        vels.append(T[:3, :3] @ np.array([lin.x, lin.y, lin.z]))
+        vels.append(v)
     if not ts:
         raise TwopointError(f"{path}: no messages on {topic}")
     return Trajectory.from_arrays(ts, mats, vels, source=f"{path}:{topic}")
