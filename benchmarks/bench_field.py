@@ -15,13 +15,13 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 from twopoint.atomic import write_json
+from twopoint.errors import TwopointError
+from twopoint.experiments.cli_runs import run_or_raise
 
 KEYS = (
     "mean_abs_lateral_error_surveyed_m",
@@ -34,12 +34,12 @@ KEYS = (
 )
 
 
-def cli(*args: str) -> None:
-    r = subprocess.run(
-        [sys.executable, "-m", "twopoint.cli", *args], capture_output=True, text=True
-    )
-    if r.returncode != 0:
-        raise SystemExit(f"twopoint {args[0]} failed: {r.stderr.strip().splitlines()[-1:]}")
+def cli(log: Path, *args: str) -> None:
+    """``twopoint <args>`` (output to ``log``); a failure ends the benchmark with its error."""
+    try:
+        run_or_raise(args, log)
+    except TwopointError as exc:
+        raise SystemExit(f"{exc} (see {log})") from None
 
 
 def main() -> None:
@@ -51,7 +51,10 @@ def main() -> None:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
+        log = Path(tempfile.gettempdir()) / "bench_field.log"  # kept for a look after a failure
+        log.write_text("")
         cli(
+            log,
             "drive",
             "-m",
             "hydra/launcher=joblib",
@@ -79,6 +82,7 @@ def main() -> None:
                 }
             )
         cli(
+            log,
             "simulate",
             "world=field",
             "scenario=solo",
@@ -88,8 +92,11 @@ def main() -> None:
             "progress=false",
             f"out={d}/loc",
         )
-        cli("localize", f"bag={d}/loc/solo.bag", f"out={d}/loc/est", "estimator.progress=false")
         cli(
+            log, "localize", f"bag={d}/loc/solo.bag", f"out={d}/loc/est", "estimator.progress=false"
+        )
+        cli(
+            log,
             "localize",
             "evaluate",
             f"est={d}/loc/est.tum",

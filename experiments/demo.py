@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +27,7 @@ import numpy as np
 
 from twopoint.atomic import write_text
 from twopoint.errors import TwopointError
+from twopoint.experiments.cli_runs import run_or_raise
 from twopoint.sim.world import WorldConfig
 
 PAPER_MEAN_M = 0.2429
@@ -60,19 +59,6 @@ class Stage:
     seconds: float = 0.0
     detail: str = ""
     data: dict[str, Any] = field(default_factory=dict)
-
-
-def _cli(args: list[str], log: Path) -> None:
-    """Run ``twopoint <args>`` as a user would; its output goes to ``log``; raise on failure."""
-    cmd = [sys.executable, "-m", "twopoint.cli", *args]
-    with log.open("a") as fh:
-        fh.write(f"$ twopoint {' '.join(args)}\n")
-        fh.flush()
-        r = subprocess.run(cmd, stdout=fh, stderr=subprocess.PIPE, text=True)
-        fh.write(r.stderr)
-    if r.returncode != 0:
-        last = (r.stderr.strip().splitlines() or [f"exit {r.returncode}"])[-1]
-        raise TwopointError(f"twopoint {args[0]} failed: {last}")
 
 
 class Runner:
@@ -131,7 +117,7 @@ def _drive(
     cfg: DemoConfig, controller: str, centerline: Path, out: Path, log: Path
 ) -> dict[str, Any]:
     """``twopoint drive`` of one controller on the surveyed centerline; its metrics.json."""
-    _cli(
+    run_or_raise(
         [
             "drive",
             f"controller={controller}",
@@ -254,7 +240,7 @@ def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
         bag = sim / f"{scenario}.bag"
         if bag.exists():
             bag.unlink()
-        _cli(
+        run_or_raise(
             [
                 "simulate",
                 f"scenario={scenario}",
@@ -276,9 +262,9 @@ def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
     def localize() -> dict[str, Any]:
         stem = out / "localize" / "solo"
         stem.parent.mkdir(parents=True, exist_ok=True)
-        _cli(["localize", f"bag={sim / 'solo.bag'}", f"out={stem}"], log)
+        run_or_raise(["localize", f"bag={sim / 'solo.bag'}", f"out={stem}"], log)
         ev = out / "localize" / "solo_eval.json"
-        _cli(
+        run_or_raise(
             ["localize", "evaluate", f"est={stem}.tum", f"gt={sim / 'solo.bag'}", f"json_out={ev}"],
             log,
         )
@@ -290,7 +276,7 @@ def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
 
     def survey() -> dict[str, Any]:
         centerline.parent.mkdir(parents=True, exist_ok=True)
-        _cli(["survey", f"bag={sim / 'survey.bag'}", f"out={centerline}"], log)
+        run_or_raise(["survey", f"bag={sim / 'survey.bag'}", f"out={centerline}"], log)
         return _centerline_deviation(centerline, cfg.track)
 
     runner.run("survey", survey, needs=("simulate survey",))

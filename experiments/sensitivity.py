@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,6 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from twopoint.atomic import atomic_path, write_text  # noqa: E402
 from twopoint.errors import TwopointError  # noqa: E402
+from twopoint.experiments.cli_runs import run_logged  # noqa: E402
 from twopoint.sim.world import WorldConfig  # noqa: E402
 
 PAPER_MEAN_M = 0.2429
@@ -95,21 +94,13 @@ class Row:
     metrics: dict[str, Any]
 
 
-def _run(args: list[str], log: Path) -> int:
-    cmd = [sys.executable, "-m", "twopoint.cli", *args]
-    with log.open("a") as fh:
-        fh.write("$ twopoint " + " ".join(args) + "\n")
-        fh.flush()
-        return subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT).returncode
-
-
 def _survey(cfg: SensitivityConfig, out: Path, log: Path) -> Path:
     csv = out / "survey" / "centerline.csv"
     if csv.exists():
         return csv
     sim = out / "survey"
     common = [f"seed={cfg.seed}", f"track={cfg.track}", f"world={cfg.world_name}"]
-    rc = _run(
+    rc = run_logged(
         [
             "simulate",
             "scenario=survey",
@@ -120,9 +111,9 @@ def _survey(cfg: SensitivityConfig, out: Path, log: Path) -> Path:
             *common,
         ],
         log,
-    )
+    ).returncode
     if rc == 0:
-        rc = _run(["survey", f"bag={sim / 'survey.bag'}", f"out={csv}"], log)
+        rc = run_logged(["survey", f"bag={sim / 'survey.bag'}", f"out={csv}"], log).returncode
     if rc != 0:
         raise TwopointError(f"sensitivity: the survey failed (see {log})")
     return csv
@@ -160,7 +151,7 @@ def run_study(
         "label=${" + label + "}/${hydra:runtime.choices.experiment}",
         f"out={out / study.name}/job" + "${hydra:job.num}",
     ]
-    if _run(args, log) != 0:
+    if run_logged(args, log).returncode != 0:
         raise TwopointError(f"sensitivity: study {study.name} failed (see {log})")
 
 
@@ -211,7 +202,7 @@ def _ideal_anchor(cfg: SensitivityConfig, out: Path, log: Path) -> dict[str, Any
     """The same drive in the ideal world (its own survey), for the report's first table."""
     d = out / "ideal"
     if not (d / "metrics.json").exists():
-        _run(
+        run_logged(
             [
                 "drive",
                 *_drive_args(cfg, "ideal"),
