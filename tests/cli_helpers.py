@@ -1,4 +1,4 @@
-"""Helpers of the CLI error tests: run ``twopoint`` as a user would and read its one error line."""
+"""Helpers of the CLI tests: run ``twopoint`` as a user would and read its one error line."""
 
 from __future__ import annotations
 
@@ -9,14 +9,16 @@ from pathlib import Path
 import pytest
 
 
-def twopoint(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    """Run ``twopoint <args>`` in ``cwd``."""
+def twopoint(
+    cwd: Path | None, *args: str, timeout: float = 120
+) -> subprocess.CompletedProcess[str]:
+    """Run ``twopoint <args>`` as a user would, in ``cwd`` (None: here), capturing its output."""
     return subprocess.run(
         [sys.executable, "-m", "twopoint.cli", *args],
         capture_output=True,
         text=True,
         cwd=cwd,
-        timeout=120,
+        timeout=timeout,
     )
 
 

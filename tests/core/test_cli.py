@@ -1,15 +1,14 @@
 """The console script lists its commands and rejects unknown ones."""
 
 import subprocess
-import sys
+
+from cli_helpers import twopoint
 
 from twopoint.cli import COMMANDS
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "twopoint.cli", *args], capture_output=True, text=True, timeout=120
-    )
+    return twopoint(None, *args)
 
 
 def test_help_lists_every_command() -> None:

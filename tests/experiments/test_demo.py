@@ -4,21 +4,13 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
+
+from cli_helpers import twopoint
 
 
 def _demo(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess[str]:
-    cmd = [
-        sys.executable,
-        "-m",
-        "twopoint.cli",
-        "demo",
-        f"out={tmp_path}",
-        "progress=false",
-        *overrides,
-    ]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    return twopoint(None, "demo", f"out={tmp_path}", "progress=false", *overrides, timeout=300)
 
 
 def test_demo_runs_every_stage_and_writes_the_report(tmp_path: Path) -> None:

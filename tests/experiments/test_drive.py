@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import twopoint
 
 from twopoint.bags import bag_topics, read_messages
 from twopoint.config import compose
@@ -25,6 +25,15 @@ def drive_config(**fields: object) -> DriveConfig:
     for k, v in fields.items():
         setattr(cfg, k, v)
     return cfg
+
+
+def gt_pose_config(out: Path, **fields: object) -> DriveConfig:
+    """A quick drive on the ground-truth pose (debug), no bag, no progress bar: for tests of the
+    control loop itself; ``centerline`` defaults to the true track."""
+    fields.setdefault("centerline", "truth")
+    return drive_config(
+        pose_source="ground_truth", out=str(out), progress=False, write_bag=False, **fields
+    )
 
 
 def _offset_centerline(tmp_path: Path, lateral_m: float) -> str:
@@ -74,24 +83,10 @@ def test_online_drive_writes_outputs_and_stays_on_track(tmp_path: Path) -> None:
 
 def test_features_follow_the_given_centerline_not_the_true_track(tmp_path: Path) -> None:
     """A centerline surveyed 0.4 m inside: the car drives ~0.4 m inside the true centerline."""
-    base = drive(
-        drive_config(
-            duration_s=18.0,
-            centerline="truth",
-            pose_source="ground_truth",
-            out=str(tmp_path / "a"),
-            progress=False,
-            write_bag=False,
-        )
-    )
+    base = drive(gt_pose_config(tmp_path / "a", duration_s=18.0))
     moved = drive(
-        drive_config(
-            duration_s=18.0,
-            centerline=_offset_centerline(tmp_path, 0.4),
-            pose_source="ground_truth",
-            out=str(tmp_path / "b"),
-            progress=False,
-            write_bag=False,
+        gt_pose_config(
+            tmp_path / "b", duration_s=18.0, centerline=_offset_centerline(tmp_path, 0.4)
         )
     )
     shift = moved.metrics.mean_lateral_error_m - base.metrics.mean_lateral_error_m
@@ -100,31 +95,14 @@ def test_features_follow_the_given_centerline_not_the_true_track(tmp_path: Path)
 
 @pytest.mark.parametrize("controller", ["pure_pursuit", "stanley"])
 def test_baselines_drive_a_lap(tmp_path: Path, controller: str) -> None:
-    o = drive(
-        drive_config(
-            controller=controller,
-            laps=1,
-            centerline="truth",
-            pose_source="ground_truth",
-            out=str(tmp_path / controller),
-            progress=False,
-            write_bag=False,
-        )
-    )
+    o = drive(gt_pose_config(tmp_path / controller, controller=controller, laps=1))
     assert o.metrics.laps_completed == 1
     assert o.metrics.boundary_contacts == 0
     assert o.metrics.mean_abs_lateral_error_m < 0.2
 
 
 def test_noise_and_dropped_frames_keep_the_car_on_track(tmp_path: Path) -> None:
-    cfg = drive_config(
-        laps=1,
-        centerline="truth",
-        pose_source="ground_truth",
-        out=str(tmp_path / "n"),
-        progress=False,
-        write_bag=False,
-    )
+    cfg = gt_pose_config(tmp_path / "n", laps=1)
     cfg.perturb.noise_deg, cfg.perturb.drop_fraction = 1.0, 0.1
     o = drive(cfg)
     assert o.metrics.boundary_contacts == 0
@@ -135,12 +113,7 @@ def test_noise_and_dropped_frames_keep_the_car_on_track(tmp_path: Path) -> None:
 
 
 def test_bad_mode_is_a_one_line_error(tmp_path: Path) -> None:
-    r = subprocess.run(
-        [sys.executable, "-m", "twopoint.cli", "drive", "mode=costmap", f"out={tmp_path}"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = twopoint(None, "drive", "mode=costmap", f"out={tmp_path}", timeout=60)
     assert r.returncode == 2
     assert "mode=costmap" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
@@ -205,13 +178,7 @@ def test_car_side_stack_holds_no_simulator_object(tmp_path: Path) -> None:
 
 
 def _cli(tmp_path: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "twopoint.cli", "drive", *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=tmp_path,
-    )
+    return twopoint(tmp_path, "drive", *args, timeout=300)
 
 
 def test_a_refused_input_leaves_no_output_directory(tmp_path: Path) -> None:

@@ -4,31 +4,24 @@ trim, servo, terrain, RTK errors, wheel radii) and still holds the line; 2 laps 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from cli_helpers import twopoint
 
 
 def _drive(tmp_path: Path, extra_delay_s: float) -> dict:
     out = tmp_path / f"d{extra_delay_s}"
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "twopoint.cli",
-            "drive",
-            "world=field",
-            "laps=2",
-            "seed=1",
-            f"actuation.extra_delay_s={extra_delay_s}",
-            "write_bag=false",
-            "progress=false",
-            f"out={out}",
-        ],
-        capture_output=True,
-        text=True,
+    r = twopoint(
+        None,
+        "drive",
+        "world=field",
+        "laps=2",
+        "seed=1",
+        f"actuation.extra_delay_s={extra_delay_s}",
+        "write_bag=false",
+        "progress=false",
+        f"out={out}",
         timeout=600,
     )
     assert r.returncode == 0, r.stderr[-2000:]

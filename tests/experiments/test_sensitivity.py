@@ -3,28 +3,15 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
+
+from cli_helpers import twopoint
 
 
 def test_delay_study_runs_both_arms_and_reports(tmp_path: Path) -> None:
     out = tmp_path / "sens"
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "twopoint.cli",
-            "sensitivity",
-            f"out={out}",
-            "laps=1",
-            "quick=true",
-            "only=[delay]",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=900,
-        cwd=tmp_path,
+    r = twopoint(
+        tmp_path, "sensitivity", f"out={out}", "laps=1", "quick=true", "only=[delay]", timeout=900
     )
     assert r.returncode == 0, r.stderr[-2000:]
     jobs = sorted((out / "delay").glob("job*/metrics.json"))

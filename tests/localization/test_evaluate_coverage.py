@@ -4,23 +4,18 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import twopoint
 
 import twopoint.localization.localize as localize_cmd
 from twopoint.config import compose
 
 
 def _evaluate(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "twopoint.cli", "localize", "evaluate", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    return twopoint(None, "localize", "evaluate", *args)
 
 
 @pytest.fixture(scope="module")

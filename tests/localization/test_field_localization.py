@@ -4,11 +4,10 @@ Hall-quantised wheels with radius errors, IMU errors — the estimator is told n
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from cli_helpers import twopoint
 
 from twopoint.bags import read_messages
 
@@ -22,9 +21,7 @@ def field_run(sim_bag, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, 
         ["localize", f"bag={bag}", f"out={out}", "estimator.progress=false"],
         ["localize", "evaluate", f"est={out}.tum", f"gt={bag}", f"json_out={out}_eval.json"],
     ):
-        r = subprocess.run(
-            [sys.executable, "-m", "twopoint.cli", *args], capture_output=True, text=True
-        )
+        r = twopoint(None, *args, timeout=600)
         assert r.returncode == 0, r.stderr
     return bag, out
 

@@ -9,12 +9,11 @@ off and rejected the fixes); without, now, 0.0063 / 0.041 and 0.016 / 0.40.
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import twopoint
 
 from twopoint.bags import IMU, NAVSATFIX, AtomicBagWriter, bag_topics, header, msg
 from twopoint.config import compose
@@ -49,12 +48,7 @@ def test_bag_without_wheel_topic_is_refused_in_one_line(sim_bag, tmp_path: Path)
     bag = sim_bag("solo", 40.0, 1, **NO_WHEELS)
     assert "/wheelSpeeds" not in bag_topics(bag) and "/imu/imu" in bag_topics(bag)
     out = tmp_path / "est"
-    r = subprocess.run(
-        [sys.executable, "-m", "twopoint.cli", "localize", f"bag={bag}", f"out={out}"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    r = twopoint(None, "localize", f"bag={bag}", f"out={out}")
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr

@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import gtsam
 import numpy as np
 import pytest
+from cli_helpers import twopoint
 
 import twopoint.localization.localize as localize_cmd
 from twopoint import autorally as ar
@@ -221,12 +220,7 @@ def test_empty_gps_topic_is_one_line_exit_2(tmp_path: Path) -> None:
     bag = _rest_bag(tmp_path / "rest.bag", orientation=False)
     out = tmp_path / "out" / "est"
     args = [f"bag={bag}", f"out={out}", "sensors=odometry_imu", "sensors.topics.gps="]
-    r = subprocess.run(
-        [sys.executable, "-m", "twopoint.cli", "localize", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    r = twopoint(None, "localize", *args)
     assert r.returncode == 2, r.stderr
     assert r.stderr.strip().splitlines() == [
         "twopoint localize: error: sensors.topics.gps: empty topic name; give a topic (null: no GPS)"

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+from cli_helpers import twopoint
 
 from twopoint.autorally import AXLE_HEIGHT_M as BASE_HEIGHT_M
 from twopoint.autorally import TOPIC_CAMERA_INFO as CAMERA_INFO_TOPIC
@@ -94,12 +94,7 @@ def bags(tmp_path_factory) -> Path:
 
 
 def _frame(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "twopoint.cli", "frame", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    return twopoint(None, "frame", *args)
 
 
 def _frames(bag: Path, topic: str) -> list[np.ndarray]:

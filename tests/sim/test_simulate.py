@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
+from cli_helpers import twopoint
 from rosbags.highlevel import AnyReader
 
 from twopoint import autorally as ar
@@ -113,12 +113,7 @@ def test_follow_camera_sees_the_lead_car_at_its_true_pose(sim_bag, sim_config) -
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "twopoint.cli", "simulate", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    return twopoint(None, "simulate", *args)
 
 
 def _one_line_error(proc: subprocess.CompletedProcess[str], needle: str) -> None:
