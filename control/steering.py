@@ -66,9 +66,6 @@ def yaw_response(vehicle: VehicleModelConfig, speed_mps: float) -> YawResponse:
     return YawResponse((v / L) / r_ss, float(-np.angle(r_w) / w))
 
 
-HOLD_FRACTION = 1.0  # the inverse targets the wheel this many periods after the command acts
-
-
 class ServoPrecomp:
     """Inverse of the steering servo: the command that brings the modelled wheel to ``delta``.
 
@@ -115,14 +112,6 @@ class ServoPrecomp:
     def set_delay(self, delay_s: float) -> None:
         """Delay of the commands sent from now on (s, >= 0)."""
         self.delay_s = max(float(delay_s), 0.0)
-        # deadbeat one full period after the command acts (a shorter target would ask the servo
-        # for a step it cannot make: the inverse's gain 1/(1 - e^(-h/tau)) grows as h -> 0)
-        self._hold_s = HOLD_FRACTION * self.dt_s
-
-    @property
-    def t_a(self) -> float:
-        """The delay (s), as the trunk's name had it."""
-        return self.delay_s
 
     def wheel_at_command(self) -> float:
         """Modelled wheel angle when the command issued now takes effect (rad)."""
@@ -138,7 +127,9 @@ class ServoPrecomp:
     def angle(self, delta_rad: float) -> float:
         """The wheel angle to command now (before saturation) for ``delta_rad`` one hold later."""
         d_a = self.wheel_at_command()
-        b = math.exp(-self._hold_s / self.tau_s)
+        # deadbeat one full period after the command acts (a shorter target would ask the servo
+        # for a step it cannot make: the inverse's gain 1/(1 - e^(-h/tau)) grows as h -> 0)
+        b = math.exp(-self.dt_s / self.tau_s)
         return (delta_rad - d_a * b) / (1.0 - b)
 
     def _run(self, d: float, target: float, t_s: float) -> float:

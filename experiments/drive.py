@@ -159,8 +159,6 @@ def drive(cfg: DriveConfig) -> DriveOutcome:
     if out.exists() and not out.is_dir():
         raise TwopointError(f"out={out}: exists and is not a directory")
     true_track = load_track(cfg.track)
-    if cfg.centerline and cfg.centerline.lower() not in ("truth", "true"):
-        load_track(cfg.centerline)  # refuse a bad centerline before anything is written
     created = not out.exists()
     try:
         outcome = _drive(cfg, out, true_track)
