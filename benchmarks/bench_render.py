@@ -4,8 +4,10 @@
 
 A follow scene on the paper oval (ego at 4 m/s, the lead 2.5 m ahead, 40 Hz poses). ``--tilted``
 adds the field world's case at 640x512: the same scene with both cars rolling and pitching
-(+-4 deg, the uneven ground's range; the renderer's tilted path), and the field camera's image
-effects (blur, gains, vignette) timed after the render. Render time and
+(+-4 deg, the uneven ground's range; the renderer's tilted path), with the field camera's image
+effects (blur, gains, vignette) applied band by band as the camera does (``render(...,
+post=effects)``: included in the render time; ``effects ms`` is then the post-process of the
+finished frame, ``ImageEffects.apply``, timed for comparison and not counted). Render time and
 JPEG encode time (quality 90, into a sensor_msgs/CompressedImage) are measured separately, per frame
 (medians, and means). OpenCV runs single-threaded. The sim needs render + encode >= 200 frames/s at 640x512 for 5x real time
 at 40 Hz. Prints a table and writes benchmarks/results/render.json (atomically).
@@ -69,14 +71,20 @@ def bench(
     poses = [(_pose(track, si, tilt_deg), _pose(track, si + 2.5, tilt_deg)) for si in s]
     for ego, lead in poses[:20]:  # warm-up
         renderer.render(ego, [lead], rng)
+    post = None
+    if effects is not None:  # the same effects as a post-process (timed for comparison)
+        post = ImageEffects(effects.cfg, model, np.random.default_rng(1))
     imgs, render_t, jpeg_t, sizes, effects_t = [], [], [], [], []
     for i, (ego, lead) in enumerate(poses[20:]):
         t = time.perf_counter()
-        img = renderer.render(ego, [lead], rng)
+        if effects is not None:  # the camera's way: the effects band by band, in the render
+            effects.begin(25_000_000 * i, ego)
+        img = renderer.render(ego, [lead], rng, post=effects)
         render_t.append(time.perf_counter() - t)
-        if effects is not None:
+        if post is not None:
+            plain = renderer.render(ego, [lead], rng)
             t = time.perf_counter()
-            img = effects.apply(img, 25_000_000 * i, ego)
+            post.apply(plain, 25_000_000 * i, ego)
             effects_t.append(time.perf_counter() - t)
         imgs.append(img)
     for img in imgs:
@@ -85,7 +93,7 @@ def bench(
         jpeg_t.append(time.perf_counter() - t)
     # the median per frame is robust to the preemption spikes of a shared machine; mean as well
     r_med, j_med = float(np.median(render_t)), float(np.median(jpeg_t))
-    e_med = float(np.median(effects_t)) if effects_t else 0.0
+    e_med = float(np.median(effects_t)) if effects_t else 0.0  # (not part of the frame's time)
     return {
         "path": "tilted" if tilt_deg else "level",
         "width": width,
@@ -97,9 +105,8 @@ def bench(
         "jpeg_ms": 1e3 * j_med,
         "jpeg_mean_ms": 1e3 * float(np.mean(jpeg_t)),
         "effects_ms": 1e3 * e_med,
-        "render_jpeg_fps": 1.0 / (r_med + e_med + j_med),
-        "render_jpeg_mean_fps": 1.0
-        / (float(np.mean(render_t)) + float(np.mean(effects_t or [0.0])) + float(np.mean(jpeg_t))),
+        "render_jpeg_fps": 1.0 / (r_med + j_med),
+        "render_jpeg_mean_fps": 1.0 / (float(np.mean(render_t)) + float(np.mean(jpeg_t))),
         "jpeg_kb": float(np.mean(sizes)) / 1024.0,
     }
 
@@ -128,7 +135,7 @@ def main() -> None:
     rows = []
     for w, h, tilt in sizes:  # best of --repeats runs (lowest median render time): shared cores
         runs = [bench(w, h, args.frames, args.quality, tilt) for _ in range(args.repeats)]
-        rows.append(min(runs, key=lambda r: r["render_ms"] + r["effects_ms"]))
+        rows.append(min(runs, key=lambda r: r["render_ms"]))
     head = (
         "path",
         "size",
@@ -150,6 +157,8 @@ def main() -> None:
     print(
         f"per-frame medians, best of {args.repeats}; (mean) counts every preemption; load {load:.2f}"
     )
+    if args.tilted:
+        print("tilted: the effects inside the render time; effects ms: the post-process, apart")
     result = {
         "benchmark": "render",
         "scene": "paper_oval follow, lead 2.5 m ahead, 4 m/s, 40 Hz poses",

@@ -11,16 +11,23 @@ random offsets. The camera model (intrinsics, mount) is :class:`twopoint.camera.
 Poses with roll and pitch (uneven ground, sim/terrain.py) render in 6-DoF with one approximation:
 the ground stays a horizontal plane at the local ground height (base_link ``AXLE_HEIGHT_M`` above
 it), so the horizon and the lane move with the body's pitch and roll, but the terrain's own relief
-is not drawn. That path (built on the first tilted pose) draws the ground bands from
-``TILT_MARGIN_DEG`` worth of rows above the level horizon (those above it, the coarsest level's
-near-uniform far ground, at 1/4 resolution), the sky shifted by the pitch (its tilt with the roll
-is ignored: it is smooth; at half resolution from ``TILT_SKY_HALF_FROM_PX`` wide frames), and puts
-the sky back above the true, tilted horizon line (a polygon mask, one masked copy).
+is not drawn. That path (built on the first tilted pose) draws the sky shifted by the pitch
+straight into the frame down to the tilted horizon (its tilt with the roll is ignored: it is
+smooth; at half resolution from ``TILT_SKY_HALF_FROM_PX`` wide frames), then the ground from the
+tilted horizon down, up to ``TILT_MARGIN_DEG`` worth of rows above the level horizon (those above
+it in one band of the coarsest level's near-uniform far ground, at 1/4 resolution), and puts the
+sky back above the true, tilted horizon line (a polygon mask, one masked copy of those rows).
 Other cars keep their roll and pitch and stand on the same plane. Level poses take the flat path.
+
+The field camera's image effects (sim/image_effects.py) run inside the render (``post``): each
+band of ground and the sky blurred and gained as drawn, at the resolution it is drawn at, before
+the upsampling; the noise last. Without them the frame is the same, byte for byte, as when the
+renderer had no such hook (the ideal world's frames).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
@@ -100,6 +107,7 @@ class CameraRenderer:
         self.horizon_row = float(v_h)
         self.ground_row0 = int(np.clip(np.floor(v_h) + 1, 0, H))
         self._bands = self._ground_bands(R, Kinv)
+        self._band_list = [b + T for b, T in zip(self._bands, self._band_T, strict=True)]
         self._tilt: dict[str, object] | None = None  # the tilted path's tables, built on first use
         self._build_sky(R, Kinv)
         self._build_noise()
@@ -236,10 +244,14 @@ class CameraRenderer:
         world_T_base: np.ndarray,
         others: Sequence[np.ndarray] | None = (),
         rng: np.random.Generator | None = None,
+        post: Any = None,
     ) -> np.ndarray:
         """The camera frame (uint8 BGR, H x W x 3) at ``world_T_base`` with cars at ``others``.
 
-        The returned array is new for each call.
+        ``post``: the camera's image effects for this frame (an
+        :class:`~twopoint.sim.image_effects.ImageEffects` after its ``begin``): each band of
+        sky and ground is blurred and gained as it is drawn, at its own resolution, the cars take
+        the gain at their centre; the noise comes after. The returned array is new for each call.
         """
         rng = self._rng if rng is None else rng
         out = self._out
@@ -247,24 +259,25 @@ class CameraRenderer:
         if Tin.shape == (4, 4) and (Tin[2, 0] != 0.0 or Tin[2, 1] != 0.0):
             T = Tin.copy()  # tilted: 6-DoF over the local ground plane
             T[2, 3] = AXLE_HEIGHT_M
-            c_T_w = np.linalg.inv(T @ self.camera.base_T_cam)
-            self._draw_tilted(out, T, c_T_w)
+            c_T_w = _rigid_inverse(T @ self.camera.base_T_cam)
+            self._draw_tilted(out, T, c_T_w, post)
         else:
             T = flatten(world_T_base)
             c_T_w = np.linalg.inv(T @ self.camera.base_T_cam)
-            self._draw_sky(out, T)
-            self._draw_ground(out, c_T_w)
+            self._draw_sky(out, T, post)
+            self._draw_ground(out, c_T_w, post=post)
         if others is not None and len(others):
-            self._draw_cars(out, c_T_w, others)
+            self._draw_cars(out, c_T_w, others, post)
         if self._noise:
             pos, neg = self._noise[int(rng.integers(len(self._noise)))]
             dy, dx = (int(k) for k in rng.integers(0, self.NOISE_PAD, 2))
             H, W = self.camera.height, self.camera.width
-            cv2.add(out, pos[dy : dy + H, dx : dx + W], dst=out)
-            cv2.subtract(out, neg[dy : dy + H, dx : dx + W], dst=out)
+            frame = cv2.add(out, pos[dy : dy + H, dx : dx + W])  # the new array
+            cv2.subtract(frame, neg[dy : dy + H, dx : dx + W], dst=frame)
+            return frame
         return out.copy()
 
-    def _draw_sky(self, out: np.ndarray, T: np.ndarray) -> None:
+    def _draw_sky(self, out: np.ndarray, T: np.ndarray, post: Any = None) -> None:
         if self._sky is None:
             return
         yaw = float(np.arctan2(T[1, 0], T[0, 0])) % (2.0 * np.pi)
@@ -284,8 +297,12 @@ class CameraRenderer:
                 dst=out[: self.ground_row0],
                 borderMode=cv2.BORDER_REPLICATE,
             )
+            if post is not None:
+                post.band(out[: self.ground_row0], 0, self.ground_row0, 1)
             return
         small = cv2.remap(src, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        if post is not None:
+            post.band(small, 0, small.shape[0] * self._sky_scale, self._sky_scale)
         size = (self.camera.width, small.shape[0] * self._sky_scale)
         if size[1] == self._sky_rows:  # rows below the horizon are overwritten by the ground
             cv2.resize(small, size, dst=out[: self._sky_rows], interpolation=cv2.INTER_LINEAR)
@@ -294,7 +311,7 @@ class CameraRenderer:
                 : self._sky_rows
             ]
 
-    def _build_tilt(self) -> dict[str, object]:
+    def _build_tilt(self) -> dict[str, Any]:
         """Tables of the tilted path: ground bands and sky rows TILT_MARGIN_DEG around the level
         horizon."""
         cam = self.camera
@@ -305,136 +322,177 @@ class CameraRenderer:
         margin = int(np.ceil(cam.fy * tan_m + 0.5 * W * tan_m)) + 2
         g0 = int(np.clip(self.ground_row0 - margin, 0, H))
         s1 = int(np.clip(self.ground_row0 + margin, 0, H))
-        # the level pose's bands below its horizon; above it, thin bands at the coarsest level
-        # (far ground), skipped when the tilted horizon lies below them
-        top = len(self.ground.levels) - 1
-        tex_T_world = self.ground.texture_T_world(top)
-        bands: list[tuple[int, int, int, int]] = []
-        band_T: list[tuple[np.ndarray, np.ndarray]] = []
-        # (that far ground is the coarsest level's near-uniform colour: drawn at 1/4 resolution)
-        for r0 in range(g0, self.ground_row0, 8):
-            r1 = min(r0 + 8, self.ground_row0)
-            sc = 4 if W % 4 == 0 and (r1 - r0) % 4 == 0 else 1
-            off = (sc - 1) / 2.0
-            bands.append((r0, r1, top, sc))
-            full_T_small = np.array([[sc, 0.0, off], [0.0, sc, off + r0], [0.0, 0.0, 1.0]])
-            band_T.append((tex_T_world, full_T_small))
-        bands += self._bands
-        band_T += self._band_T
         pad = np.radians(self.TILT_MARGIN_DEG)
         sky = self._sky_tables(R, Kinv, s1, pad, self.TILT_SKY_HALF_FROM_PX) if s1 > 0 else None
         sky_rows = sky[2] if sky is not None else 0
+        k0 = int(round(pad * sky[0].px_per_rad)) if sky is not None else 0
         self._tilt = {
             "g0": g0,
             "s1": min(s1, sky_rows),
-            "bands": bands,
-            "band_T": band_T,
+            # rows [g0, ground_row0) above the level horizon: the coarsest level's far ground
+            # (near-uniform), one band from the tilted horizon down, at 1/4 resolution
+            "far_level": len(self.ground.levels) - 1,
+            "far_scale": 4 if W % 4 == 0 else 1,
             "sky": sky,
-            "buf": np.empty((max(sky_rows, 1), W, 3), np.uint8),
-            "mask": np.empty((max(s1 - g0, 1), W), np.uint8),
+            "k0": k0,  # the sky panorama's rows of pitch margin
+            "mask": np.empty((max(s1, 1), W), np.uint8),
             "Kinv": Kinv,
         }
         return self._tilt
 
-    def _draw_tilted(self, out: np.ndarray, T: np.ndarray, c_T_w: np.ndarray) -> None:
+    def _draw_tilted(self, out: np.ndarray, T: np.ndarray, c_T_w: np.ndarray, post: Any) -> None:
         """Sky and ground of a tilted pose (see the module docstring)."""
         tl = self._tilt if self._tilt is not None else self._build_tilt()
-        g0, s1 = int(tl["g0"]), int(tl["s1"])  # type: ignore[call-overload]
+        g0, s1 = tl["g0"], tl["s1"]
         sky = tl["sky"]
         W = self.camera.width
+        world_T_img = np.linalg.inv(self.camera.K @ c_T_w[:3, [0, 1, 3]])  # image -> world plane
         # the tilted horizon: sky where the ray through the pixel points up, a u + b v + c > 0;
         # rows [g0, lo) wholly sky, rows [lo, hi) crossed by the horizon line
-        w_R_c = c_T_w[:3, :3].T
-        a, b, c = w_R_c[2] @ tl["Kinv"]  # type: ignore[operator]
+        a, b, c = (c_T_w[:3, 2] @ tl["Kinv"]).tolist()  # (w_R_c[2] = c_T_w[:3, 2])
         lo, hi = g0, s1
         if b < -1e-12:
             v_l, v_r = -c / b, -(a * (W - 1) + c) / b
-            lo = int(np.clip(np.floor(min(v_l, v_r)), g0, s1))
-            hi = int(np.clip(np.ceil(max(v_l, v_r)) + 1, lo, s1))
+            lo = min(max(math.floor(min(v_l, v_r)), g0), s1)
+            hi = min(max(math.ceil(max(v_l, v_r)) + 1, lo), s1)
         if sky is None:
-            lo = hi = 0
-        self._draw_ground(out, c_T_w, tl["bands"], tl["band_T"], lo)  # type: ignore[arg-type]
-        if sky is None:
+            self._draw_tilted_ground(out, world_T_img, 0, post, tl)
             return
-        pano, sc, sky_rows, maps = sky  # type: ignore[misc]
-        pitch = float(np.arcsin(np.clip(-T[2, 0], -1.0, 1.0)))  # nose down positive
-        k0 = int(round(np.radians(self.TILT_MARGIN_DEG) * pano.px_per_rad))
-        shift = int(np.clip(round(pitch * pano.px_per_rad), -k0, k0))
-        yaw = float(np.arctan2(T[1, 0], T[0, 0])) % (2.0 * np.pi)
+        # the sky straight into the frame (rows [0, hi) at least) ...
+        pano, sc, _, maps = sky
+        k0 = tl["k0"]
+        pitch = math.asin(min(max(-float(T[2, 0]), -1.0), 1.0))  # nose down positive
+        shift = min(max(round(pitch * pano.px_per_rad), -k0), k0)
+        yaw = math.atan2(float(T[1, 0]), float(T[0, 0])) % (2.0 * math.pi)
         offset = yaw * pano.px_per_rad
-        col = int(np.floor(offset))
-        phase = int(round((offset - col) * self.SKY_PHASES))
+        col = math.floor(offset)
+        phase = round((offset - col) * self.SKY_PHASES)
         if phase == self.SKY_PHASES:
             col, phase = col + 1, 0
         m1, m2 = maps[phase]
         src = pano.image[k0 + shift :, col:]
         flags, border = cv2.INTER_LINEAR, cv2.BORDER_REPLICATE
         if sc == 1:
-            if lo > 0:
-                cv2.remap(src, m1[:lo], m2[:lo], flags, dst=out[:lo], borderMode=border)
-            part = (
-                cv2.remap(src, m1[lo:hi], m2[lo:hi], flags, borderMode=border) if hi > lo else None
-            )
+            cv2.remap(src, m1[:hi], m2[:hi], flags, dst=out[:hi], borderMode=border)
+            if post is not None:
+                post.band(out[:hi], 0, hi, 1)
         else:
-            buf: np.ndarray = tl["buf"]  # type: ignore[assignment]
-            n = min(-(-hi // sc), m1.shape[0])  # the half-resolution rows that reach row hi
+            n = min(-(-hi // sc), m1.shape[0])  # the reduced rows that reach row hi
             small = cv2.remap(src, m1[:n], m2[:n], flags, borderMode=border)
-            if n * sc <= buf.shape[0]:
-                cv2.resize(small, (W, n * sc), dst=buf[: n * sc], interpolation=cv2.INTER_LINEAR)
-            else:
-                rows = buf.shape[0]
-                buf[:] = cv2.resize(small, (W, n * sc), interpolation=cv2.INTER_LINEAR)[:rows]
-            out[:lo] = buf[:lo]
-            part = buf[lo:hi]
-        if part is not None and b >= -1e-12:  # no horizon line (never within the margin)
+            if post is not None:
+                post.band(small, 0, n * sc, sc)
+            cv2.resize(small, (W, n * sc), dst=out[: n * sc], interpolation=cv2.INTER_LINEAR)
+        # ... the ground from row lo (its first band from row top <= lo), the sky's rows
+        # [top, hi) put back above the horizon line
+        top = self._tilted_ground_top(lo, tl)
+        if top >= hi:
+            self._draw_tilted_ground(out, world_T_img, lo, post, tl)
+            return
+        sky_rows = out[top:hi].copy()
+        self._draw_tilted_ground(out, world_T_img, lo, post, tl)
+        if b >= -1e-12:  # no horizon line (never within the margin)
             uu = np.arange(W, dtype=np.float64)
-            above = (b * np.arange(lo, hi, dtype=np.float64)[:, None] + (a * uu + c)) > 0.0
-            np.copyto(out[lo:hi], part, where=above[..., None])
-        elif part is not None:
-            # sky where v < v(u) = -(a u + c) / b: a uint8 mask of that polygon, one masked copy
-            mask: np.ndarray = tl["mask"][: hi - lo]  # type: ignore[index]
-            mask[:] = 0
-            v_l, v_r = -c / b - lo, -(a * (W - 1) + c) / b - lo
-            quad = np.array([[0.0, -1.0], [W - 1.0, -1.0], [W - 1.0, v_r], [0.0, v_l]])
-            cv2.fillConvexPoly(mask, np.round(quad * 16.0).astype(np.int32), 255, cv2.LINE_8, 4)
-            cv2.copyTo(part, mask, out[lo:hi])
+            above = (b * np.arange(top, hi, dtype=np.float64)[:, None] + (a * uu + c)) > 0.0
+            np.copyto(out[top:hi], sky_rows, where=above[..., None])
+            return
+        # sky where v < v(u) = -(a u + c) / b: a uint8 mask of that polygon, one masked copy
+        mask: np.ndarray = tl["mask"][: hi - top]
+        mask[:] = 0
+        v_l, v_r = -c / b - top, -(a * (W - 1) + c) / b - top
+        quad = np.array([[0.0, -1.0], [W - 1.0, -1.0], [W - 1.0, v_r], [0.0, v_l]])
+        cv2.fillConvexPoly(mask, np.round(quad * 16.0).astype(np.int32), 255, cv2.LINE_8, 4)
+        cv2.copyTo(sky_rows, mask, out[top:hi])
 
-    def _draw_ground(
+    def _tilted_far_band(self, lo: int, tl: dict[str, Any]) -> tuple[int, int] | None:
+        """(first row, scale) of the tilted path's far ground above the level horizon, drawn
+        from the tilted horizon's row ``lo`` (None when that lies below the level horizon)."""
+        g1 = self.ground_row0
+        if lo >= g1:
+            return None
+        sc = tl["far_scale"]
+        r0 = g1 - sc * (-(-(g1 - lo) // sc))  # whole reduced rows, from row lo or just above
+        return (r0, sc) if r0 >= tl["g0"] else (lo, 1)
+
+    def _tilted_ground_top(self, lo: int, tl: dict[str, Any]) -> int:
+        """The first row the tilted path's ground bands draw when the horizon is at row ``lo``."""
+        far = self._tilted_far_band(lo, tl)
+        if far is not None:
+            return far[0]
+        for r0, r1, _, _ in self._bands:
+            if r1 > lo:
+                return r0
+        return self.camera.height
+
+    def _draw_tilted_ground(
+        self, out: np.ndarray, world_T_img: np.ndarray, lo: int, post: Any, tl: dict[str, Any]
+    ) -> None:
+        """The tilted path's ground: the far band above the level horizon (from row ``lo``),
+        then the level pose's bands that reach below row ``lo``."""
+        bands = [b for b in self._band_list if b[1] > lo]
+        far = self._tilted_far_band(lo, tl)
+        if far is not None:
+            r0, sc = far
+            off = (sc - 1) / 2.0
+            full_T_small = np.array([[sc, 0.0, off], [0.0, sc, off + r0], [0.0, 0.0, 1.0]])
+            lev = tl["far_level"]
+            far_band = (r0, self.ground_row0, lev, sc, self.ground.texture_T_world(lev))
+            bands.insert(0, far_band + (full_T_small,))
+        self._draw_bands(out, world_T_img, bands, post)
+
+    def _draw_ground(self, out: np.ndarray, c_T_w: np.ndarray, post: Any = None) -> None:
+        """The level pose's ground bands."""
+        world_T_img = np.linalg.inv(self.camera.K @ c_T_w[:3, [0, 1, 3]])  # image -> world plane
+        self._draw_bands(out, world_T_img, self._band_list, post)
+
+    THIN_RUN_ROWS = 40  # full-resolution bands given to ``post`` together, up to this many rows
+
+    def _draw_bands(
         self,
         out: np.ndarray,
-        c_T_w: np.ndarray,
-        bands: list[tuple[int, int, int, int]] | None = None,
-        band_T: list[tuple[np.ndarray, np.ndarray]] | None = None,
-        min_row: int = 0,
+        world_T_img: np.ndarray,
+        bands: Sequence[tuple[int, int, int, int, np.ndarray, np.ndarray]],
+        post: Any,
     ) -> None:
-        world_T_img = np.linalg.inv(self.camera.K @ c_T_w[:3, [0, 1, 3]])  # image -> world plane
+        """Ground bands (r0, r1, pyramid level, reduction, texel <- world, full <- band pixel),
+        each from its pyramid level, drawn at 1/reduction resolution (then upsampled), with the
+        effects of ``post`` on the band as drawn: consecutive full-resolution bands (the thin
+        ones towards the horizon) together, up to THIN_RUN_ROWS rows."""
         W = self.camera.width
-        for (r0, r1, lev, sc), (tex_T_world, full_T_small) in zip(
-            self._bands if bands is None else bands,
-            self._band_T if band_T is None else band_T,
-            strict=True,
-        ):
-            if r1 <= min_row:  # wholly above the (tilted) horizon: the sky covers it
-                continue
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        run0 = run1 = 0  # the pending full-resolution rows for ``post``
+        for r0, r1, lev, sc, tex_T_world, full_T_small in bands:
             M = tex_T_world @ world_T_img @ full_T_small  # band pixel -> texel
-            size = (W // sc, (r1 - r0) // sc)
-            flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
             tex = self.ground.levels[lev]
             if sc == 1:
                 cv2.warpPerspective(
                     tex,
                     M,
-                    size,
+                    (W, r1 - r0),
                     dst=out[r0:r1],
                     flags=flags,
                     borderMode=cv2.BORDER_CONSTANT,
                     borderValue=self._far,
                 )
-            else:
-                small = cv2.warpPerspective(
-                    tex, M, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=self._far
-                )
-                cv2.resize(small, (W, r1 - r0), dst=out[r0:r1], interpolation=cv2.INTER_LINEAR)
+                if post is not None:
+                    if run1 != r0 or r1 - run0 > self.THIN_RUN_ROWS:
+                        if run1 > run0:
+                            post.band(out[run0:run1], run0, run1, 1)
+                        run0 = r0
+                    run1 = r1
+                continue
+            small = cv2.warpPerspective(
+                tex,
+                M,
+                (W // sc, (r1 - r0) // sc),
+                flags=flags,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=self._far,
+            )
+            if post is not None:
+                post.band(small, r0, r1, sc)
+            cv2.resize(small, (W, r1 - r0), dst=out[r0:r1], interpolation=cv2.INTER_LINEAR)
+        if post is not None and run1 > run0:
+            post.band(out[run0:run1], run0, run1, 1)
 
     def _project(self, pts_cam: np.ndarray) -> np.ndarray:
         """Optical-frame points (..., 3) -> pixel coordinates with 4 fractional bits (int32)."""
@@ -468,8 +526,15 @@ class CameraRenderer:
         roi = out[y0:y1, x0:x1]
         out[y0:y1, x0:x1] = (roi * keep[..., None]).astype(np.uint8)
 
-    def _draw_car(self, out: np.ndarray, c_T_car: np.ndarray, w_R_c: np.ndarray) -> None:
-        """Fill the camera-facing quads of one car, clipped to the near plane, in painter's order."""
+    def _draw_car(
+        self,
+        out: np.ndarray,
+        c_T_car: np.ndarray,
+        w_R_c: np.ndarray,
+        gain: np.ndarray | None = None,
+    ) -> None:
+        """Fill the camera-facing quads of one car, clipped to the near plane, in painter's order
+        (``gain``: the camera's gains (B, G, R) on its colours)."""
         mesh = self._mesh
         R, t = c_T_car[:3, :3], c_T_car[:3, 3]
         pc = mesh.quads @ R.T + t  # (Q, 4, 3) optical frame
@@ -482,6 +547,8 @@ class CameraRenderer:
             n_w @ lt.sun_direction_world, 0.0
         )
         bgr = np.clip(mesh.bgr * (0.35 + 0.9 * k)[:, None] * lt.channel_gain, 0.0, 255.0)
+        if gain is not None:
+            bgr = np.clip(bgr * gain, 0.0, 255.0)
         in_front = bool(pc[..., 2].min() >= NEAR_M)
         uv = self._project(pc) if in_front else None
         # wheels first (far to near), then shell and deck: the deck goes first when the camera is
@@ -504,7 +571,9 @@ class CameraRenderer:
                     out, pts, (float(c[0]), float(c[1]), float(c[2])), cv2.LINE_AA, 4
                 )
 
-    def _draw_cars(self, out: np.ndarray, c_T_w: np.ndarray, others: Sequence[np.ndarray]) -> None:
+    def _draw_cars(
+        self, out: np.ndarray, c_T_w: np.ndarray, others: Sequence[np.ndarray], post: Any = None
+    ) -> None:
         w_R_c = c_T_w[:3, :3].T
         corners = car_box_corners_base()
         W, H = self.camera.width, self.camera.height
@@ -523,12 +592,21 @@ class CameraRenderer:
                     or uv[:, 1].min() > H + 8
                 ):
                     continue
-            cars.append((float(np.linalg.norm(pc.mean(axis=0))), c_T_car))
+            centre = pc.mean(axis=0)
+            gain = None
+            if post is not None:  # the camera's gains at the car's centre (or the image's)
+                K = self.camera.K
+                u, v = (K[0, 2], K[1, 2])
+                if centre[2] >= NEAR_M:
+                    u = K[0, 0] * centre[0] / centre[2] + K[0, 2]
+                    v = K[1, 1] * centre[1] / centre[2] + K[1, 2]
+                gain = post.gain_at(float(u), float(v))
+            cars.append((float(np.linalg.norm(centre)), c_T_car, gain))
         cars.sort(key=lambda c: -c[0])
-        for _, c_T_car in cars:
+        for _, c_T_car, _ in cars:
             self._draw_shadow(out, c_T_car)
-        for _, c_T_car in cars:
-            self._draw_car(out, c_T_car, w_R_c)
+        for _, c_T_car, gain in cars:
+            self._draw_car(out, c_T_car, w_R_c, gain)
 
 
 def _on_plane(world_T_base: np.ndarray) -> np.ndarray:
@@ -540,3 +618,12 @@ def _on_plane(world_T_base: np.ndarray) -> np.ndarray:
         T[2, 3] = AXLE_HEIGHT_M
         return T
     return flatten(T)
+
+
+def _rigid_inverse(T: np.ndarray) -> np.ndarray:
+    """The inverse of a rigid 4x4 transform (R^T, -R^T t)."""
+    out = np.eye(4)
+    Rt = T[:3, :3].T
+    out[:3, :3] = Rt
+    out[:3, 3] = -Rt @ T[:3, 3]
+    return out

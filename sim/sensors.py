@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -656,6 +656,7 @@ class CameraSensor:
         if not 0.0 <= lo <= hi:
             raise TwopointError(f"camera.latency_s: [{lo}, {hi}] must be 0 <= lo <= hi")
         self._latency = (lo, hi)
+        self._info: Any = None  # the first frame's CameraInfo (see _camera_info)
 
     def delivery_delay_ns(self) -> int:
         """The next frame's delivery after its exposure (ns), uniform in ``latency_s``."""
@@ -668,12 +669,11 @@ class CameraSensor:
         self, t_ns: int, world_T_base: np.ndarray, others: list[np.ndarray]
     ) -> list[tuple[str, int, Any]]:
         """The frame (JPEG, or bgr8 Image with ``raw``) and its CameraInfo at ``t_ns``."""
-        from twopoint.camera import camera_info_message
         from twopoint.images import encode_compressed, encode_raw
 
-        img = self.renderer.render(world_T_base, others, self.rng)
-        if self.effects is not None:
-            img = self.effects.apply(img, t_ns, world_T_base)
+        if self.effects is not None:  # blur and gains band by band as the renderer draws
+            self.effects.begin(t_ns, world_T_base)
+        img = self.renderer.render(world_T_base, others, self.rng, post=self.effects)
         if self.cfg.raw:
             frame, topic = encode_raw(img, t_ns), TOPIC_IMAGE_RAW
         else:
@@ -683,5 +683,16 @@ class CameraSensor:
             )
         return [
             (topic, t_ns, frame),
-            (TOPIC_CAMERA_INFO, t_ns, camera_info_message(self.model, t_ns)),
+            (TOPIC_CAMERA_INFO, t_ns, self._camera_info(t_ns)),
         ]
+
+    def _camera_info(self, t_ns: int) -> Any:
+        """The CameraInfo at ``t_ns``: the first one's fields (the same for every frame; its
+        arrays shared, read-only) under a new header."""
+        from twopoint.bags import header
+        from twopoint.camera import camera_info_message
+
+        if self._info is None:
+            self._info = camera_info_message(self.model, t_ns)
+            return self._info
+        return replace(self._info, header=header(t_ns, self._info.header.frame_id))

@@ -39,6 +39,13 @@ CLOUD_SHADOW_CELL_M = 0.25  # resolution of the shadow map (upsampled to the tex
 CLOUD_SHADOW_EDGE = 0.25  # soft edge, in units of the pattern's std (about a metre)
 
 
+def _row_strips(h: int, w: int, texels: int = 1 << 17) -> list[slice]:
+    """Row slices of an (h, w) image of about ``texels`` texels each (a strip's float32 fields
+    stay in the cache)."""
+    rows = max(1, texels // max(w, 1))
+    return [slice(r, min(r + rows, h)) for r in range(0, h, rows)]
+
+
 def _cloud_shadow_grid(
     rng: np.random.Generator, shape: tuple[int, int], ppm: float, cover: float
 ) -> tuple[np.ndarray, float]:
@@ -56,12 +63,14 @@ def _cloud_shadow_grid(
     return (weight * weight * (3.0 - 2.0 * weight)).astype(np.float32), cell_px  # smoothstep
 
 
-def _upsample(grid: np.ndarray, cell_px: float, shape: tuple[int, int]) -> np.ndarray:
-    """``grid`` (cell ``cell_px`` texels) bilinearly at every texel of ``shape``."""
+def _upsample(
+    grid: np.ndarray, cell_px: float, shape: tuple[int, int], out: np.ndarray | None = None
+) -> np.ndarray:
+    """``grid`` (cell ``cell_px`` texels) bilinearly at every texel of ``shape`` (into ``out``)."""
     h, w = shape
     M = np.array([[1.0 / cell_px, 0.0, 0.0], [0.0, 1.0 / cell_px, 0.0]])  # texel -> grid
     flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-    return cv2.warpAffine(grid, M, (w, h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
+    return cv2.warpAffine(grid, M, (w, h), dst=out, flags=flags, borderMode=cv2.BORDER_REPLICATE)
 
 
 def cloud_shadow_map(
@@ -82,6 +91,17 @@ def fractal_noise(
     the sum is upsampled once (bicubic), which keeps large textures cheap.
     """
     h, w = shape
+    return cv2.resize(_fractal_grid(rng, shape, cell_px, octaves), (w, h), interpolation=_CUBIC)
+
+
+_CUBIC = cv2.INTER_CUBIC
+
+
+def _fractal_grid(
+    rng: np.random.Generator, shape: tuple[int, int], cell_px: float, octaves: int
+) -> np.ndarray:
+    """:func:`fractal_noise` on its finest octave's grid, before the upsampling to ``shape``."""
+    h, w = shape
     fine = max(float(cell_px) / 2.0 ** (octaves - 1), 1.0)
     gh, gw = int(np.ceil(h / fine)) + 1, int(np.ceil(w / fine)) + 1
     acc = np.zeros((gh, gw), np.float32)
@@ -96,7 +116,7 @@ def fractal_noise(
         acc += amp * cv2.resize(grid, (gw, gh), interpolation=cv2.INTER_CUBIC)
         total += amp
     acc *= 1.0 / total
-    return cv2.resize(acc, (w, h), interpolation=cv2.INTER_CUBIC)
+    return acc
 
 
 def fractal_noise_wrap_x(
@@ -160,54 +180,92 @@ def build_ground_texture(
     surface = np.zeros((h, w), np.uint8)
     cv2.fillPoly(surface, [to_px(outer)], 255, lineType=cv2.LINE_8, shift=4)
     cv2.fillPoly(surface, [to_px(inner)], 0, lineType=cv2.LINE_8, shift=4)
-    dist_out_m = cv2.distanceTransform(255 - surface, cv2.DIST_L2, 5)
-    dist_out_m /= ppm
 
-    # per-texel fields (2-D float32; colours are composed channel by channel, which is fast)
-    blotch = fractal_noise(rng, (h, w), 2.5 * ppm, 3)
-    mottle = fractal_noise(rng, (h, w), 0.25 * ppm, 3)
+    # per-texel fields (2-D float32). All random draws first, in their order (the fields' coarse
+    # grids, the grain, the pebbles); then the fields at full resolution, in as few full-size
+    # buffers as their lifetimes allow, composed row strip by row strip (in cache) with the
+    # same float32 operations as the expressions in the comments: byte-identical to composing
+    # whole fields, in about half the memory
+    g_blotch = _fractal_grid(rng, (h, w), 2.5 * ppm, 3)
+    g_mottle = _fractal_grid(rng, (h, w), 0.25 * ppm, 3)
     grain = rng.standard_normal((h, w), dtype=np.float32)
-    # (in place, the same float32 operations as 1.0 + 0.10 blotch + 0.06 mottle + 0.035 grain)
-    shade = np.multiply(blotch, 0.10)
-    shade += 1.0
-    tmp = np.multiply(mottle, 0.06)
-    shade += tmp
-    shade += np.multiply(grain, 0.035, out=tmp)
-    pebbles = rng.random((h, w), dtype=np.float32) < 0.012
-    shade[pebbles] *= rng.uniform(0.65, 1.35, int(pebbles.sum())).astype(np.float32)
-    patch = fractal_noise(rng, (h, w), 3.0 * ppm, 3)  # clip(0.5 + 0.9 n, 0, 1), in place
-    patch *= 0.9
-    patch += 0.5
-    np.clip(patch, 0.0, 1.0, out=patch)
-    tuft = fractal_noise(rng, (h, w), 0.08 * ppm, 2)  # 1 + 0.14 n + 0.06 grain
-    tuft *= 0.14
-    tuft += 1.0
-    tuft += np.multiply(grain, 0.06, out=tmp)
-    # ragged dirt edge outside the pipes: grass starts 0.1-0.6 m beyond the surface edge
-    edge = fractal_noise(rng, (h, w), 0.4 * ppm, 2)  # 0.1 + clip(0.25 (1 + n), 0, 0.5)
-    edge += 1.0
-    edge *= 0.25
-    np.clip(edge, 0.0, 0.5, out=edge)
-    edge += 0.1
-    alpha = np.subtract(dist_out_m, edge, out=dist_out_m)  # clip((dist - edge) / 0.12, 0, 1)
-    alpha /= 0.12
-    np.clip(alpha, 0.0, 1.0, out=alpha)
-    channels = []
-    # per channel, in two reused buffers (the same float32 operations as the expressions
-    # dirt = D * shade + redder * blotch, grass = (G + patch * (Y - G)) * tuft,
-    # ground = dirt + alpha * (grass - dirt), without a fresh large array per step)
-    dirt = np.empty_like(shade)
-    for c, redder in enumerate((-6.0, 0.0, 6.0)):
-        np.multiply(shade, DIRT_BGR[c], out=dirt)
-        np.add(dirt, np.multiply(blotch, redder, out=tmp), out=dirt)  # clay: redder or greyer
-        np.multiply(patch, DRY_GRASS_BGR[c] - GRASS_BGR[c], out=tmp)
-        np.add(tmp, GRASS_BGR[c], out=tmp)
-        np.multiply(tmp, tuft, out=tmp)  # grass
-        np.subtract(tmp, dirt, out=tmp)
-        np.multiply(tmp, alpha, out=tmp)
-        np.add(dirt, tmp, out=dirt)  # ground
-        channels.append(np.clip(dirt, 0.0, 255.0, out=dirt).astype(np.uint8))
-    ground_u8 = cv2.merge(channels)
+    strips = _row_strips(h, w)
+    draw = np.empty((strips[0].stop, w), np.float32)
+    pebble_idx = []  # texels with a pebble (rng.random < 0.012), drawn strip by strip
+    for rows in strips:
+        n = rows.stop - rows.start
+        rng.random((n, w), dtype=np.float32, out=draw[:n])
+        pebble_idx.append(np.flatnonzero(draw[:n] < 0.012) + rows.start * w)
+    pebbles = np.concatenate(pebble_idx)
+    pebble_gain = rng.uniform(0.65, 1.35, len(pebbles)).astype(np.float32)
+    g_patch = _fractal_grid(rng, (h, w), 3.0 * ppm, 3)
+    g_tuft = _fractal_grid(rng, (h, w), 0.08 * ppm, 2)
+    g_edge = _fractal_grid(rng, (h, w), 0.4 * ppm, 2)
+
+    def full(grid: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        return cv2.resize(grid, (w, h), dst=out, interpolation=_CUBIC)
+
+    t1, t2 = np.empty_like(draw), np.empty_like(draw)  # strip temporaries
+    # ragged dirt edge outside the pipes: grass starts 0.1-0.6 m beyond the surface edge;
+    # alpha = clip((dist - edge) / 0.12, 0, 1), edge = 0.1 + clip(0.25 (1 + n), 0, 0.5)
+    alpha = full(g_edge)
+    dist = cv2.distanceTransform(255 - surface, cv2.DIST_L2, 5)
+    for rows in strips:
+        e, d = alpha[rows], dist[rows]
+        e += 1.0
+        e *= 0.25
+        np.clip(e, 0.0, 0.5, out=e)
+        e += 0.1
+        d /= ppm
+        np.subtract(d, e, out=e)
+        e /= 0.12
+        np.clip(e, 0.0, 1.0, out=e)
+    blotch = full(g_blotch, dist)  # (dist's buffer)
+    # shade = 1.0 + 0.10 blotch + 0.06 mottle + 0.035 grain (mottle's buffer), pebbles
+    shade = full(g_mottle)
+    for rows in strips:
+        n = rows.stop - rows.start
+        m, tmp, sh = shade[rows], t1[:n], t2[:n]
+        np.multiply(blotch[rows], 0.10, out=sh)
+        sh += 1.0
+        np.multiply(m, 0.06, out=tmp)
+        sh += tmp
+        sh += np.multiply(grain[rows], 0.035, out=tmp)
+        m[:] = sh
+    shade.reshape(-1)[pebbles] *= pebble_gain
+    tuft = full(g_tuft)  # 1 + 0.14 n + 0.06 grain
+    for rows in strips:
+        n = rows.stop - rows.start
+        tf = tuft[rows]
+        tf *= 0.14
+        tf += 1.0
+        tf += np.multiply(grain[rows], 0.06, out=t1[:n])
+    patch = full(g_patch, grain)  # clip(0.5 + 0.9 n, 0, 1) (grain's buffer)
+    del grain
+    ground_u8 = np.empty((h, w, 3), np.uint8)
+    chans = [np.empty(draw.shape, np.uint8) for _ in range(3)]
+    for rows in strips:
+        n = rows.stop - rows.start
+        pa, tmp, dirt = patch[rows], t1[:n], t2[:n]
+        pa *= 0.9
+        pa += 0.5
+        np.clip(pa, 0.0, 1.0, out=pa)
+        sh, bl, tf, al = shade[rows], blotch[rows], tuft[rows], alpha[rows]
+        # per channel: dirt = D * shade + redder * blotch, grass = (G + patch * (Y - G)) * tuft,
+        # ground = dirt + alpha * (grass - dirt)
+        for c, redder in enumerate((-6.0, 0.0, 6.0)):
+            np.multiply(sh, DIRT_BGR[c], out=dirt)
+            np.add(dirt, np.multiply(bl, redder, out=tmp), out=dirt)  # clay: redder or greyer
+            np.multiply(pa, DRY_GRASS_BGR[c] - GRASS_BGR[c], out=tmp)
+            np.add(tmp, GRASS_BGR[c], out=tmp)
+            np.multiply(tmp, tf, out=tmp)  # grass
+            np.subtract(tmp, dirt, out=tmp)
+            np.multiply(tmp, al, out=tmp)
+            np.add(dirt, tmp, out=dirt)  # ground
+            np.clip(dirt, 0.0, 255.0, out=dirt)
+            chans[c][:n] = dirt  # (truncated to uint8, as astype)
+        cv2.merge([ch[:n] for ch in chans], dst=ground_u8[rows])
+    del alpha, blotch, shade, tuft, patch, t1, t2, draw
 
     # faint tyre tracks along the surface: a few wandering lines
     s = np.arange(0.0, track.length_m, 0.1)
@@ -219,7 +277,7 @@ def build_ground_texture(
         cv2.polylines(
             tracks, [to_px(xy)], True, (40, 58, 80), max(1, round(0.1 * ppm)), cv2.LINE_AA, 4
         )
-    ground_u8 = cv2.addWeighted(ground_u8, 0.8, tracks, 0.2, 0.0)
+    cv2.addWeighted(ground_u8, 0.8, tracks, 0.2, 0.0, dst=ground_u8)
 
     # boundary pipes: centred PIPE_WIDTH_M / 2 outside each edge
     thick = max(1, round(PIPE_WIDTH_M * ppm))
@@ -229,24 +287,28 @@ def build_ground_texture(
         cv2.polylines(ground_u8, [to_px(xy)], True, PIPE_BGR, thick, cv2.LINE_AA, 4)
         cv2.polylines(ground_u8, [to_px(xy)], True, PIPE_HIGHLIGHT_BGR, 1, cv2.LINE_AA, 4)
 
-    level0 = cv2.multiply(
-        ground_u8, tuple(float(g) for g in lighting.channel_gain) + (0.0,), dtype=cv2.CV_8U
-    )
+    # the light's channel gains: cv2.multiply by them tabulated for the 256 values of each
+    # channel and applied as a lookup table (the same bytes, a fifth of the time)
+    gains = tuple(float(g) for g in lighting.channel_gain) + (0.0,)
+    values = np.repeat(np.arange(256, dtype=np.uint8).reshape(256, 1, 1), 3, axis=2)
+    level0 = cv2.LUT(ground_u8, cv2.multiply(values, gains, dtype=cv2.CV_8U), dst=ground_u8)
     if cloud_shadows > 0.0:
         if shadow_rng is None:
             raise ValueError("build_ground_texture: cloud_shadows needs a shadow_rng")
         grid, cell_px = _cloud_shadow_grid(shadow_rng, (h, w), ppm, lighting.cloud_cover)
         depth = float(np.clip(cloud_shadows, 0.0, 1.0)) * (1.0 - lighting.ambient)
         keep = cv2.convertScaleAbs(grid, alpha=-255.0 * depth, beta=255.0)  # 255 (1 - d w)
-        keep3 = _upsample(cv2.merge([keep, keep, keep]), cell_px, (h, w))  # (coarse, then up)
+        keep3 = _upsample(cv2.merge([keep, keep, keep]), cell_px, (h, w), tracks)  # (coarse, up)
         cv2.multiply(level0, keep3, dst=level0, scale=1.0 / 255.0)
+    del tracks
     levels = [level0]
     while len(levels) < max_levels and min(levels[-1].shape[:2]) >= 32:
         levels.append(cv2.pyrDown(levels[-1]))
+    # the grass margin's mean colour (exact integer sums: as numpy's mean of those texels)
     margin_px = max(1, int(0.5 * margin_m * ppm))
-    far = np.concatenate(
-        [level0[:margin_px].reshape(-1, 3), level0[-margin_px:].reshape(-1, 3)], axis=0
-    ).mean(axis=0)
+    sums = np.add(cv2.sumElems(level0[:margin_px]), cv2.sumElems(level0[-margin_px:]))
+    count = (min(margin_px, h) + min(margin_px, h)) * w
+    far = sums[:3] / count
     return GroundTexture(levels, x0, y1, float(ppm), tuple(float(c) for c in far))
 
 

@@ -136,3 +136,54 @@ def test_tilted_sky_fills_exactly_above_the_tilted_horizon(width: int) -> None:
     far = dist_px > 1.0
     assert np.array_equal(sky[far], (up > 0)[far])
     assert sky.any() and (~sky).any()
+
+
+def _tilted(track, s_m: float, roll_deg: float, pitch_deg: float) -> np.ndarray:
+    T = _pose(track, s_m)
+    roll, pitch = np.radians(roll_deg), np.radians(pitch_deg)
+    cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+    Ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    Rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    T[:3, :3] = T[:3, :3] @ Ry @ Rx
+    return T
+
+
+@pytest.mark.parametrize("roll_deg, pitch_deg, lead", [(2.0, -1.5, False), (-3.0, 2.5, True)])
+def test_effects_drawn_band_by_band_match_the_post_process(
+    roll_deg: float, pitch_deg: float, lead: bool
+) -> None:
+    """The camera's effects applied to each band as the renderer draws it (at the band's own
+    resolution, the cars gained at their centre, the noise after) give the frame of the
+    post-process of the finished frame (blur, gains): the same exposure, white balance and
+    vignette, the blur of the same motion."""
+    from twopoint.camera import CameraModel
+    from twopoint.sim.image_effects import ImageEffects
+    from twopoint.sim.render import CameraRenderer
+
+    track = load_track("paper_oval")
+    cfg = compose("simulate", ["world=field"]).camera
+    cam = CameraModel.autorally(cfg.width, cfg.height)
+    r = CameraRenderer(track, cam, Lighting(cloud_cover=0.4), seed=2, noise_std=0.0)
+    fused = ImageEffects(cfg, cam, np.random.default_rng(5))  # the two draw the same gains
+    post = ImageEffects(cfg, cam, np.random.default_rng(5))
+    for k, s in enumerate((10.0, 10.15, 10.3)):  # 6 m/s at 40 Hz: the ground blurs
+        T = _tilted(track, s, roll_deg, pitch_deg)
+        others = [_tilted(track, s + 2.5, -roll_deg, pitch_deg)] if lead else []
+        fused.begin(k * 25_000_000, T)
+        a = r.render(T, others, np.random.default_rng(k), post=fused).astype(np.float64)
+        b = post.apply(r.render(T, others, np.random.default_rng(k)), k * 25_000_000, T)
+        b = b.astype(np.float64)
+    assert np.allclose(fused.last_gain_bgr, post.last_gain_bgr)
+    assert abs(a.mean() - b.mean()) < 0.01 * b.mean()  # the same gains
+    assert np.abs(a - b).mean() < 2.0  # the same picture, to rounding and band edges
+    for rows in (slice(0, 150), slice(300, 512)):  # sky and near ground: the same gains
+        assert abs(a[rows].mean() - b[rows].mean()) < 0.01 * b[rows].mean()
+    # the blur: the near ground smoother than unblurred, as smooth as the post-process's
+    sharp = r.render(T, others, np.random.default_rng(0)).astype(np.float64)
+    near = slice(380, 512)
+
+    def roughness(img: np.ndarray) -> float:
+        return float(np.abs(np.diff(img[near], axis=0)).mean())
+
+    assert roughness(a) < 0.8 * roughness(sharp)
+    assert roughness(a) == pytest.approx(roughness(b), rel=0.35)
