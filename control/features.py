@@ -7,8 +7,9 @@ usable point (an invalid feature carries ``theta_rad = nan``; the caller holds t
 - centerline (experiment 1 of the paper): the point ``l`` ahead of base_link on its heading axis,
   its nearest neighbour on the centerline, the angle to that neighbour (l_n = 1 m, l_f = 3 m);
 - cost map (experiment 2): the sub-pixel minimum of one row of a top-down lane cost map
-  (15 px = 1 m, ego at the bottom centre), ``theta = atan((W/2 - col)/row)`` with ``row`` counted
-  from the bottom (15 for near, 45 for far);
+  (15 px = 1 m, ego at the bottom centre), ``theta = atan(((W - 1)/2 - col)/(row + 0.5))`` to the
+  pixel centre, ``row`` counted from the bottom (15 for near, 45 for far), or the paper's
+  ``atan((W/2 - col)/row)`` as an option;
 - detection box (experiment 3): the pinhole angle ``atan((cx - u)/fx)`` of the box centre ``u``, or
   the paper's linear form ``(u - W/2)/(FOV/2)`` (not an angle, opposite sign) as an option.
 """
@@ -97,6 +98,10 @@ class CostMapFeatureConfig:
     min_contrast: float = 0.05  # median(row) - min(row) must reach this (cost units)
     edge_margin_px: int = 1  # a minimum within this many columns of the image edge is not clear
     ambiguity_ratio: float = 0.5  # another local minimum this close in depth, >= 5 px away: unclear
+    # "pixel_centres": the angle to the pixel centre, atan(((W - 1)/2 - col) / (row + 0.5)), the
+    # geometry autolabel draws the maps in (docs/autolabel.md); "paper": atan((W/2 - col) / row),
+    # which reads half a pixel left (1.9 deg at the near row) on those maps
+    angle: str = "pixel_centres"
 
 
 def costmap_row_minimum(row: np.ndarray, cfg: CostMapFeatureConfig) -> float:
@@ -147,7 +152,12 @@ def costmap_features(cost: np.ndarray, cfg: CostMapFeatureConfig) -> tuple[Featu
         if not math.isfinite(col):
             out.append(Feature.invalid())
             continue
-        out.append(Feature(math.atan((w / 2.0 - col) / rows_up), True))
+        if cfg.angle == "paper":
+            out.append(Feature(math.atan((w / 2.0 - col) / rows_up), True))
+        elif cfg.angle == "pixel_centres":
+            out.append(Feature(math.atan(((w - 1) / 2.0 - col) / (rows_up + 0.5)), True))
+        else:
+            raise TwopointError(f"angle={cfg.angle}: expected pixel_centres or paper")
     return out[0], out[1]
 
 

@@ -13,6 +13,8 @@ from pathlib import Path
 
 from twopoint.errors import TwopointError
 
+_HYDRA_HINT = "Set the environment variable HYDRA_FULL_ERROR"
+
 
 def run_logged(args: Sequence[str], log: Path) -> subprocess.CompletedProcess[str]:
     """``twopoint <args>``; the command line, its stdout and then its stderr are appended to ``log``."""
@@ -29,5 +31,8 @@ def run_or_raise(args: Sequence[str], log: Path) -> None:
     """:func:`run_logged`; a failed command raises TwopointError with its last stderr line."""
     r = run_logged(args, log)
     if r.returncode != 0:
-        last = (r.stderr.strip().splitlines() or [f"exit {r.returncode}"])[-1]
+        lines = [
+            ln for ln in r.stderr.strip().splitlines() if ln and not ln.startswith(_HYDRA_HINT)
+        ]
+        last = (lines or [f"exit {r.returncode}"])[-1]
         raise TwopointError(f"twopoint {args[0]} failed: {last}")

@@ -10,6 +10,7 @@ from twopoint.control.controllers import (
     StanleyControllerConfig,
     TpvdcmControllerConfig,
 )
+from twopoint.experiments.corpus import CorpusConfig, CorpusRunConfig, corpus_run, make_corpus
 from twopoint.experiments.demo import PAPER_MEAN_M, PAPER_STD_M, DemoConfig, run_demo
 from twopoint.experiments.drive import DriveConfig, drive
 from twopoint.experiments.sensitivity import SensitivityConfig, run_sensitivity
@@ -63,3 +64,16 @@ def demo_main(cfg: DemoConfig) -> None:
 def sensitivity_main(cfg: SensitivityConfig) -> None:
     """The sensitivity studies as Hydra multiruns of drive; the report's path."""
     print(f"twopoint sensitivity: {run_sensitivity(cfg)}")
+
+
+@hydra_command("corpus", CorpusConfig)
+def corpus_main(cfg: CorpusConfig) -> None:
+    """Survey a track and label simulated runs over seeds and scenarios (one multirun)."""
+    for d in make_corpus(cfg):
+        print(d)
+
+
+@hydra_command("corpus_run", CorpusRunConfig)
+def corpus_run_main(cfg: CorpusRunConfig) -> None:
+    """simulate -> localize -> autolabel of one run."""
+    print(corpus_run(cfg))

@@ -75,6 +75,11 @@ def run(cfg: LocalizeConfig) -> dict[str, Any]:
     if cfg.mode not in ("batch", "online"):
         raise TwopointError(f"mode={cfg.mode}: expected batch or online")
     stem = Path(cfg.out)
+    pose_bag = stem.with_name(stem.name + ".bag")
+    if pose_bag.exists() and pose_bag.resolve() == Path(cfg.bag).resolve():
+        raise TwopointError(
+            f"out={cfg.out} would write {pose_bag} over the input bag; choose another out= stem"
+        )
     samples, parser = read_samples(cfg.bag, cfg.sensors, cfg.estimator.progress)
     res = localize_samples(
         samples, parser, cfg.sensors, cfg.estimator, cfg.mode, cfg.withhold_gps_after_s, timing=True

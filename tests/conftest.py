@@ -7,9 +7,12 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from autolabel_helpers import FollowRun
 
 from twopoint.config import compose
+from twopoint.poses import read_ground_truth, write_tum
 from twopoint.sim.simulate import SimulateConfig, simulate
+from twopoint.sim.tracks import paper_oval
 
 
 def make_sim_config(
@@ -71,3 +74,20 @@ def sim_bag(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., Path]:
         return cache[key]
 
     return make
+
+
+@pytest.fixture(scope="session")
+def field_follow(
+    sim_bag: Callable[..., Path], tmp_path_factory: pytest.TempPathFactory
+) -> FollowRun:
+    """A 20 s field-world following run on paper_oval (seed 5), with ground-truth TUM files and
+    the true centerline as CSV (the labels' geometry, not the survey's accuracy, is under test)."""
+    bag = sim_bag("follow", 20.0, 5, world="field")
+    lead = bag.with_name("follow_lead.bag")
+    d = tmp_path_factory.mktemp("labelled")
+    gt, lead_gt = d / "follow_gt.tum", d / "lead_gt.tum"
+    write_tum(gt, read_ground_truth(bag))
+    write_tum(lead_gt, read_ground_truth(lead))
+    centerline = d / "paper_oval.csv"
+    paper_oval().to_csv(centerline)
+    return FollowRun(bag, lead, gt, lead_gt, centerline)

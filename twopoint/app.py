@@ -29,10 +29,12 @@ import io
 import os
 import re
 import sys
+import tempfile
 import types
 import typing
 from collections.abc import Callable, Iterator, Sequence
 from enum import Enum
+from pathlib import Path
 from typing import Any, TypeVar
 
 import hydra
@@ -92,6 +94,9 @@ def hydra_command(name: str, schema: type[C]) -> Callable[[Callable[[C], Any]], 
         @hydra.main(config_path=CONFIG_PATH, config_name=name, version_base="1.3")
         @functools.wraps(fn)
         def task(dcfg: DictConfig) -> Any:
+            failures = os.environ.get(_FAILURES_ENV)
+            if failures and _in_multirun():
+                return _multirun_job(prog, failures, lambda: fn(_to_object(dcfg, schema, prog)))
             with _error_boundary(prog):
                 cfg = _to_object(dcfg, schema, prog)
                 return fn(cfg)
@@ -102,11 +107,52 @@ def hydra_command(name: str, schema: type[C]) -> Callable[[Callable[[C], Any]], 
                 return task(cfg_passthrough)
             with _error_boundary(prog):
                 _validate_overrides(name, schema, prog, sys.argv[1:])
-            return task()
+            if not any(a in ("-m", "--multirun") for a in sys.argv[1:]):
+                return task()
+            with tempfile.TemporaryDirectory(prefix="twopoint-multirun-") as failures:
+                os.environ[_FAILURES_ENV] = failures
+                try:
+                    ret = task()
+                finally:
+                    del os.environ[_FAILURES_ENV]
+                failed = sorted(Path(failures).iterdir())
+                if failed:
+                    print(f"{prog}: {len(failed)} job(s) failed:", file=sys.stderr)
+                    for f in failed:
+                        print(f"  {f.read_text().strip()}", file=sys.stderr)
+                    raise SystemExit(min(len(failed), 100))
+            return ret
 
         return main
 
     return decorate
+
+
+_FAILURES_ENV = "TWOPOINT_MULTIRUN_FAILURES"
+
+
+def _in_multirun() -> bool:
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def _multirun_job(prog: str, failures: str, run: Callable[[], Any]) -> Any:
+    """One job of a multirun: a user mistake fails this job alone (one line on stderr and a note
+    in ``failures``, counted by the main process into the exit status); the others go on."""
+    from hydra.core.hydra_config import HydraConfig
+
+    job = HydraConfig.get().job
+    try:
+        return run()
+    except (TwopointError, OSError) as exc:
+        line = f"job {job.num} ({' '.join(job.override_dirname.split(',')) or 'defaults'}): {_one_line(exc)}"
+        print(f"{prog}: error: {line}", file=sys.stderr, flush=True)
+        # a job on another machine (submitit) may not see the directory: then its log says it
+        with contextlib.suppress(OSError):
+            Path(failures, f"{int(job.num):06d}").write_text(line + "\n")
+        return None
 
 
 @contextlib.contextmanager

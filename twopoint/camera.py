@@ -207,3 +207,50 @@ def camera_info_message(camera: CameraModel, t_ns: int) -> Any:
         binning_y=0,
         roi=roi,
     )
+
+
+def load_intrinsics(path: str | os.PathLike[str], base_T_cam: np.ndarray) -> CameraModel:
+    """Camera model of a ROS ``camera_calibration`` YAML (``image_width``, ``image_height``,
+    ``camera_matrix: {data: [9]}``, optional ``distortion_coefficients: {data: [...]}``,
+    ``camera_name``) with the given extrinsics: for a bag that carries no CameraInfo."""
+    p = Path(path)
+    if not p.is_file():
+        raise TwopointError(f"{p}: camera intrinsics file not found")
+    try:
+        data = yaml.safe_load(p.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise TwopointError(f"{p}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise TwopointError(f"{p}: expected a ROS camera calibration mapping")
+
+    def matrix(key: str, size: int | None) -> np.ndarray:
+        node = data.get(key)
+        values = node.get("data") if isinstance(node, dict) else None
+        try:
+            arr = np.asarray(values, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            arr = np.zeros(0)
+        if (size is not None and arr.size != size) or not np.all(np.isfinite(arr)):
+            raise TwopointError(f"{p}: {key}.data must be a list of {size or 'some'} numbers")
+        return arr
+
+    try:
+        width, height = int(data["image_width"]), int(data["image_height"])
+    except (KeyError, TypeError, ValueError):
+        raise TwopointError(f"{p}: image_width and image_height are required integers") from None
+    K = matrix("camera_matrix", 9).reshape(3, 3)
+    if not (K[0, 0] > 0 and K[1, 1] > 0):
+        raise TwopointError(f"{p}: camera_matrix has no focal length")
+    D = (
+        matrix("distortion_coefficients", None)
+        if "distortion_coefficients" in data
+        else np.zeros(5)
+    )
+    return CameraModel(
+        K=K,
+        width=width,
+        height=height,
+        base_T_cam=np.asarray(base_T_cam, dtype=float),
+        D=D if D.size else np.zeros(5),
+        frame_id=str(data.get("camera_name") or FRAME_CAMERA),
+    )

@@ -79,9 +79,27 @@ def test_costmap_subpixel_minimum_and_angle() -> None:
     assert costmap_row_minimum(img[h - 1 - 15], cfg) == pytest.approx(80.3 - 6.0, abs=1e-6)
     near, far = costmap_features(img, cfg)
     assert near.valid and far.valid
-    assert near.theta_rad == pytest.approx(math.atan((80 - (80.3 - 6.0)) / 15), abs=1e-6)
-    assert far.theta_rad == pytest.approx(math.atan((80 - (80.3 - 18.0)) / 45), abs=1e-6)
+    # pixel centres: column c is at y_left = (79.5 - c)/15 m, row-from-bottom k at x = (k + 0.5)/15 m
+    assert near.theta_rad == pytest.approx(math.atan((79.5 - (80.3 - 6.0)) / 15.5), abs=1e-6)
+    assert far.theta_rad == pytest.approx(math.atan((79.5 - (80.3 - 18.0)) / 45.5), abs=1e-6)
     assert far.theta_rad > 0  # line to the left of the ego column: left positive
+    # the paper's form, kept as an option
+    near_p, far_p = costmap_features(img, CostMapFeatureConfig(angle="paper"))
+    assert near_p.theta_rad == pytest.approx(math.atan((80 - (80.3 - 6.0)) / 15), abs=1e-6)
+    assert far_p.theta_rad == pytest.approx(math.atan((80 - (80.3 - 18.0)) / 45), abs=1e-6)
+
+
+def test_costmap_angle_of_a_labelled_map_points_at_the_line() -> None:
+    """A map drawn as autolabel draws it (pixel centres) of a straight line 0.5 m left of the car,
+    parallel to it: both angles are atan(0.5 / x) to that line at the row centres' distance."""
+    h, w = 128, 160
+    r = np.arange(h)[:, None]
+    c = np.arange(w)[None, :]
+    y_left = (79.5 - c) / 15.0 + 0 * r
+    img = np.minimum((2 * np.abs(y_left - 0.5) / 3.0) ** 2, 1.0)
+    near, far = costmap_features(img, CostMapFeatureConfig())
+    assert near.theta_rad == pytest.approx(math.atan(0.5 / (15.5 / 15.0)), abs=2e-3)
+    assert far.theta_rad == pytest.approx(math.atan(0.5 / (45.5 / 15.0)), abs=2e-3)
 
 
 def test_costmap_unclear_rows_are_invalid() -> None:

@@ -1,0 +1,197 @@
+"""A labelled corpus from the simulator in one command: ``twopoint corpus``.
+
+``twopoint corpus track=paper_oval seeds=[1,2,3] val_seeds=[4] test_seeds=[5] scenarios=[solo,follow]``
+surveys the track once (a person's survey lap, ``twopoint survey``) and then runs one Hydra multirun
+of ``twopoint corpus run`` on the joblib launcher, one job per (seed, scenario): ``simulate`` ->
+``localize`` (batch, each bag of the run) -> ``autolabel`` with the surveyed centerline. Each job
+is idempotent (finished stages are kept), writes its own log, and a failed run fails alone.
+
+Layout under ``out/<track>/``::
+
+    survey/centerline.csv         the surveyed centerline every run is labelled against
+    runs/<scenario>_s<seed>/       bags, poses (<bag>_poses.tum/.json/.bag), corpus.log
+    data/<scenario>_s<seed>/       the autolabel dataset directory (manifest says the split)
+
+Seeds draw everything a real run differs by (the car, the lighting, the GPS episodes, ...).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from twopoint.autolabel.dataset import is_finished
+from twopoint.errors import TwopointError
+from twopoint.experiments.cli_runs import run_logged, run_or_raise
+
+SCENARIOS = ("solo", "follow")
+
+
+@dataclass
+class CorpusRunConfig:
+    """``twopoint corpus run``: one simulated run, localized and labelled."""
+
+    track: str = "paper_oval"
+    seed: int = 1
+    scenario: str = "solo"  # solo | follow
+    laps: float = 5.0
+    sim_world: str = "field"  # the simulator's world=<ideal|field>
+    split: str = "train"
+    centerline: str = "???"
+    out: str = "corpus"  # the corpus root; this run goes to <out>/<track>/{runs,data}/<name>
+    stride: int = 1  # label every n-th frame
+    sim_overrides: list[str] = field(default_factory=list)  # more `twopoint simulate` overrides
+
+
+@dataclass
+class CorpusConfig:
+    """``twopoint corpus``: survey once, then every (seed, scenario) run as one multirun."""
+
+    track: str = "paper_oval"
+    seeds: list[int] = field(default_factory=lambda: [1, 2])
+    val_seeds: list[int] = field(default_factory=list)
+    test_seeds: list[int] = field(default_factory=list)
+    scenarios: list[str] = field(default_factory=lambda: ["solo", "follow"])
+    laps: float = 5.0
+    sim_world: str = "field"  # the simulator's world=<ideal|field>
+    survey_seed: int = 0
+    out: str = "corpus"
+    stride: int = 1
+    n_jobs: int = 2  # joblib processes
+    sim_overrides: list[str] = field(default_factory=list)
+
+
+def run_name(scenario: str, seed: int) -> str:
+    return f"{scenario}_s{seed}"
+
+
+def corpus_run(cfg: CorpusRunConfig) -> Path:
+    """simulate -> localize -> autolabel of one run; the dataset directory."""
+    if cfg.scenario not in SCENARIOS:
+        raise TwopointError(
+            f"scenario={cfg.scenario}: a corpus run is one of {', '.join(SCENARIOS)}"
+        )
+    name = run_name(cfg.scenario, cfg.seed)
+    root = Path(cfg.out) / cfg.track
+    run_dir, data = root / "runs" / name, root / "data" / name
+    if is_finished(data):
+        return data
+    run_dir.mkdir(parents=True, exist_ok=True)
+    log = run_dir / "corpus.log"
+    bags = ["follow.bag", "follow_lead.bag"] if cfg.scenario == "follow" else ["solo.bag"]
+    if not all((run_dir / b).is_file() for b in bags):
+        run_or_raise(
+            [
+                "simulate",
+                f"scenario={cfg.scenario}",
+                f"track={cfg.track}",
+                f"laps={cfg.laps}",
+                f"seed={cfg.seed}",
+                f"world={cfg.sim_world}",
+                f"out={run_dir}",
+                "progress=false",
+                *cfg.sim_overrides,
+            ],
+            log,
+        )
+    for b in bags:
+        stem = run_dir / f"{Path(b).stem}_poses"
+        if not stem.with_suffix(".tum").is_file():
+            run_or_raise(
+                [
+                    "localize",
+                    f"bag={run_dir / b}",
+                    f"out={stem}",
+                    "mode=batch",
+                    "estimator.progress=false",
+                ],
+                log,
+            )
+    args = [
+        "autolabel",
+        f"bag={run_dir / bags[0]}",
+        f"poses={run_dir / (Path(bags[0]).stem + '_poses.tum')}",
+        f"centerline={cfg.centerline}",
+        f"out={data}",
+        f"split={cfg.split}",
+        f"stride={cfg.stride}",
+        "progress=false",
+    ]
+    if cfg.scenario == "follow":
+        args += [f"lead_bag={run_dir / bags[1]}", f"lead_poses={run_dir / 'follow_lead_poses.tum'}"]
+    run_or_raise(args, log)
+    return data
+
+
+def _split_of(seed: int, cfg: CorpusConfig) -> str:
+    return "val" if seed in cfg.val_seeds else "test" if seed in cfg.test_seeds else "train"
+
+
+def make_corpus(cfg: CorpusConfig) -> list[Path]:
+    """Survey the track, then label every (seed, scenario) run; the dataset directories."""
+    bad = [s for s in cfg.scenarios if s not in SCENARIOS]
+    if bad:
+        raise TwopointError(f"scenarios: {', '.join(bad)} not in {', '.join(SCENARIOS)}")
+    seeds = list(dict.fromkeys([*cfg.seeds, *cfg.val_seeds, *cfg.test_seeds]))
+    if not seeds or not cfg.scenarios:
+        raise TwopointError("seeds= and scenarios= must not be empty")
+    if cfg.survey_seed in seeds:
+        raise TwopointError(f"survey_seed={cfg.survey_seed} is also a run seed; pick another")
+    root = Path(cfg.out) / cfg.track
+    survey = root / "survey"
+    survey.mkdir(parents=True, exist_ok=True)
+    log = root / "corpus.log"
+    centerline = survey / "centerline.csv"
+    if not centerline.is_file():
+        if not (survey / "survey.bag").is_file():
+            run_or_raise(
+                [
+                    "simulate",
+                    "scenario=survey",
+                    f"track={cfg.track}",
+                    f"seed={cfg.survey_seed}",
+                    f"world={cfg.sim_world}",
+                    f"out={survey}",
+                    "progress=false",
+                    *cfg.sim_overrides,
+                ],
+                log,
+            )
+        run_or_raise(["survey", f"bag={survey / 'survey.bag'}", f"out={centerline}"], log)
+    # one job per (seed, scenario); the split follows the seed
+    jobs = [(seed, sc) for seed in seeds for sc in cfg.scenarios]
+    failed = []
+    for split in ("train", "val", "test"):
+        these = [s for s in seeds if _split_of(s, cfg) == split]
+        if not these:
+            continue
+        args = [
+            "corpus run",
+            "-m",
+            f"seed={','.join(str(s) for s in these)}",
+            f"scenario={','.join(cfg.scenarios)}",
+            f"track={cfg.track}",
+            f"laps={cfg.laps}",
+            f"sim_world={cfg.sim_world}",
+            f"split={split}",
+            f"centerline={centerline.resolve()}",
+            f"out={Path(cfg.out).resolve()}",
+            f"stride={cfg.stride}",
+            "hydra/launcher=joblib",
+            f"hydra.launcher.n_jobs={cfg.n_jobs}",
+            "hydra.sweep.dir=.",
+            "hydra.sweep.subdir=.",
+        ]
+        if cfg.sim_overrides:
+            args.append(f"sim_overrides=[{','.join(cfg.sim_overrides)}]")
+        r = run_logged(args[0].split() + args[1:], log)
+        if r.returncode != 0:
+            failed.append(split)
+    done = [root / "data" / run_name(sc, seed) for seed, sc in jobs]
+    missing = [d for d in done if not is_finished(d)]
+    if missing:
+        raise TwopointError(
+            f"{len(missing)} of {len(done)} corpus runs failed ({', '.join(d.name for d in missing)}); "
+            f"see {log} and <run>/corpus.log"
+        )
+    return done
