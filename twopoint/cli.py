@@ -30,6 +30,30 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "twopoint.localization.commands:survey_main",
         "Turn a survey lap into a centerline CSV",
     ),
+    "autolabel": (
+        "twopoint.autolabel.commands:autolabel_main",
+        "Cost-map and box labels of a run (bag + poses + centerline) as a dataset",
+    ),
+    "autolabel preview": (
+        "twopoint.autolabel.commands:preview_main",
+        "Contact sheet of a labelled run: frames, cost maps, boxes, near/far points",
+    ),
+    "autolabel compare": (
+        "twopoint.autolabel.commands:compare_main",
+        "Agreement of two labellings of one run (row minima, box IoU)",
+    ),
+    "autolabel export-mppi": (
+        "twopoint.autolabel.commands:export_mppi_main",
+        "The surveyed track as an AutoRally MPPI costmap (.npz)",
+    ),
+    "corpus": (
+        "twopoint.experiments.commands:corpus_main",
+        "A labelled corpus from the simulator: survey, then simulate -> localize -> autolabel per seed",
+    ),
+    "corpus run": (
+        "twopoint.experiments.commands:corpus_run_main",
+        "One corpus run: simulate -> localize -> autolabel",
+    ),
     "sensitivity": (
         "twopoint.experiments.commands:sensitivity_main",
         "The sim-to-real gap: drive over swept delay, RTK correlation, model, survey",
@@ -37,6 +61,18 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "drive": (
         "twopoint.experiments.commands:drive_main",
         "Closed-loop driving of the simulated car",
+    ),
+    "train": (
+        "twopoint.models.commands:train_main",
+        "Train a network (model=lanecost|yolov2) on autolabel runs with Lightning",
+    ),
+    "eval": (
+        "twopoint.models.commands:eval_main",
+        "Score a checkpoint: metrics table, JSON, example PNG",
+    ),
+    "export": (
+        "twopoint.models.commands:export_main",
+        "A trained checkpoint as Darknet .weights + .cfg (model=yolov2 format=darknet)",
     ),
 }
 # config group renamed in this release: `localize=<set>` still selects `sensors=<set>`

@@ -1,0 +1,16 @@
+# data=yolov2: autolabel run directories -> (frame, COCO boxes) at the net's input size
+# (twopoint.models.yolov2.data: frames without the car are negatives; Darknet-style jitter crops,
+# hue / saturation / exposure and flips, boxes moved with the image by torchvision.transforms.v2).
+_target_: twopoint.models.yolov2.data.BoxDataModule
+dirs: ???
+width: ${model.width}
+height: ${model.height}
+batch_size: 8
+num_workers: 0
+seed: ${seed}
+jitter: 0.2
+hue: 0.1
+saturation: 1.5
+exposure: 1.5
+flip: true
+augment: true

@@ -1,0 +1,6 @@
+# logger=csv: CSV only (<out>/csv/metrics.csv).
+csv:
+  _target_: lightning.pytorch.loggers.CSVLogger
+  save_dir: ${paths.output_dir}
+  name: csv
+  version: ""

@@ -1,0 +1,12 @@
+# logger=default: CSV (<out>/csv/metrics.csv) and TensorBoard (<out>/tensorboard).
+csv:
+  _target_: lightning.pytorch.loggers.CSVLogger
+  save_dir: ${paths.output_dir}
+  name: csv
+  version: ""
+tensorboard:
+  _target_: lightning.pytorch.loggers.TensorBoardLogger
+  save_dir: ${paths.output_dir}
+  name: tensorboard
+  version: ""
+  default_hp_metric: false

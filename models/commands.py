@@ -1,0 +1,163 @@
+"""The training commands: ``twopoint train`` and ``twopoint eval`` (thin Hydra mains).
+
+Unlike the other commands these compose a plain DictConfig (configs/train.yaml, configs/eval.yaml:
+``_target_`` nodes for ``hydra.utils.instantiate``, the lightning-hydra-template shape) rather than
+a dataclass schema, so they get their own decorator, :func:`dict_command`, built from the error
+boundary of ``twopoint.app``: the overrides are composed before Hydra runs (an unknown key, a bad
+value, a missing option, a missing ``???`` value end in one line), and a TwopointError or OSError
+raised by the run ends as ``twopoint <command>: error: <one line>`` and exit 2.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import hydra
+from hydra import compose, initialize_config_module
+from hydra.errors import HydraException
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from twopoint.app import (
+    _SKIP_FLAGS,
+    CONFIG_MODULE,
+    CONFIG_PATH,
+    _compose_error_line,
+    _error_boundary,
+    _is_hydra_override,
+    _job_overrides,
+    _parse_hydra_args,
+)
+from twopoint.errors import TwopointError
+
+
+def _missing(node: DictConfig, prefix: str = "") -> list[str]:
+    """Keys left ``???`` (without resolving interpolations: ``${hydra:...}`` resolves only in a job)."""
+    out = []
+    for k in node.keys():
+        full = f"{prefix}{k}"
+        if OmegaConf.is_missing(node, k):
+            out.append(full)
+        elif OmegaConf.is_interpolation(node, k):
+            continue
+        else:
+            child = node._get_node(k)
+            if isinstance(child, DictConfig):
+                out += _missing(child, f"{full}.")
+    return out
+
+
+def _require_values(dcfg: DictConfig) -> None:
+    """TwopointError naming every key left ``???``."""
+    missing = sorted(_missing(dcfg))
+    if missing:
+        names = " and ".join(f"{k}=" for k in missing)
+        raise TwopointError(f"{names} {'is' if len(missing) == 1 else 'are'} required")
+
+
+def _validate(name: str, prog: str, argv: Sequence[str]) -> None:
+    """Compose ``configs/<name>.yaml`` with the command line (each swept value under ``-m``)."""
+    args = _parse_hydra_args(argv)
+    if args is None or any(getattr(args, flag, None) for flag in _SKIP_FLAGS):
+        return
+    overrides = [o for o in args.overrides if not _is_hydra_override(o)]
+    jobs = _job_overrides(overrides) if args.multirun else [overrides]
+    with initialize_config_module(config_module=CONFIG_MODULE, version_base="1.3"):
+        for job in jobs:
+            try:
+                dcfg = compose(config_name=name, overrides=job)
+            except (HydraException, OmegaConfBaseException) as exc:
+                raise TwopointError(_compose_error_line(exc, job, object, prog)) from None
+            if args.cfg is None:
+                _require_values(dcfg)
+
+
+def _argv_for_ddp_children(word: str) -> None:
+    """Let Lightning's DDP launcher re-run this command: it starts each extra process as
+    ``python -m <__main__> <sys.argv[1:]>`` (or ``python <sys.argv[0]> ...``), so put the command
+    word back, which ``twopoint.cli`` took out of ``sys.argv``."""
+    import __main__
+
+    if not sys.argv or sys.argv[0] != f"twopoint {word}":
+        return  # not started by the twopoint console script (a test, a library caller)
+    spec = getattr(__main__, "__spec__", None)
+    script = sys.argv[0] if spec is not None else getattr(__main__, "__file__", sys.argv[0])
+    sys.argv = [script, word, *sys.argv[1:]]
+
+
+def dict_command(name: str) -> Callable[[Callable[[DictConfig], Any]], Callable[[], Any]]:
+    """Turn ``fn(cfg: DictConfig)`` into the Hydra app of ``configs/<name>.yaml`` with the
+    one-line error boundary (module docstring)."""
+    prog = f"twopoint {name}"
+
+    def decorate(fn: Callable[[DictConfig], Any]) -> Callable[[], Any]:
+        @hydra.main(config_path=CONFIG_PATH, config_name=name, version_base="1.3")
+        @functools.wraps(fn)
+        def task(dcfg: DictConfig) -> Any:
+            with _error_boundary(prog):
+                _require_values(dcfg)
+                _argv_for_ddp_children(name)
+                return fn(dcfg)
+
+        @functools.wraps(fn)
+        def main() -> Any:
+            with _error_boundary(prog):
+                _validate(name, prog, sys.argv[1:])
+            return task()
+
+        return main
+
+    return decorate
+
+
+@dict_command("train")
+def train_main(cfg: DictConfig) -> None:
+    """Train a model (``model=lanecost``) on autolabel runs; print where it went."""
+    from twopoint.models.common.run import table, train
+
+    summary = train(cfg)
+    if int(summary.get("global_rank", 0)) != 0:
+        return
+    data = summary.get("data") or {}
+    for split, d in data.items():
+        if d["frames"] is not None:
+            print(f"{split}: {d['frames']} frames of {len(d['runs'])} runs")
+    print(f"{summary['model']}: {summary['global_step']} steps in {summary['fit_s']} s")
+    val = {k.removeprefix("val/"): v for k, v in summary["metrics"].items() if k.startswith("val/")}
+    if val:
+        print(table(val))
+    for k, v in summary["checkpoints"].items():
+        if v:
+            print(f"{k} checkpoint: {v}")
+    print(f"-> {summary['output_dir']}")
+
+
+@dict_command("eval")
+def eval_main(cfg: DictConfig) -> None:
+    """Score a checkpoint on a split: a metrics table, metrics.json and examples.png."""
+    from pathlib import Path
+
+    from twopoint.models.common.run import evaluate, table
+
+    res = evaluate(cfg)
+    test = (res.get("data") or {}).get("test") or {}
+    print(
+        f"{res['model']} step {res['global_step']} on {test.get('frames')} frames of {len(test.get('runs', []))} runs ({cfg.split})"
+    )
+    print(table(res["metrics"]))
+    out = Path(cfg.paths.output_dir)
+    print(
+        f"-> {out / 'metrics.json'}" + (f", {res['examples_png']}" if "examples_png" in res else "")
+    )
+
+
+@dict_command("export")
+def export_main(cfg: DictConfig) -> None:
+    """A trained checkpoint in another format: ``model=yolov2 format=darknet out=<name>.weights``."""
+    from twopoint.models.common.run import export
+
+    for path in export(cfg):
+        print(path)

@@ -1,0 +1,1 @@
+"""twopoint.models.common: the training and evaluation code every model shares (Lightning + Hydra)."""

@@ -1,0 +1,188 @@
+"""``train`` and ``evaluate``: a composed training config (DictConfig) -> a Lightning run.
+
+The config follows the lightning-hydra-template shape (configs/train.yaml, configs/eval.yaml):
+``data``, ``model``, ``trainer``, ``callbacks``, ``logger`` are ``_target_`` nodes built with
+``hydra.utils.instantiate``; ``seed``, ``ckpt_path`` (resume) and ``paths.output_dir`` are plain
+values. Nothing here knows a particular model: a model's module saves ``model_name`` and its net
+config as hyperparameters (checked on loading) and may offer ``save_examples(dataset, path, n)``
+for the evaluation figure; its data module may offer ``use_for_test(split)`` and ``summary()``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from twopoint.atomic import write_json
+from twopoint.errors import TwopointError
+from twopoint.models.common.checkpoints import check_compatible, load_checkpoint
+
+
+def build(node: DictConfig | None, what: str, **kwargs: Any) -> Any:
+    """``instantiate(node, **kwargs)``; a bad value becomes a one-line TwopointError naming ``what``."""
+    try:
+        return instantiate(node, **kwargs)
+    except InstantiationException as exc:
+        cause = exc.__cause__
+        if isinstance(cause, TwopointError):
+            raise cause from None
+        text = str(cause or exc).strip().splitlines()
+        raise TwopointError(f"{what}: {text[0] if text else type(exc).__name__}") from None
+
+
+def build_all(node: DictConfig | None, what: str) -> list[Any]:
+    """Every ``_target_`` child of ``node`` (callbacks, loggers), in order; [] for null."""
+    if not node:
+        return []
+    return [build(v, f"{what}.{k}") for k, v in node.items() if v is not None and "_target_" in v]
+
+
+def _metrics(trainer: L.Trainer) -> dict[str, float]:
+    return {
+        k: float(v)
+        for k, v in trainer.callback_metrics.items()
+        if torch.is_tensor(v) or isinstance(v, float)
+    }
+
+
+def set_threads(cfg: DictConfig) -> None:
+    """``torch.set_num_threads(cfg.threads)`` where given (null: torch's default, one per core)."""
+    if cfg.get("threads"):
+        torch.set_num_threads(int(cfg.threads))
+
+
+def train(cfg: DictConfig) -> dict[str, Any]:
+    """Fit ``cfg.model`` on ``cfg.data`` (resuming ``cfg.ckpt_path``); the summary, also written
+    to ``<paths.output_dir>/train_summary.json``."""
+    out = Path(cfg.paths.output_dir)
+    set_threads(cfg)
+    if cfg.get("seed") is not None:
+        L.seed_everything(int(cfg.seed), workers=True, verbose=False)
+    datamodule = build(cfg.data, "data")
+    model = build(cfg.model, "model")
+    if cfg.get("ckpt_path"):
+        check_compatible(load_checkpoint(cfg.ckpt_path), model, cfg.ckpt_path)
+    datamodule.setup("fit")  # a data mistake is reported before the Trainer starts (idempotent)
+    callbacks = build_all(cfg.get("callbacks"), "callbacks")
+    loggers = build_all(cfg.get("logger"), "logger")
+    trainer: L.Trainer = build(cfg.trainer, "trainer", callbacks=callbacks, logger=loggers or False)
+    t0 = time.perf_counter()
+    trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"), weights_only=True)
+    fit_s = time.perf_counter() - t0
+    summary: dict[str, Any] = {
+        "model": model.hparams.get("model_name"),
+        "global_step": trainer.global_step,
+        "global_rank": trainer.global_rank,
+        "world_size": trainer.world_size,
+        "epochs": trainer.current_epoch,
+        "fit_s": round(fit_s, 1),
+        "metrics": _metrics(trainer),
+        "checkpoints": {},
+        "output_dir": str(out),
+    }
+    if hasattr(datamodule, "summary"):
+        summary["data"] = datamodule.summary()
+    for cb in trainer.checkpoint_callbacks:  # the best by a monitor; the latest without one
+        if isinstance(cb, L.pytorch.callbacks.ModelCheckpoint) and cb.best_model_path:
+            summary["checkpoints"]["best" if cb.monitor else "last"] = cb.best_model_path
+    if cfg.get("test"):
+        best = summary["checkpoints"].get("best") or None
+        trainer.test(model, datamodule=datamodule, ckpt_path=best, weights_only=True, verbose=False)
+        summary["test"] = dict(getattr(model, "last_metrics", {}))
+    if trainer.is_global_zero:
+        write_json(out / "train_summary.json", summary)
+    return summary
+
+
+def evaluate(cfg: DictConfig) -> dict[str, Any]:
+    """Score checkpoint ``cfg.ckpt`` on ``cfg.split`` of ``cfg.data``: the metrics, written to
+    ``<out>/metrics.json``, and ``<out>/examples.png`` where the model draws one."""
+    out = Path(cfg.paths.output_dir)
+    set_threads(cfg)
+    if cfg.get("seed") is not None:
+        L.seed_everything(int(cfg.seed), workers=True, verbose=False)
+    model = build(cfg.model, "model")
+    ckpt = load_checkpoint(cfg.ckpt)
+    check_compatible(ckpt, model, cfg.ckpt)
+    model.load_state_dict(ckpt["state_dict"])
+    datamodule = build(cfg.data, "data")
+    if hasattr(datamodule, "use_for_test"):
+        datamodule.use_for_test(cfg.split)
+    datamodule.setup("test")
+    trainer: L.Trainer = build(
+        cfg.trainer, "trainer", callbacks=[], logger=False, enable_checkpointing=False
+    )
+    t0 = time.perf_counter()
+    trainer.test(model, datamodule=datamodule, verbose=False)
+    result: dict[str, Any] = {
+        "model": model.hparams.get("model_name"),
+        "ckpt": str(cfg.ckpt),
+        "global_step": ckpt.get("global_step"),
+        "split": cfg.split,
+        "metrics": dict(getattr(model, "last_metrics", {})) or _metrics(trainer),
+        "eval_s": round(time.perf_counter() - t0, 1),
+    }
+    if hasattr(datamodule, "summary"):
+        result["data"] = datamodule.summary()
+    if trainer.is_global_zero:
+        if hasattr(model, "save_examples") and cfg.get("examples", 0):
+            model.eval()
+            path = out / "examples.png"
+            model.save_examples(datamodule.datasets["test"], path, int(cfg.examples))
+            result["examples_png"] = str(path)
+        write_json(out / "metrics.json", result)
+    return result
+
+
+def table(metrics: dict[str, float]) -> str:
+    """The metrics as a two-column text table (median and mean side by side where both exist)."""
+    rows: list[tuple[str, str, str]] = []
+    seen = set()
+    for k, v in metrics.items():
+        base = k.removesuffix("_median").removesuffix("_mean")
+        if base != k:
+            if base in seen:
+                continue
+            seen.add(base)
+            med = metrics.get(f"{base}_median", math.nan)
+            mean = metrics.get(f"{base}_mean", math.nan)
+            rows.append((base, f"{med:.4f}", f"{mean:.4f}"))
+        else:
+            rows.append((k, f"{v:.4f}", ""))
+    w = max([len(r[0]) for r in rows] + [6])
+    lines = [f"{'metric':<{w}}  {'value/median':>12}  {'mean':>10}", "-" * (w + 26)]
+    lines += [f"{a:<{w}}  {b:>12}  {c:>10}" for a, b, c in rows]
+    return "\n".join(lines)
+
+
+def config_yaml(cfg: DictConfig) -> str:
+    """The composed config as YAML (interpolations left as written)."""
+    return OmegaConf.to_yaml(cfg)
+
+
+def export(cfg: DictConfig) -> list[Path]:
+    """Write checkpoint ``cfg.ckpt`` of ``cfg.model`` as ``cfg.format`` to ``cfg.out``; the files.
+
+    ``format=darknet`` (YOLOv2): ``<name>.weights`` and the re-headed ``<name>.cfg`` beside it.
+    """
+    model = build(cfg.model, "model")
+    ckpt = load_checkpoint(cfg.ckpt)
+    check_compatible(ckpt, model, cfg.ckpt)
+    model.load_state_dict(ckpt["state_dict"])
+    name = model.hparams.get("model_name")
+    if cfg.format == "darknet":
+        if name != "yolov2":
+            raise TwopointError(f"format=darknet exports model=yolov2, not model={name}")
+        from twopoint.models.yolov2.export import export_darknet
+
+        res = export_darknet(model, cfg.out)
+        return [res.weights, res.cfg]
+    raise TwopointError(f"format={cfg.format}: expected darknet (format=onnx comes with deploy)")

@@ -1,0 +1,362 @@
+"""The lane cost-map dataset: autolabel run directories -> (frame, cost map) tensors.
+
+One run directory (written by ``twopoint autolabel``)::
+
+    <run>/manifest.json            {"split": "train" | "val" | "test", "counts": {...}, ...}
+    <run>/frames/<stamp_ns>.jpg    camera JPEG at the camera's size (1280x1024 on the car)
+    <run>/costmaps/<stamp_ns>.png  16-bit PNG, 160 wide x 128 high, value = round(65535 * cost)
+
+A run is complete only once its manifest exists; a directory without one is skipped (with a note)
+when found under a parent, refused when named directly. ``dirs`` names runs or parents of runs
+(one level down). Each run's split is its manifest's, unless ``train_runs`` / ``val_runs`` /
+``test_runs`` list run names (directory names or paths) and so override it.
+
+Cache: each run's frames are decoded and resized to 160x128 once (``cv2.INTER_AREA``) and, with
+the cost maps, stored beside the data as ``<run>/cache/lanecost_<sha>.npz`` (uint8 frames
+(N, 128, 160, 3) RGB, uint16 cost maps (N, 128, 160), the stamps), ``sha`` over the file names,
+sizes and modification times and the resize settings, so a changed run is decoded again. Where the
+run directory is read-only, ``cache_dir`` puts the caches elsewhere; ``cache: false`` keeps them
+in memory only. Samples live in memory as uint8/uint16 (61 kB + 41 kB a frame).
+
+Augmentation (train only, the paper's): each colour channel of each frame is multiplied by a gain
+drawn from N(gain_mean, gain_std) and clipped to [gain_min, gain_max]. It is applied to the batch in
+``on_after_batch_transfer`` (on the device) from a generator seeded by (seed, global step, rank),
+so it is the same whatever the number of workers, and continues identically after a resume.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from twopoint.atomic import ensure_parent
+from twopoint.errors import TwopointError
+from twopoint.models.lanecost.model import HEIGHT, WIDTH
+
+SPLITS = ("train", "val", "test")
+CACHE_VERSION = 1
+
+
+# ----- run directories ------------------------------------------------------------------------------
+@dataclass
+class Run:
+    """One complete run directory and the split it belongs to."""
+
+    path: Path
+    split: str
+    manifest: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+
+def read_manifest(run: Path) -> dict[str, Any]:
+    """The parsed ``manifest.json`` of ``run``; TwopointError if it is not a JSON object."""
+    path = run / "manifest.json"
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise TwopointError(f"{path}: not JSON ({exc.msg}, line {exc.lineno})") from None
+    if not isinstance(data, dict):
+        raise TwopointError(f"{path}: expected a JSON object")
+    return data
+
+
+def find_runs(dirs: list[str]) -> list[Path]:
+    """The complete run directories named by ``dirs`` (each a run or a parent of runs), sorted."""
+    if not dirs:
+        raise TwopointError("data.dirs=[...] is required: the autolabel run directories")
+    runs: list[Path] = []
+    for d in dirs:
+        p = Path(d).expanduser()
+        if not p.is_dir():
+            raise TwopointError(f"data.dirs: {d}: no such directory")
+        if (p / "manifest.json").is_file():
+            runs.append(p)
+            continue
+        children = sorted(c for c in p.iterdir() if c.is_dir() and (c / "frames").is_dir())
+        complete = [c for c in children if (c / "manifest.json").is_file()]
+        for c in children:
+            if c not in complete:
+                print(f"note: {c}: no manifest.json (incomplete run), skipped", file=sys.stderr)
+        if not complete:
+            raise TwopointError(
+                f"data.dirs: {d}: neither a run (manifest.json) nor a parent of runs"
+            )
+        runs += complete
+    return sorted(dict.fromkeys(r.resolve() for r in runs))
+
+
+def _matches(run: Path, names: list[str]) -> bool:
+    return any(run.name == n or run == Path(n).expanduser().resolve() for n in names)
+
+
+def assign_splits(
+    paths: list[Path],
+    train_runs: list[str] | None = None,
+    val_runs: list[str] | None = None,
+    test_runs: list[str] | None = None,
+) -> list[Run]:
+    """Each run with its split: from the config lists where a run is named, else its manifest."""
+    lists = {"train": train_runs, "val": val_runs, "test": test_runs}
+    for key, names in lists.items():
+        for n in names or []:
+            if not any(_matches(p, [n]) for p in paths):
+                raise TwopointError(f"data.{key}_runs: {n}: not among the runs of data.dirs")
+    runs = []
+    for p in paths:
+        manifest = read_manifest(p)
+        named = [s for s, names in lists.items() if names and _matches(p, names)]
+        if len(named) > 1:
+            raise TwopointError(f"{p}: named in data.{named[0]}_runs and data.{named[1]}_runs")
+        split = named[0] if named else manifest.get("split")
+        if split not in SPLITS:
+            raise TwopointError(
+                f"{p / 'manifest.json'}: split is {split!r}; expected one of {', '.join(SPLITS)}"
+            )
+        runs.append(Run(p, split, manifest))
+    return runs
+
+
+# ----- decoding and the cache -----------------------------------------------------------------------
+def _pairs(run: Path) -> list[tuple[str, Path, Path]]:
+    """(stamp, frame, cost map) for every stamp with both files, in stamp order."""
+    frames = {p.stem: p for p in (run / "frames").glob("*.jpg")}
+    costs = {p.stem: p for p in (run / "costmaps").glob("*.png")}
+    stamps = sorted(set(frames) & set(costs), key=lambda s: (len(s), s))
+    return [(s, frames[s], costs[s]) for s in stamps]
+
+
+def cache_key(pairs: list[tuple[str, Path, Path]]) -> str:
+    """sha256 (first 16 hex digits) of the file names, sizes, mtimes and the resize settings."""
+    h = hashlib.sha256(f"v{CACHE_VERSION} {WIDTH}x{HEIGHT} INTER_AREA\n".encode())
+    for _, f, c in pairs:
+        for p in (f, c):
+            st = p.stat()
+            h.update(f"{p.name} {st.st_size} {st.st_mtime_ns}\n".encode())
+    return h.hexdigest()[:16]
+
+
+def decode_frame(path: Path) -> np.ndarray:
+    """A camera JPEG as uint8 RGB (128, 160, 3), resized with INTER_AREA."""
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise TwopointError(f"{path}: cannot decode the image")
+    if bgr.shape[:2] != (HEIGHT, WIDTH):
+        bgr = cv2.resize(bgr, (WIDTH, HEIGHT), interpolation=cv2.INTER_AREA)
+    return np.ascontiguousarray(bgr[..., ::-1])
+
+
+def decode_costmap(path: Path) -> np.ndarray:
+    """A 16-bit cost-map PNG as uint16 (128, 160); TwopointError for another size or depth."""
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise TwopointError(f"{path}: cannot decode the cost map")
+    if img.dtype != np.uint16 or img.shape != (HEIGHT, WIDTH):
+        raise TwopointError(
+            f"{path}: expected a 16-bit {WIDTH}x{HEIGHT} PNG, got {img.dtype} {img.shape[::-1]}"
+        )
+    return img
+
+
+def load_run(run: Path, cache: bool = True, cache_dir: str | None = None) -> dict[str, np.ndarray]:
+    """``frames`` (N, 128, 160, 3) uint8 RGB, ``costmaps`` (N, 128, 160) uint16, ``stamps`` (N,)
+    int64 of one run, from its cache when the files have not changed."""
+    pairs = _pairs(run)
+    if not pairs:
+        raise TwopointError(f"{run}: no frames/<stamp>.jpg with a costmaps/<stamp>.png")
+    key = cache_key(pairs)
+    where = Path(cache_dir) / run.name if cache_dir else run / "cache"
+    path = where / f"lanecost_{key}.npz"
+    if cache and path.is_file():
+        with np.load(path) as z:
+            return {k: z[k] for k in ("frames", "costmaps", "stamps")}
+    data = {
+        "frames": np.stack([decode_frame(f) for _, f, _ in pairs]),
+        "costmaps": np.stack([decode_costmap(c) for _, _, c in pairs]),
+        "stamps": np.array([int(s) for s, _, _ in pairs], dtype=np.int64),
+    }
+    if cache:
+        _write_cache(path, data)
+    return data
+
+
+def _write_cache(path: Path, data: dict[str, np.ndarray]) -> None:
+    """Write ``data`` as ``path`` (.npz) atomically, under a name of this process's own (DDP
+    processes may write the same cache at once: the last rename wins, both are complete)."""
+    buf = io.BytesIO()
+    np.savez(buf, **data)
+    ensure_parent(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    try:
+        tmp.write_bytes(buf.getvalue())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+# ----- dataset and data module ----------------------------------------------------------------------
+class LaneCostDataset(Dataset[dict[str, torch.Tensor]]):
+    """(frame, cost map) samples of some runs: ``image`` (3, 128, 160) float in [0, 1] RGB,
+    ``cost`` (1, 128, 160) float in [0, 1], ``index`` (the sample's position)."""
+
+    def __init__(self, arrays: list[dict[str, np.ndarray]]) -> None:
+        self.frames = np.concatenate([a["frames"] for a in arrays]) if arrays else np.zeros(0)
+        self.costmaps = np.concatenate([a["costmaps"] for a in arrays]) if arrays else np.zeros(0)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        img = torch.from_numpy(self.frames[i]).permute(2, 0, 1).float().div_(255.0)
+        cost = torch.from_numpy(self.costmaps[i].astype(np.float32)).div_(65535.0)[None]
+        return {"image": img, "cost": cost, "index": torch.tensor(i)}
+
+
+def channel_gains(
+    n: int, seed: int, step: int, rank: int, mean: float, std: float, lo: float, hi: float
+) -> torch.Tensor:
+    """(n, 3, 1, 1) per-channel gains ~ N(mean, std) clipped to [lo, hi], from (seed, step, rank)."""
+    rng = np.random.default_rng([seed, step, rank])
+    g = np.clip(rng.normal(mean, std, size=(n, 3)), lo, hi)
+    return torch.from_numpy(g.astype(np.float32))[:, :, None, None]
+
+
+class LaneCostDataModule(L.LightningDataModule):
+    """Train / val / test loaders over autolabel runs (module docstring: layout, cache, gains)."""
+
+    def __init__(
+        self,
+        dirs: list[str] | None = None,
+        train_runs: list[str] | None = None,
+        val_runs: list[str] | None = None,
+        test_runs: list[str] | None = None,
+        batch_size: int = 10,
+        eval_batch_size: int = 32,
+        num_workers: int = 0,
+        pin_memory: bool = False,
+        persistent_workers: bool = False,
+        cache: bool = True,
+        cache_dir: str | None = None,
+        augment: bool = True,
+        gain_mean: float = 1.0,
+        gain_std: float = 0.1,
+        gain_min: float = 0.8,
+        gain_max: float = 1.05,
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        self.dirs = [dirs] if isinstance(dirs, str) else list(dirs or [])
+        self.lists = {"train": train_runs, "val": val_runs, "test": test_runs}
+        self.batch_size = batch_size
+        self.eval_batch_size = eval_batch_size
+        self.num_workers = num_workers
+        self.pin_memory = pin_memory
+        self.persistent_workers = persistent_workers and num_workers > 0
+        self.cache = cache
+        self.cache_dir = cache_dir
+        self.augment = augment
+        self.gain = (gain_mean, gain_std, gain_min, gain_max)
+        self.seed = seed
+        self.runs: list[Run] = []
+        self.datasets: dict[str, LaneCostDataset] = {}
+
+    def runs_of(self, split: str) -> list[Run]:
+        return [r for r in self.runs if r.split == split]
+
+    def setup(self, stage: str | None = None) -> None:
+        """Find the runs, assign splits, load (decode or read the cache) the splits ``stage`` needs."""
+        if not self.runs:
+            self.runs = assign_splits(
+                find_runs(self.dirs), **{f"{k}_runs": v for k, v in self.lists.items()}
+            )
+        need = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)}.get(
+            stage or "fit", SPLITS
+        )
+        for split in need:
+            if split in self.datasets:
+                continue
+            runs = self.runs_of(split)
+            if not runs:
+                hint = " (or, to evaluate, split=all|train|val)" if split == "test" else ""
+                raise TwopointError(
+                    f"no {split} run among data.dirs ({len(self.runs)} runs); set the manifests' "
+                    f"split or data.{split}_runs=[<run>, ...]{hint}"
+                )
+            self.datasets[split] = LaneCostDataset(
+                [load_run(r.path, self.cache, self.cache_dir) for r in runs]
+            )
+
+    def use_for_test(self, split: str) -> None:
+        """Evaluate on ``split`` (train, val, test) or ``all`` runs: those become the test split."""
+        if split not in (*SPLITS, "all"):
+            raise TwopointError(f"split={split}: expected one of {', '.join(SPLITS)}, all")
+        if not self.runs:
+            self.runs = assign_splits(
+                find_runs(self.dirs), **{f"{k}_runs": v for k, v in self.lists.items()}
+            )
+        if split != "test":
+            chosen = [r for r in self.runs if split == "all" or r.split == split]
+            if not chosen:
+                raise TwopointError(f"split={split}: no such run among data.dirs")
+            self.runs = [Run(r.path, "test", r.manifest) for r in chosen]
+        self.datasets.pop("test", None)
+
+    def summary(self) -> dict[str, Any]:
+        """Runs and frames per split."""
+        return {
+            s: {
+                "runs": [r.name for r in self.runs_of(s)],
+                "frames": len(self.datasets[s]) if s in self.datasets else None,
+            }
+            for s in SPLITS
+        }
+
+    def _loader(self, split: str, shuffle: bool, batch_size: int) -> DataLoader[Any]:
+        g = torch.Generator()
+        g.manual_seed(self.seed)
+        return DataLoader(
+            self.datasets[split],
+            batch_size=batch_size,
+            shuffle=shuffle,
+            drop_last=shuffle and len(self.datasets[split]) >= batch_size,
+            num_workers=self.num_workers,
+            pin_memory=self.pin_memory,
+            persistent_workers=self.persistent_workers,
+            generator=g if shuffle else None,
+        )
+
+    def train_dataloader(self) -> DataLoader[Any]:
+        return self._loader("train", True, self.batch_size)
+
+    def val_dataloader(self) -> DataLoader[Any]:
+        return self._loader("val", False, self.eval_batch_size)
+
+    def test_dataloader(self) -> DataLoader[Any]:
+        return self._loader("test", False, self.eval_batch_size)
+
+    def on_after_batch_transfer(self, batch: dict[str, torch.Tensor], dataloader_idx: int) -> Any:
+        """The per-channel colour gains on training batches (module docstring)."""
+        trainer = self.trainer
+        if not (self.augment and trainer is not None and trainer.training):
+            return batch
+        img = batch["image"]
+        gains = channel_gains(
+            img.shape[0], self.seed, trainer.global_step, trainer.global_rank, *self.gain
+        )
+        batch["image"] = (img * gains.to(img.device)).clamp_(0.0, 1.0)
+        return batch
