@@ -2,35 +2,21 @@
 
 Unlike the other commands these compose a plain DictConfig (configs/train.yaml, configs/eval.yaml:
 ``_target_`` nodes for ``hydra.utils.instantiate``, the lightning-hydra-template shape) rather than
-a dataclass schema, so they get their own decorator, :func:`dict_command`, built from the error
-boundary of ``twopoint.app``: the overrides are composed before Hydra runs (an unknown key, a bad
-value, a missing option, a missing ``???`` value end in one line), and a TwopointError or OSError
-raised by the run ends as ``twopoint <command>: error: <one line>`` and exit 2.
+a dataclass schema, so they get their own decorator, :func:`dict_command`, on the app every
+command shares (``twopoint.app.hydra_app``): the overrides are composed before Hydra runs (an
+unknown key, a bad value, a missing option, a missing ``???`` value end in one line), a
+TwopointError or OSError raised by the run ends as ``twopoint <command>: error: <one line>`` and
+exit 2, and under ``-m`` a failed job fails alone.
 """
 
 from __future__ import annotations
 
-import functools
 import sys
-from collections.abc import Callable, Sequence
 from typing import Any
 
-import hydra
-from hydra import compose, initialize_config_module
-from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
 
-from twopoint.app import (
-    _SKIP_FLAGS,
-    CONFIG_MODULE,
-    CONFIG_PATH,
-    _compose_error_line,
-    _error_boundary,
-    _is_hydra_override,
-    _job_overrides,
-    _parse_hydra_args,
-)
+from twopoint.app import hydra_app
 from twopoint.errors import TwopointError
 
 
@@ -58,21 +44,10 @@ def _require_values(dcfg: DictConfig) -> None:
         raise TwopointError(f"{names} {'is' if len(missing) == 1 else 'are'} required")
 
 
-def _validate(name: str, prog: str, argv: Sequence[str]) -> None:
-    """Compose ``configs/<name>.yaml`` with the command line (each swept value under ``-m``)."""
-    args = _parse_hydra_args(argv)
-    if args is None or any(getattr(args, flag, None) for flag in _SKIP_FLAGS):
-        return
-    overrides = [o for o in args.overrides if not _is_hydra_override(o)]
-    jobs = _job_overrides(overrides) if args.multirun else [overrides]
-    with initialize_config_module(config_module=CONFIG_MODULE, version_base="1.3"):
-        for job in jobs:
-            try:
-                dcfg = compose(config_name=name, overrides=job)
-            except (HydraException, OmegaConfBaseException) as exc:
-                raise TwopointError(_compose_error_line(exc, job, object, prog)) from None
-            if args.cfg is None:
-                _require_values(dcfg)
+def _check(dcfg: DictConfig, require_values: bool) -> None:
+    """The check of a composed command line before Hydra runs: no ``???`` left (unless --cfg)."""
+    if require_values:
+        _require_values(dcfg)
 
 
 def _argv_for_ddp_children(word: str) -> None:
@@ -88,27 +63,17 @@ def _argv_for_ddp_children(word: str) -> None:
     sys.argv = [script, word, *sys.argv[1:]]
 
 
-def dict_command(name: str) -> Callable[[Callable[[DictConfig], Any]], Callable[[], Any]]:
+def dict_command(name: str) -> Any:
     """Turn ``fn(cfg: DictConfig)`` into the Hydra app of ``configs/<name>.yaml`` with the
-    one-line error boundary (module docstring)."""
-    prog = f"twopoint {name}"
+    one-line error boundary (module docstring; ``twopoint.app.hydra_app``)."""
 
-    def decorate(fn: Callable[[DictConfig], Any]) -> Callable[[], Any]:
-        @hydra.main(config_path=CONFIG_PATH, config_name=name, version_base="1.3")
-        @functools.wraps(fn)
-        def task(dcfg: DictConfig) -> Any:
-            with _error_boundary(prog):
-                _require_values(dcfg)
-                _argv_for_ddp_children(name)
-                return fn(dcfg)
+    def decorate(fn: Any) -> Any:
+        def run(dcfg: DictConfig) -> Any:
+            _require_values(dcfg)
+            _argv_for_ddp_children(name)
+            return fn(dcfg)
 
-        @functools.wraps(fn)
-        def main() -> Any:
-            with _error_boundary(prog):
-                _validate(name, prog, sys.argv[1:])
-            return task()
-
-        return main
+        return hydra_app(name, f"twopoint {name}", fn, run=run, check=_check)
 
     return decorate
 

@@ -91,41 +91,67 @@ def hydra_command(name: str, schema: type[C]) -> Callable[[Callable[[C], Any]], 
     prog = f"twopoint {name.replace('_', ' ')}"
 
     def decorate(fn: Callable[[C], Any]) -> Callable[..., Any]:
-        @hydra.main(config_path=CONFIG_PATH, config_name=name, version_base="1.3")
-        @functools.wraps(fn)
-        def task(dcfg: DictConfig) -> Any:
-            failures = os.environ.get(_FAILURES_ENV)
-            if failures and _in_multirun():
-                return _multirun_job(prog, failures, lambda: fn(_to_object(dcfg, schema, prog)))
-            with _error_boundary(prog):
-                cfg = _to_object(dcfg, schema, prog)
-                return fn(cfg)
-
-        @functools.wraps(fn)
-        def main(cfg_passthrough: DictConfig | None = None) -> Any:
-            if cfg_passthrough is not None:
-                return task(cfg_passthrough)
-            with _error_boundary(prog):
-                _validate_overrides(name, schema, prog, sys.argv[1:])
-            if not any(a in ("-m", "--multirun") for a in sys.argv[1:]):
-                return task()
-            with tempfile.TemporaryDirectory(prefix="twopoint-multirun-") as failures:
-                os.environ[_FAILURES_ENV] = failures
-                try:
-                    ret = task()
-                finally:
-                    del os.environ[_FAILURES_ENV]
-                failed = sorted(Path(failures).iterdir())
-                if failed:
-                    print(f"{prog}: {len(failed)} job(s) failed:", file=sys.stderr)
-                    for f in failed:
-                        print(f"  {f.read_text().strip()}", file=sys.stderr)
-                    raise SystemExit(min(len(failed), 100))
-            return ret
-
-        return main
+        return hydra_app(
+            name,
+            prog,
+            fn,
+            run=lambda dcfg: fn(_to_object(dcfg, schema, prog)),
+            check=lambda dcfg, require: _check_config(dcfg, schema, prog, require),
+            schema=schema,
+        )
 
     return decorate
+
+
+def hydra_app(
+    name: str,
+    prog: str,
+    fn: Callable[..., Any],
+    run: Callable[[DictConfig], Any],
+    check: Callable[[DictConfig, bool], Any],
+    schema: type = object,
+) -> Callable[..., Any]:
+    """The Hydra app of ``configs/<name>.yaml`` that every command shares.
+
+    Before Hydra runs, the command line is composed (each swept value under ``-m``) and each job's
+    config passed to ``check(dcfg, require_values)`` (``require_values`` is false under ``--cfg``);
+    inside Hydra, ``run(dcfg)`` runs within the one-line error boundary. Under ``-m`` a job that
+    fails on a user mistake fails alone and the exit status is the number of failed jobs.
+    ``schema`` names the keys in error lines (``object``: none). ``fn`` lends its name and module.
+    """
+
+    @hydra.main(config_path=CONFIG_PATH, config_name=name, version_base="1.3")
+    @functools.wraps(fn)
+    def task(dcfg: DictConfig) -> Any:
+        failures = os.environ.get(_FAILURES_ENV)
+        if failures and _in_multirun():
+            return _multirun_job(prog, failures, lambda: run(dcfg))
+        with error_boundary(prog):
+            return run(dcfg)
+
+    @functools.wraps(fn)
+    def main(cfg_passthrough: DictConfig | None = None) -> Any:
+        if cfg_passthrough is not None:
+            return task(cfg_passthrough)
+        with error_boundary(prog):
+            _validate_overrides(name, schema, prog, sys.argv[1:], check)
+        if not any(a in ("-m", "--multirun") for a in sys.argv[1:]):
+            return task()
+        with tempfile.TemporaryDirectory(prefix="twopoint-multirun-") as failures:
+            os.environ[_FAILURES_ENV] = failures
+            try:
+                ret = task()
+            finally:
+                del os.environ[_FAILURES_ENV]
+            failed = sorted(Path(failures).iterdir())
+            if failed:
+                print(f"{prog}: {len(failed)} job(s) failed:", file=sys.stderr)
+                for f in failed:
+                    print(f"  {f.read_text().strip()}", file=sys.stderr)
+                raise SystemExit(min(len(failed), 100))
+        return ret
+
+    return main
 
 
 _FAILURES_ENV = "TWOPOINT_MULTIRUN_FAILURES"
@@ -156,7 +182,7 @@ def _multirun_job(prog: str, failures: str, run: Callable[[], Any]) -> Any:
 
 
 @contextlib.contextmanager
-def _error_boundary(prog: str) -> Iterator[None]:
+def error_boundary(prog: str) -> Iterator[None]:
     """Turn TwopointError and OSError into ``<prog>: error: <one line>`` on stderr and exit 2."""
     try:
         yield
@@ -189,11 +215,18 @@ def _user_path(filename: Any) -> str:
 # --- validating the command line before Hydra runs -------------------------------------------
 
 
-def _validate_overrides(name: str, schema: type, prog: str, argv: Sequence[str]) -> None:
+def _validate_overrides(
+    name: str,
+    schema: type,
+    prog: str,
+    argv: Sequence[str],
+    check: Callable[[DictConfig, bool], Any],
+) -> None:
     """Compose ``configs/<name>.yaml`` with the user's overrides; raise TwopointError on a mistake.
 
     Hydra's own flags and ``hydra.*`` / ``hydra/*`` overrides are left to Hydra. Under ``-m``
-    each swept value is checked. With ``--cfg`` a missing ``???`` value is allowed (it is shown).
+    each swept value is checked. Each composed job config goes to ``check(dcfg, require_values)``;
+    with ``--cfg`` a missing ``???`` value is allowed (it is shown).
     """
     args = _parse_hydra_args(argv)
     if args is None or any(getattr(args, flag, None) for flag in _SKIP_FLAGS):
@@ -206,7 +239,7 @@ def _validate_overrides(name: str, schema: type, prog: str, argv: Sequence[str])
                 dcfg = compose(config_name=name, overrides=job)
             except (HydraException, OmegaConfBaseException) as exc:
                 raise TwopointError(_compose_error_line(exc, job, schema, prog)) from None
-            _check_config(dcfg, schema, prog, require_values=args.cfg is None)
+            check(dcfg, args.cfg is None)
 
 
 def _parse_hydra_args(argv: Sequence[str]) -> argparse.Namespace | None:
