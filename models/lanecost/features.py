@@ -48,20 +48,26 @@ def pixel_left_m(c: torch.Tensor | float, width: int = 160) -> torch.Tensor | fl
     return ((width - 1) / 2.0 - c) / PX_PER_M
 
 
-def row_minimum(cost: torch.Tensor | np.ndarray, rows_up: int) -> torch.Tensor:
-    """Sub-pixel column of the minimum of row ``rows_up`` (from the bottom) of each map.
-
-    ``cost``: (B, H, W), (B, 1, H, W) or (H, W). Returns (B,) float columns (a 0-d tensor for one
-    map), 0 = the leftmost pixel centre.
-    """
+def _row(cost: torch.Tensor | np.ndarray, rows_up: int) -> tuple[torch.Tensor, bool]:
+    """Row ``rows_up`` (from the bottom) of each map as (B, W) float, and whether one (H, W) map
+    was given; ``cost`` is (B, H, W), (B, 1, H, W) or (H, W)."""
     t = torch.as_tensor(cost).detach().float()
     single = t.ndim == 2
     if t.ndim == 4:
         t = t[:, 0]
     if single:
         t = t[None]
-    h, w = t.shape[-2:]
-    row = t[:, image_row(rows_up, h)]  # (B, W)
+    return t[:, image_row(rows_up, t.shape[-2])], single
+
+
+def row_minimum(cost: torch.Tensor | np.ndarray, rows_up: int) -> torch.Tensor:
+    """Sub-pixel column of the minimum of row ``rows_up`` (from the bottom) of each map.
+
+    ``cost``: (B, H, W), (B, 1, H, W) or (H, W). Returns (B,) float columns (a 0-d tensor for one
+    map), 0 = the leftmost pixel centre.
+    """
+    row, single = _row(cost, rows_up)
+    w = row.shape[-1]
     j = row.argmin(dim=1)
     jc = j.clamp(1, w - 2)
     a = row.gather(1, (jc - 1)[:, None])[:, 0]
@@ -84,14 +90,8 @@ def row_trough_centre(
     symmetric), but stable where a prediction's trough is flat (the argmin of a plateau lands on
     either end). Shapes as :func:`row_minimum`.
     """
-    t = torch.as_tensor(cost).detach().float()
-    single = t.ndim == 2
-    if t.ndim == 4:
-        t = t[:, 0]
-    if single:
-        t = t[None]
-    h, w = t.shape[-2:]
-    row = t[:, image_row(rows_up, h)]
+    row, single = _row(cost, rows_up)
+    w = row.shape[-1]
     weight = (row.min(dim=1, keepdim=True).values + band - row).clamp(min=0.0)
     cols = torch.arange(w, dtype=row.dtype, device=row.device)
     col = (weight * cols).sum(dim=1) / weight.sum(dim=1)
