@@ -27,7 +27,7 @@ class CompareConfig:
     out: str = ""  # optional JSON of the figures
 
 
-def _load(run: Path) -> tuple[dict[str, Any], dict[int, dict[str, Any]], dict[int, list[float]]]:
+def _load(run: Path) -> tuple[dict[int, dict[str, Any]], dict[int, list[float]]]:
     if not (run / MANIFEST).is_file():
         raise TwopointError(f"{run}: not a finished autolabel run (no {MANIFEST})")
     coco = json.loads((run / BOXES).read_text())
@@ -36,7 +36,7 @@ def _load(run: Path) -> tuple[dict[str, Any], dict[int, dict[str, Any]], dict[in
     boxes: dict[int, list[float]] = {}
     for a in coco["annotations"]:
         boxes[by_id[a["image_id"]]] = a["bbox"]
-    return coco, images, boxes
+    return images, boxes
 
 
 def _at_border(box: list[float], width: int, height: int, margin: float) -> bool:
@@ -50,8 +50,8 @@ def compare_runs(cfg: CompareConfig) -> dict[str, Any]:
     from torchvision.ops import box_iou
 
     ra, rb = Path(cfg.a), Path(cfg.b)
-    _, ia, ba = _load(ra)
-    _, ib, bb = _load(rb)
+    ia, ba = _load(ra)
+    ib, bb = _load(rb)
     stamps = sorted(set(ia) & set(ib))
     if not stamps:
         raise TwopointError(f"{ra} and {rb} share no labelled frame")

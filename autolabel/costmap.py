@@ -39,6 +39,11 @@ def pixel_centres_base() -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(x), np.ascontiguousarray(y)
 
 
+def quadratic_cost(lateral_m: np.ndarray, width_m: np.ndarray) -> np.ndarray:
+    """``min((2 d / w)^2, 1)``: 0 on the centerline, 1 at the track's edge and beyond it."""
+    return np.minimum((2.0 * np.abs(lateral_m) / width_m) ** 2, 1.0)
+
+
 def row_from_bottom(r: int) -> int:
     """Rows counted from the bottom edge (the bottom row is 0) of image row ``r``."""
     return ROWS - 1 - r
@@ -121,23 +126,11 @@ class CenterlineField:
         signed = self._lookup(self.signed_m, mx, my, self._far)
         unsigned = self._lookup(self.unsigned_m, mx, my, self._far)
         width = self._lookup(self.width_m, mx, my, 1.0)
-        d = np.abs(signed)
-        cost = np.minimum((2.0 * d / width) ** 2, 1.0)
+        cost = quadratic_cost(signed, width)
         # where the signed offset jumps (the medial axis between far-apart parts of the track) its
         # interpolation is meaningless; the unsigned distance there is large and continuous
         cost[unsigned > width] = 1.0
         return cost.astype(np.float32)
-
-
-def exact_cost(track: Track, world_T_base: np.ndarray) -> np.ndarray:
-    """The cost map by projecting every pixel centre on the centerline (slow; the reference)."""
-    x_b, y_b = pixel_centres_base()
-    x0, y0, yaw = heading_pose(world_T_base)
-    c, s = np.cos(yaw), np.sin(yaw)
-    pts = np.column_stack([(x0 + c * x_b - s * y_b).ravel(), (y0 + s * x_b + c * y_b).ravel()])
-    pr = track.project(pts)
-    cost = np.minimum((2.0 * np.abs(pr.lateral_m) / pr.width_m) ** 2, 1.0)
-    return cost.reshape(ROWS, COLS).astype(np.float32)
 
 
 def to_png16(cost: np.ndarray) -> np.ndarray:

@@ -19,6 +19,7 @@ import numpy as np
 
 from twopoint.atomic import write_bytes
 from twopoint.autolabel.config import ExportMppiConfig
+from twopoint.autolabel.costmap import quadratic_cost
 from twopoint.errors import TwopointError
 from twopoint.track import Track
 
@@ -42,7 +43,7 @@ def mppi_costmap(track: Track, pixels_per_meter: float, margin_m: float) -> dict
     ys = y_min + (np.arange(height) + 0.5) / ppm
     X, Y = np.meshgrid(xs, ys)
     pr = track.project(np.column_stack([X.ravel(), Y.ravel()]))
-    cost = np.minimum((2.0 * np.abs(pr.lateral_m) / pr.width_m) ** 2, 1.0).astype(np.float32)
+    cost = quadratic_cost(pr.lateral_m, pr.width_m).astype(np.float32)
     zeros = np.zeros_like(cost)
     return {
         "xBounds": np.array([x_min, x_max], dtype=np.float32),

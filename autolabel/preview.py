@@ -14,10 +14,11 @@ from twopoint.atomic import write_bytes
 from twopoint.autolabel.config import PreviewConfig
 from twopoint.autolabel.costmap import COLS, ROWS, decode_png16
 from twopoint.autolabel.dataset import BOXES, MANIFEST
+from twopoint.control.features import CostMapFeatureConfig
 from twopoint.errors import TwopointError
 
-NEAR_ROWS_UP = 15  # the paper's near point: 15 rows from the bottom (about 1 m)
-FAR_ROWS_UP = 45  # the far point: 45 rows (about 3 m)
+_ROWS = CostMapFeatureConfig()  # the rows the car-side controller reads (15 and 45 from the bottom)
+NEAR_ROWS_UP, FAR_ROWS_UP = _ROWS.near_row, _ROWS.far_row
 SCALE = 2  # cost maps drawn at 2x (320 x 256)
 
 

@@ -160,7 +160,6 @@ def make_corpus(cfg: CorpusConfig) -> list[Path]:
         run_or_raise(["survey", f"bag={survey / 'survey.bag'}", f"out={centerline}"], log)
     # one job per (seed, scenario); the split follows the seed
     jobs = [(seed, sc) for seed in seeds for sc in cfg.scenarios]
-    failed = []
     for split in ("train", "val", "test"):
         these = [s for s in seeds if _split_of(s, cfg) == split]
         if not these:
@@ -184,9 +183,7 @@ def make_corpus(cfg: CorpusConfig) -> list[Path]:
         ]
         if cfg.sim_overrides:
             args.append(f"sim_overrides=[{','.join(cfg.sim_overrides)}]")
-        r = run_logged(args[0].split() + args[1:], log)
-        if r.returncode != 0:
-            failed.append(split)
+        run_logged(args[0].split() + args[1:], log)  # failed runs are found below, by name
     done = [root / "data" / run_name(sc, seed) for seed, sc in jobs]
     missing = [d for d in done if not is_finished(d)]
     if missing:
