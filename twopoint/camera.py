@@ -134,12 +134,7 @@ def load_extrinsics(path: str | os.PathLike[str] | None = None) -> np.ndarray:
         if not p.is_file():
             raise TwopointError(f"{p}: camera extrinsics file not found")
         text, where = p.read_text(), str(p)
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise TwopointError(f"{where}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    if not isinstance(data, dict):
-        raise TwopointError(f"{where}: expected a mapping with translation_m and rpy_deg")
+    data = _yaml_mapping(text, where, "a mapping with translation_m and rpy_deg")
     vals = {}
     for key in ("translation_m", "rpy_deg"):
         v = data.get(key)
@@ -151,6 +146,17 @@ def load_extrinsics(path: str | os.PathLike[str] | None = None) -> np.ndarray:
             raise TwopointError(f"{where}: {key} must be a list of 3 numbers, got {v!r}")
         vals[key] = arr
     return mount_matrix(vals["translation_m"], np.deg2rad(vals["rpy_deg"]))
+
+
+def _yaml_mapping(text: str, where: str, expected: str) -> dict[str, Any]:
+    """The mapping of a YAML text; TwopointError naming ``where`` otherwise."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise TwopointError(f"{where}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise TwopointError(f"{where}: expected {expected}")
+    return data
 
 
 def camera_from_info(info: Any, base_T_cam: np.ndarray) -> CameraModel:
@@ -217,11 +223,10 @@ def load_intrinsics(path: str | os.PathLike[str], base_T_cam: np.ndarray) -> Cam
     if not p.is_file():
         raise TwopointError(f"{p}: camera intrinsics file not found")
     try:
-        data = yaml.safe_load(p.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        text = p.read_text()
+    except UnicodeDecodeError as exc:
         raise TwopointError(f"{p}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    if not isinstance(data, dict):
-        raise TwopointError(f"{p}: expected a ROS camera calibration mapping")
+    data = _yaml_mapping(text, str(p), "a ROS camera calibration mapping")
 
     def matrix(key: str, size: int | None) -> np.ndarray:
         node = data.get(key)
