@@ -55,6 +55,7 @@ class CorpusConfig:
     laps: float = 5.0
     sim_world: str = "field"  # the simulator's world=<ideal|field>
     survey_seed: int = 0
+    survey_laps: float = 5.0  # the person's survey laps, averaged by `twopoint survey`
     out: str = "corpus"
     stride: int = 1
     n_jobs: int = 2  # joblib processes
@@ -150,6 +151,7 @@ def make_corpus(cfg: CorpusConfig) -> list[Path]:
                     "scenario=survey",
                     f"track={cfg.track}",
                     f"seed={cfg.survey_seed}",
+                    f"laps={cfg.survey_laps}",
                     f"world={cfg.sim_world}",
                     f"out={survey}",
                     "progress=false",

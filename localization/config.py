@@ -186,6 +186,7 @@ class SurveyConfig:
     bag: str = "???"
     out: str = "???"
     track_from: str = "base_link"  # "base_link" | "antenna"
+    laps: int = 0  # laps averaged: 0 = every complete lap in the bag, n = the first n
     width_m: float = 3.0
     spacing_m: float = 0.1
     smooth_window_m: float = 1.0

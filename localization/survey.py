@@ -1,8 +1,11 @@
 """A surveyed lap -> track centerline (``twopoint survey bag=<survey.bag> out=<centerline.csv>``).
 
-The bag is localised in batch mode; the base_link (or antenna) track while moving is cut to one lap
-where the path first closes on itself, resampled evenly in arc length, smoothed with a periodic
-Gaussian over ``smooth_window_m`` and handed to :class:`twopoint.track.Track`.
+The bag is localised in batch mode; the base_link (or antenna) track while moving is cut into laps
+where the path closes on itself; the first lap is resampled evenly in arc length, smoothed with a
+periodic Gaussian over ``smooth_window_m`` and handed to :class:`twopoint.track.Track`. With more
+than one lap (``laps=0``: all complete laps in the bag; ``laps=n``: the first n) the centerline is
+the first lap moved, point by point along its normal, by the mean lateral offset of all the laps
+from it: a person's wander around the line averages out as 1/sqrt(laps) (docs/field_world.md).
 """
 
 from __future__ import annotations
@@ -42,6 +45,44 @@ def one_lap(xy_m: np.ndarray, min_lap_m: float = 10.0, close_m: float = 1.0) -> 
     return xy_m[:j]
 
 
+def split_laps(xy_m: np.ndarray, min_lap_m: float = 10.0, close_m: float = 1.0) -> list[np.ndarray]:
+    """The complete laps of a path, each from where the previous one closed (:func:`one_lap`)."""
+    laps, rest = [], xy_m
+    while True:
+        try:
+            lap = one_lap(rest, min_lap_m, close_m)
+        except TwopointError:
+            if not laps:
+                raise
+            return laps
+        laps.append(lap)
+        rest = rest[len(lap) :]
+        if len(rest) < 10:
+            return laps
+
+
+def average_laps(first: Track, laps: list[np.ndarray], smooth_m: float) -> Track:
+    """``first`` moved along its normal by the mean lateral offset of ``laps`` from it."""
+    s_grid = first.s_m
+    L = first.length_m
+    offsets = []
+    for lap in laps:
+        pr = first.project(lap)
+        order = np.argsort(pr.s_m)
+        s_sorted, lat = pr.s_m[order], pr.lateral_m[order]
+        # periodic interpolation onto the first lap's arc lengths
+        s_ext = np.r_[s_sorted - L, s_sorted, s_sorted + L]
+        offsets.append(np.interp(s_grid, s_ext, np.tile(lat, 3)))
+    mean = np.mean(offsets, axis=0)
+    sigma = max(smooth_m / first.spacing_m / 2.0, 0.0)
+    if sigma > 0:
+        mean = gaussian_filter1d(mean, sigma, mode="wrap")
+    h = np.array([first.heading(v) for v in s_grid])
+    normal = np.c_[-np.sin(h), np.cos(h)]  # left of the heading
+    xy = first.xy_m + mean[:, None] * normal
+    return Track(xy, first.width_m, name="survey", spacing_m=first.spacing_m)
+
+
 def centerline_from_path(
     xy_m: np.ndarray, width_m: float, spacing_m: float, smooth_m: float
 ) -> Track:
@@ -77,5 +118,14 @@ def survey_centerline(bag: str | Path, cfg: SurveyConfig | None = None) -> Track
         raise TwopointError(f"{bag}: the car hardly moves; nothing to survey")
     first = int(np.argmax(moving))
     last = len(moving) - int(np.argmax(moving[::-1]))
-    lap = one_lap(xy[first:last])
-    return centerline_from_path(lap, cfg.width_m, cfg.spacing_m, cfg.smooth_window_m)
+    laps = split_laps(xy[first:last])
+    if cfg.laps > 0:
+        if len(laps) < cfg.laps:
+            raise TwopointError(
+                f"{bag}: laps={cfg.laps} but the bag has {len(laps)} complete lap(s)"
+            )
+        laps = laps[: cfg.laps]
+    centerline = centerline_from_path(laps[0], cfg.width_m, cfg.spacing_m, cfg.smooth_window_m)
+    if len(laps) == 1:
+        return centerline
+    return average_laps(centerline, laps, cfg.smooth_window_m)
