@@ -168,21 +168,88 @@ def config_yaml(cfg: DictConfig) -> str:
     return OmegaConf.to_yaml(cfg)
 
 
+EXPORT_FORMATS = {".onnx": "onnx", ".weights": "darknet"}
+
+
+def export_format(cfg: DictConfig) -> str:
+    """``cfg.format``, or the one ``cfg.out``'s suffix names (``.onnx``, ``.weights``)."""
+    fmt = cfg.get("format")
+    suffix = Path(str(cfg.out)).suffix
+    if fmt:
+        if fmt not in EXPORT_FORMATS.values():
+            raise TwopointError(f"format={fmt}: expected onnx or darknet")
+        if fmt == "onnx" and suffix != ".onnx":
+            raise TwopointError(f"out={cfg.out}: an ONNX export is named <name>.onnx")
+        return str(fmt)
+    if suffix not in EXPORT_FORMATS:
+        raise TwopointError(
+            f"out={cfg.out}: cannot tell the format from the suffix {suffix or '(none)'}; "
+            "name it <name>.onnx or <name>.weights, or give format=onnx|darknet"
+        )
+    return EXPORT_FORMATS[suffix]
+
+
 def export(cfg: DictConfig) -> list[Path]:
     """Write checkpoint ``cfg.ckpt`` of ``cfg.model`` as ``cfg.format`` to ``cfg.out``; the files.
 
-    ``format=darknet`` (YOLOv2): ``<name>.weights`` and the re-headed ``<name>.cfg`` beside it.
+    The net is built as the checkpoint's hyperparameters say (a YOLOv2's cfg, classes and input
+    size; the lane net's config), over the keys ``cfg.model`` has. ``format`` (default from the
+    suffix of ``out``):
+
+    - ``darknet`` (YOLOv2): ``<name>.weights`` and the re-headed ``<name>.cfg`` beside it;
+    - ``onnx`` (both models): ``out`` (``twopoint.models.common.onnx_export``: parity with torch
+      checked on frames of the autolabel run ``cfg.frames``, or seeded noise without one);
+      ``quantize=int8`` also writes ``<stem>.int8.onnx`` calibrated on run ``cfg.calib``.
     """
+    fmt = export_format(cfg)
     model = build(cfg.model, "model")
     ckpt = load_checkpoint(cfg.ckpt)
+    hp = ckpt.get("hyper_parameters")
+    if isinstance(hp, dict) and hp.get("model_name") == model.hparams.get("model_name"):
+        shape = {
+            k: v for k, v in hp.items() if k in cfg.model and k not in ("_target_", "_partial_")
+        }
+        if shape:
+            model = build(cfg.model, "model", **shape)
     check_compatible(ckpt, model, cfg.ckpt)
     model.load_state_dict(ckpt["state_dict"])
     name = model.hparams.get("model_name")
-    if cfg.format == "darknet":
+    if fmt == "darknet":
         if name != "yolov2":
             raise TwopointError(f"format=darknet exports model=yolov2, not model={name}")
         from twopoint.models.yolov2.export import export_darknet
 
         res = export_darknet(model, cfg.out)
         return [res.weights, res.cfg]
-    raise TwopointError(f"format={cfg.format}: expected darknet (format=onnx comes with deploy)")
+    return _export_onnx(cfg, model, hp if isinstance(hp, dict) else None)
+
+
+def _export_onnx(
+    cfg: DictConfig, model: L.LightningModule, hparams: dict[str, Any] | None
+) -> list[Path]:
+    """``format=onnx``: the float32 file and, with ``quantize=int8``, the int8 one beside it."""
+    from twopoint.models.common.onnx_export import export_onnx, read_run_frames
+
+    quantize = cfg.get("quantize")
+    if quantize not in (None, "int8"):
+        raise TwopointError(f"quantize={quantize}: expected int8 (or leave it out)")
+    if quantize and not cfg.get("calib"):
+        raise TwopointError("quantize=int8 needs calib=<autolabel run dir> (calibration frames)")
+    for key in ("frames", "calib"):
+        if cfg.get(key) and not Path(str(cfg[key])).is_dir():
+            raise TwopointError(f"{key}={cfg[key]}: no such autolabel run directory")
+    frames = (
+        read_run_frames(cfg.frames, int(cfg.get("parity_frames", 16)))
+        if cfg.get("frames")
+        else None
+    )
+    out = Path(str(cfg.out))
+    res = export_onnx(model, out, frames, hparams=hparams)
+    paths = [res.path]
+    if quantize:
+        from twopoint.models.common.onnx_quantize import quantize_int8
+
+        q = out.with_name(f"{out.stem}.int8.onnx")
+        quantize_int8(out, q, str(cfg.calib), int(cfg.get("calib_frames", 200)))
+        paths.append(q)
+    return paths
