@@ -1,0 +1,587 @@
+"""The vehicle bundle: what goes on the car, checked file by file against its manifest.
+
+A bundle is one directory (optionally also a ``.tar.gz`` of it)::
+
+    <name>/
+      manifest.json   format version, twopoint version, created (UTC), git commit, files
+      lanecost.onnx   the lane-cost network
+      detector.onnx   the leading-car detector (optional; runtime.mode=follow needs it)
+      vehicle.yaml    the VehicleConfig: controller (Table I, steering map), car stack, runtime
+      camera.yaml     ROS camera_info intrinsics + extrinsics (translation_m, rpy_deg, frame_id)
+
+``camera.yaml`` is read by both :func:`twopoint.camera.load_intrinsics` and
+:func:`twopoint.camera.load_extrinsics`. ``manifest.json`` lists every other file with its size
+and sha256; :func:`verify_bundle` refuses anything missing, extra or changed. Tarballs are
+extracted safely (no absolute names, ``..``, links, devices or duplicates) into a temporary
+directory first. Building is atomic: ``<dir>/.<name>.partial`` is renamed when complete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gzip
+import hashlib
+import json
+import os
+import re
+import shutil
+import subprocess
+import tarfile
+import tempfile
+import zlib
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path, PurePosixPath
+from typing import Any
+
+import numpy as np
+import yaml
+from omegaconf import OmegaConf
+from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
+from scipy.spatial.transform import Rotation
+
+import twopoint
+from twopoint.atomic import atomic_path, ensure_parent, partial_path
+from twopoint.camera import (
+    BODY_R_OPTICAL,
+    CameraModel,
+    load_extrinsics,
+    load_intrinsics,
+    mount_matrix,
+)
+from twopoint.deploy.config import MODES, VehicleConfig
+from twopoint.errors import TwopointError
+
+FORMAT = "twopoint-bundle"
+FORMAT_VERSION = 1
+KNOWN_FORMAT_VERSIONS = (1,)
+MANIFEST = "manifest.json"
+LANECOST = "lanecost.onnx"
+DETECTOR = "detector.onnx"
+VEHICLE = "vehicle.yaml"
+CAMERA = "camera.yaml"
+REQUIRED = (LANECOST, VEHICLE, CAMERA)
+_SHA256 = re.compile(r"^[0-9a-f]{64}$")
+_SAFE_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+
+
+@dataclass(frozen=True)
+class FileEntry:
+    """One file of a bundle as the manifest records it."""
+
+    sha256: str
+    size: int
+
+
+@dataclass(frozen=True)
+class Manifest:
+    """A bundle's ``manifest.json``."""
+
+    format_version: int
+    name: str
+    version: str
+    twopoint_version: str
+    created: str  # UTC, ISO 8601
+    git_commit: str  # of the twopoint checkout that built it, or "unknown"
+    files: dict[str, FileEntry]  # every file but manifest.json
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON mapping written as ``manifest.json``."""
+        return {
+            "format": FORMAT,
+            "format_version": self.format_version,
+            "name": self.name,
+            "version": self.version,
+            "twopoint_version": self.twopoint_version,
+            "created": self.created,
+            "git_commit": self.git_commit,
+            "files": {
+                n: {"sha256": e.sha256, "size": e.size} for n, e in sorted(self.files.items())
+            },
+        }
+
+
+@dataclass(frozen=True)
+class Bundle:
+    """A verified, loaded bundle; the paths are inside ``root``."""
+
+    root: Path
+    manifest: dict[str, Any]
+    lanecost_onnx: Path
+    detector_onnx: Path | None
+    vehicle: VehicleConfig
+    camera: CameraModel
+
+
+# ----- building ------------------------------------------------------------------------------------
+def tarball_path(out: str | os.PathLike[str]) -> Path:
+    """The tarball written beside bundle directory ``out``: ``<out>.tar.gz``."""
+    out = Path(out)
+    return out.with_name(f"{out.name}.tar.gz")
+
+
+def build_bundle(
+    out: str | os.PathLike[str],
+    lanecost_onnx: str | os.PathLike[str],
+    detector_onnx: str | os.PathLike[str] | None,
+    vehicle: VehicleConfig,
+    camera: CameraModel,
+    *,
+    tar: bool = False,
+    force: bool = False,
+    name: str | None = None,
+    version: str = "1",
+) -> Path:
+    """Write the bundle directory ``out`` (and ``<out>.tar.gz`` if ``tar``); return ``out``.
+
+    The ONNX files are checked with ``onnx.checker``; ``name`` defaults to ``out``'s name. An
+    existing ``out`` (or tarball) is refused unless ``force``, and then replaced only once the
+    new bundle is complete; a failed build leaves no partial directory.
+    """
+    out = Path(out)
+    if out.name in ("", ".", ".."):
+        out = Path(os.path.abspath(out))
+    lanecost = Path(lanecost_onnx)
+    detector = Path(detector_onnx) if detector_onnx not in (None, "") else None
+    _check_onnx(lanecost, "lanecost")
+    if detector is not None:
+        _check_onnx(detector, "detector")
+    vehicle_text = _vehicle_yaml(vehicle, has_detector=detector is not None)
+    camera_text = _camera_yaml(camera)
+    tar_out = tarball_path(out) if tar else None
+    _check_replaceable(out, tar_out, force)
+
+    ensure_parent(out)
+    partial = partial_path(out)
+    if partial.exists():  # left by a build that was killed
+        shutil.rmtree(partial)
+    try:
+        partial.mkdir()
+        shutil.copyfile(lanecost, partial / LANECOST)
+        if detector is not None:
+            shutil.copyfile(detector, partial / DETECTOR)
+        (partial / VEHICLE).write_text(vehicle_text)
+        (partial / CAMERA).write_text(camera_text)
+        created = datetime.now(UTC).replace(microsecond=0)
+        files = {n: _entry(partial / n) for n in sorted(os.listdir(partial))}
+        manifest = Manifest(
+            format_version=FORMAT_VERSION,
+            name=name or out.name,
+            version=str(version),
+            twopoint_version=twopoint.__version__,
+            created=created.isoformat().replace("+00:00", "Z"),
+            git_commit=_git_commit(),
+            files=files,
+        )
+        (partial / MANIFEST).write_text(json.dumps(manifest.to_dict(), indent=2) + "\n")
+        _verify_dir(partial, f"{out}/")
+        with atomic_path(tar_out) if tar_out else contextlib.nullcontext() as tar_tmp:
+            if tar_tmp is not None:
+                _write_tar(partial, out.name, tar_tmp, int(created.timestamp()))
+            _swap_in(partial, out)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    return out
+
+
+def _check_onnx(path: Path, role: str) -> None:
+    """TwopointError unless ``path`` is a self-contained ONNX model that passes onnx.checker."""
+    import onnx  # here: protobuf is slow to import and only building needs it
+
+    if not path.is_file():
+        raise TwopointError(f"{path}: {role} model not found")
+    try:
+        model = onnx.load(str(path), load_external_data=False)
+    except Exception as exc:  # DecodeError and friends: protobuf's types are not public
+        raise TwopointError(f"{path}: not an ONNX model ({_first_line(exc)})") from None
+    external = [
+        t.name for t in model.graph.initializer if t.data_location == onnx.TensorProto.EXTERNAL
+    ]
+    if external:
+        raise TwopointError(
+            f"{path}: the {role} model keeps weights in external data files ({external[0]}, ...); "
+            "save it as one file"
+        )
+    try:
+        onnx.checker.check_model(model)
+    except Exception as exc:  # onnx.checker.ValidationError, or protobuf errors of a junk file
+        raise TwopointError(f"{path}: not a valid ONNX model ({_first_line(exc)})") from None
+    if not model.graph.input or not model.graph.output:
+        raise TwopointError(f"{path}: the {role} model has no inputs or no outputs")
+
+
+def _vehicle_yaml(vehicle: VehicleConfig, has_detector: bool) -> str:
+    """``vehicle.yaml``: the structured dump of ``vehicle`` (type-checked by OmegaConf)."""
+    if not isinstance(vehicle, VehicleConfig):
+        raise TwopointError(f"vehicle: expected a VehicleConfig, got {type(vehicle).__name__}")
+    try:
+        text = OmegaConf.to_yaml(OmegaConf.structured(vehicle))
+    except OmegaConfBaseException as exc:
+        raise TwopointError(f"vehicle: {_omegaconf_line(exc)}") from None
+    _check_mode(vehicle, has_detector, "vehicle")
+    return "# twopoint vehicle bundle: the VehicleConfig (twopoint.deploy.config)\n" + text
+
+
+def _check_mode(vehicle: VehicleConfig, has_detector: bool, where: str) -> None:
+    mode = vehicle.runtime.mode
+    if mode not in MODES:
+        raise TwopointError(f"{where}: runtime.mode={mode}: choose one of {', '.join(MODES)}")
+    if mode == "follow" and not has_detector:
+        raise TwopointError(f"{where}: runtime.mode=follow needs a detector ({DETECTOR})")
+
+
+def _camera_yaml(camera: CameraModel) -> str:
+    """``camera.yaml``: ROS camera_info intrinsics and the extrinsics of configs/camera/autorally.yaml."""
+    K = np.asarray(camera.K, dtype=float)
+    T = np.asarray(camera.base_T_cam, dtype=float)
+    D = np.asarray(camera.D, dtype=float).reshape(-1)
+    if K.shape != (3, 3) or not np.all(np.isfinite(K)) or not (K[0, 0] > 0 and K[1, 1] > 0):
+        raise TwopointError(f"camera: K must be a finite 3x3 matrix with focal lengths, got {K}")
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise TwopointError("camera: base_T_cam must be a finite 4x4 matrix")
+    body_R = T[:3, :3] @ BODY_R_OPTICAL.T
+    if not np.allclose(body_R @ body_R.T, np.eye(3), atol=1e-9) or np.linalg.det(body_R) < 0:
+        raise TwopointError("camera: base_T_cam is not a rigid transform (rotation + translation)")
+    yaw, pitch, roll = Rotation.from_matrix(body_R).as_euler("ZYX")
+    rpy_deg = [round(float(v), 10) for v in np.rad2deg([roll, pitch, yaw])]  # 8.0, not 8.00..01
+    translation = [float(v) for v in T[:3, 3]]
+    if not np.allclose(mount_matrix(translation, np.deg2rad(rpy_deg)), T, atol=1e-9):
+        raise TwopointError("camera: base_T_cam is not a rigid transform (rotation + translation)")
+    P = np.hstack([K, np.zeros((3, 1))])
+
+    def mat(a: np.ndarray, rows: int, cols: int) -> dict[str, Any]:
+        return {"rows": rows, "cols": cols, "data": [float(v) for v in a.reshape(-1)]}
+
+    data = {
+        "image_width": int(camera.width),
+        "image_height": int(camera.height),
+        "camera_name": str(camera.frame_id),
+        "camera_matrix": mat(K, 3, 3),
+        "distortion_model": "plumb_bob",
+        "distortion_coefficients": mat(D, 1, D.size),
+        "rectification_matrix": mat(np.eye(3), 3, 3),
+        "projection_matrix": mat(P, 3, 4),
+        "frame_id": str(camera.frame_id),
+        "translation_m": translation,
+        "rpy_deg": rpy_deg,
+    }
+    head = (
+        "# twopoint vehicle bundle: the camera. Intrinsics as a ROS camera_info YAML; extrinsics as\n"
+        "# configs/camera/autorally.yaml (camera BODY frame in base_link, tf2 rpy in degrees).\n"
+    )
+    return head + yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
+
+
+def _check_replaceable(out: Path, tar_out: Path | None, force: bool) -> None:
+    """Refuse an existing output unless ``force``; never replace a directory that is not a bundle."""
+    for path in (out, tar_out):
+        if path is None or not (path.exists() or path.is_symlink()):
+            continue
+        if not force:
+            raise TwopointError(f"{path}: exists; force=true replaces it")
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise TwopointError(f"{out}: exists and is not a bundle directory; not replacing it")
+    if out.is_dir() and any(out.iterdir()) and not (out / MANIFEST).is_file():
+        raise TwopointError(
+            f"{out}: a directory that is not a bundle (no {MANIFEST}); not replacing it"
+        )
+    if tar_out is not None and tar_out.is_dir():
+        raise TwopointError(f"{tar_out}: is a directory; not replacing it")
+
+
+def _swap_in(partial: Path, out: Path) -> None:
+    """Rename the complete ``partial`` to ``out``, replacing an old ``out`` only at that point."""
+    old = out.with_name(f".{out.name}.old")
+    if old.exists():
+        shutil.rmtree(old)
+    if out.exists():
+        os.rename(out, old)
+    try:
+        os.rename(partial, out)
+    except BaseException:
+        if old.exists():
+            os.rename(old, out)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _write_tar(src: Path, top: str, dest: Path, mtime: int) -> None:
+    """``src``'s files as ``<top>/<file>`` in a gzip tarball: sorted, owner 0, fixed times."""
+
+    def info(name: str, size: int, is_dir: bool) -> tarfile.TarInfo:
+        ti = tarfile.TarInfo(name)
+        ti.type = tarfile.DIRTYPE if is_dir else tarfile.REGTYPE
+        ti.size, ti.mode, ti.mtime = size, 0o755 if is_dir else 0o644, mtime
+        ti.uid = ti.gid = 0
+        ti.uname = ti.gname = ""
+        return ti
+
+    with (
+        open(dest, "wb") as raw,
+        gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=mtime) as gz,
+        tarfile.open(fileobj=gz, mode="w", format=tarfile.PAX_FORMAT) as tf,
+    ):
+        tf.addfile(info(top, 0, True))
+        for name in sorted(os.listdir(src)):
+            path = src / name
+            with open(path, "rb") as f:
+                tf.addfile(info(f"{top}/{name}", path.stat().st_size, False), f)
+
+
+def _entry(path: Path) -> FileEntry:
+    h = hashlib.sha256()
+    size = 0
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            h.update(chunk)
+            size += len(chunk)
+    return FileEntry(sha256=h.hexdigest(), size=size)
+
+
+def _git_commit() -> str:
+    """``git rev-parse HEAD`` of the twopoint checkout, or "unknown" (no git, not a checkout)."""
+    src = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "GIT_TERMINAL_PROMPT": "0", "GIT_OPTIONAL_LOCKS": "0"}
+    try:
+        res = subprocess.run(
+            ["git", "-C", str(src), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            env=env,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    commit = res.stdout.strip()
+    return commit if res.returncode == 0 and re.fullmatch(r"[0-9a-f]{40,64}", commit) else "unknown"
+
+
+# ----- verifying -----------------------------------------------------------------------------------
+def verify_bundle(path: str | os.PathLike[str]) -> Manifest:
+    """The manifest of the bundle at ``path`` (a directory or a ``.tar.gz``), every file checked.
+
+    TwopointError naming the file for a missing, extra or changed file, an unreadable manifest
+    or one of an unknown format version, and for an unsafe tarball member.
+    """
+    p = Path(path)
+    if p.is_dir():
+        return _verify_dir(p, f"{p}/")
+    _require_tarball(p)
+    with tempfile.TemporaryDirectory(prefix="twopoint-bundle-") as tmp:
+        root, prefix = _safe_extract(p, Path(tmp))
+        return _verify_dir(root, prefix)
+
+
+def _require_tarball(p: Path) -> None:
+    if not p.exists():
+        raise TwopointError(f"{p}: no such bundle (a directory or a .tar.gz)")
+    if not p.is_file():
+        raise TwopointError(f"{p}: not a bundle directory or .tar.gz")
+
+
+def _verify_dir(root: Path, prefix: str) -> Manifest:
+    """Check the files of bundle directory ``root``; ``prefix`` + a name says where in messages."""
+    manifest = _read_manifest(root / MANIFEST, f"{prefix}{MANIFEST}")
+    for name in sorted(os.listdir(root)):
+        if name != MANIFEST and name not in manifest.files:
+            raise TwopointError(f"{prefix}{name}: an extra file, not listed in {MANIFEST}")
+    for name, entry in manifest.files.items():
+        path = root / name
+        where = f"{prefix}{name}"
+        if not (path.exists() or path.is_symlink()):
+            raise TwopointError(f"{where}: missing (listed in {MANIFEST})")
+        if path.is_symlink() or not path.is_file():
+            raise TwopointError(f"{where}: not a regular file")
+        got = _entry(path)
+        if got.size != entry.size:
+            raise TwopointError(f"{where}: {got.size} bytes, {MANIFEST} says {entry.size}")
+        if got.sha256 != entry.sha256:
+            raise TwopointError(f"{where}: sha256 differs from {MANIFEST} (the file was changed)")
+    return manifest
+
+
+def _read_manifest(path: Path, where: str) -> Manifest:
+    """Parse and check ``manifest.json``; TwopointError naming ``where``."""
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        raise TwopointError(f"{where}: not a regular file")
+    if not path.exists():
+        raise TwopointError(f"{where}: missing (not a bundle?)")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise TwopointError(f"{where}: unreadable manifest ({_first_line(exc)})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise TwopointError(f'{where}: not a bundle manifest (no "format": "{FORMAT}")')
+    fv = data.get("format_version")
+    if type(fv) is not int or fv not in KNOWN_FORMAT_VERSIONS:
+        known = ", ".join(map(str, KNOWN_FORMAT_VERSIONS))
+        raise TwopointError(
+            f"{where}: unknown bundle format version {fv!r} (this twopoint reads {known})"
+        )
+    text = {}
+    for key in ("name", "version", "twopoint_version", "created", "git_commit"):
+        if not isinstance(data.get(key), str):
+            raise TwopointError(f"{where}: unreadable manifest ({key} must be a string)")
+        text[key] = data[key]
+    files = data.get("files")
+    if not isinstance(files, dict):
+        raise TwopointError(f"{where}: unreadable manifest (files must be a mapping)")
+    entries = {}
+    for name, e in files.items():
+        if not _SAFE_NAME.match(name) or name == MANIFEST:
+            raise TwopointError(f"{where}: unreadable manifest (bad file name {name!r})")
+        ok = isinstance(e, dict) and isinstance(e.get("sha256"), str)
+        ok = ok and _SHA256.match(e["sha256"]) is not None
+        ok = ok and type(e.get("size")) is int and e["size"] >= 0
+        if not ok:
+            raise TwopointError(
+                f"{where}: unreadable manifest ({name} needs a sha256 (64 hex) and a size)"
+            )
+        entries[name] = FileEntry(sha256=e["sha256"], size=e["size"])
+    for name in REQUIRED:
+        if name not in entries:
+            raise TwopointError(f"{where}: does not list {name}")
+    return Manifest(format_version=fv, files=entries, **text)
+
+
+# ----- safe extraction -----------------------------------------------------------------------------
+def _safe_extract(tar_path: Path, dest: Path) -> tuple[Path, str]:
+    """Extract ``tar_path`` into the empty ``dest``; return the bundle root and the message prefix.
+
+    Every member is checked before anything is written: no absolute name, no ``..``, no link,
+    device or fifo, no duplicate; then tarfile's "data" filter extracts (where Python has it).
+    """
+    try:
+        with tarfile.open(tar_path, "r:*") as tf:
+            members = tf.getmembers()
+            seen: set[str] = set()
+            tops = {_check_member(m, tar_path, seen) for m in members}
+            if hasattr(tarfile, "data_filter"):
+                tf.extractall(dest, members=members, filter="data")
+            else:  # pragma: no cover - Python without extraction filters (< 3.11.4)
+                tf.extractall(dest, members=members)
+    except tarfile.FilterError as exc:
+        raise TwopointError(f"{tar_path}: unsafe member ({_first_line(exc)})") from None
+    except (tarfile.TarError, EOFError, zlib.error, gzip.BadGzipFile) as exc:
+        raise TwopointError(f"{tar_path}: not a readable .tar.gz ({_first_line(exc)})") from None
+    tops.discard("")
+    if not (dest / MANIFEST).exists() and len(tops) == 1:
+        top = tops.pop()
+        if (dest / top).is_dir():
+            return dest / top, f"{tar_path}:{top}/"
+    return dest, f"{tar_path}:"
+
+
+def _check_member(m: tarfile.TarInfo, tar_path: Path, seen: set[str]) -> str:
+    """The first path component of a safe member; TwopointError naming the member otherwise."""
+    name = m.name
+    what = f"{tar_path}: unsafe member {name!r}"
+    if not name or name.startswith(("/", "\\")) or PurePosixPath(name).is_absolute():
+        raise TwopointError(f"{what} (an absolute name)")
+    parts = [p for p in PurePosixPath(name).parts if p != "."]
+    if ".." in parts or "\\" in name:
+        raise TwopointError(f"{what} (a path out of the bundle)")
+    if m.issym() or m.islnk():
+        raise TwopointError(f"{what} (a link to {m.linkname!r}; bundles hold only files)")
+    if not (m.isfile() or m.isdir()):
+        raise TwopointError(f"{what} (a device, fifo or other special file)")
+    key = "/".join(parts)
+    if key in seen:
+        raise TwopointError(f"{what} (a duplicate name)")
+    seen.add(key)
+    return parts[0] if parts else ""
+
+
+# ----- loading -------------------------------------------------------------------------------------
+def load_bundle(
+    path: str | os.PathLike[str], extract_to: str | os.PathLike[str] | None = None
+) -> Bundle:
+    """Verify and load the bundle at ``path`` (a directory or a ``.tar.gz``).
+
+    A tarball is extracted into ``extract_to`` (created; it must be empty), or a new temporary
+    directory that the caller may remove; ``extract_to`` is not used for a directory.
+    """
+    p = Path(path)
+    if p.is_dir():
+        prefix = f"{p}/"
+        manifest = _verify_dir(p, prefix)
+        return _load_root(p, prefix, manifest)
+    _require_tarball(p)
+    if extract_to is None:
+        dest = Path(tempfile.mkdtemp(prefix="twopoint-bundle-"))
+    else:
+        dest = Path(extract_to)
+        if dest.exists() and (not dest.is_dir() or any(dest.iterdir())):
+            raise TwopointError(f"{dest}: extract_to must be an empty or new directory")
+        dest.mkdir(parents=True, exist_ok=True)
+    try:
+        root, prefix = _safe_extract(p, dest)
+        manifest = _verify_dir(root, prefix)
+        return _load_root(root, prefix, manifest)
+    except BaseException:
+        for child in list(dest.iterdir()) if dest.is_dir() else []:
+            if child.is_dir() and not child.is_symlink():
+                shutil.rmtree(child, ignore_errors=True)
+            else:
+                child.unlink(missing_ok=True)
+        if extract_to is None:
+            shutil.rmtree(dest, ignore_errors=True)
+        raise
+
+
+def _load_root(root: Path, prefix: str, manifest: Manifest) -> Bundle:
+    has_detector = DETECTOR in manifest.files
+    vehicle = load_vehicle_yaml(root / VEHICLE, f"{prefix}{VEHICLE}")
+    _check_mode(vehicle, has_detector, f"{prefix}{VEHICLE}")
+    return Bundle(
+        root=root,
+        manifest=manifest.to_dict(),
+        lanecost_onnx=root / LANECOST,
+        detector_onnx=root / DETECTOR if has_detector else None,
+        vehicle=vehicle,
+        camera=_load_camera(root / CAMERA, f"{prefix}{CAMERA}"),
+    )
+
+
+def load_vehicle_yaml(path: str | os.PathLike[str], where: str | None = None) -> VehicleConfig:
+    """A ``vehicle.yaml`` merged onto the VehicleConfig schema; TwopointError naming the key."""
+    p = Path(path)
+    where = where or str(p)
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise TwopointError(f"{where}: not valid YAML ({_first_line(exc)})") from None
+    if not isinstance(data, dict):
+        raise TwopointError(f"{where}: expected a mapping of VehicleConfig keys")
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(VehicleConfig), OmegaConf.create(data))
+        vehicle = OmegaConf.to_object(merged)
+    except OmegaConfBaseException as exc:
+        raise TwopointError(f"{where}: {_omegaconf_line(exc)}") from None
+    assert isinstance(vehicle, VehicleConfig)
+    return vehicle
+
+
+def _load_camera(path: Path, where: str) -> CameraModel:
+    """The CameraModel of ``camera.yaml``; messages name ``where`` rather than a temporary path."""
+    try:
+        return load_intrinsics(path, load_extrinsics(path))
+    except TwopointError as exc:
+        raise TwopointError(str(exc).replace(str(path), where)) from None
+
+
+# ----- messages ------------------------------------------------------------------------------------
+def _omegaconf_line(exc: OmegaConfBaseException) -> str:
+    key = getattr(exc, "full_key", None) or ""
+    text = str(getattr(exc, "msg", None) or exc).strip()
+    first = text.splitlines()[0].strip() if text else type(exc).__name__
+    if isinstance(exc, (ConfigKeyError, ConfigAttributeError)) and key:
+        return f"unknown key {key}"
+    return f"{key}: {first}" if key else first
+
+
+def _first_line(exc: BaseException) -> str:
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[0] if lines else type(exc).__name__

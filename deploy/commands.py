@@ -1,0 +1,95 @@
+"""The deploy commands: ``twopoint bundle build`` and ``twopoint bundle verify``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from twopoint.app import hydra_command
+from twopoint.autorally import TOPIC_CAMERA_INFO
+from twopoint.camera import CameraModel, camera_from_bag, load_extrinsics, load_intrinsics
+from twopoint.deploy.bundle import Manifest, build_bundle, tarball_path, verify_bundle
+from twopoint.deploy.config import MODES, VehicleConfig
+from twopoint.errors import TwopointError
+
+
+@dataclass
+class BundleBuildConfig:
+    """``twopoint bundle build``: the networks, the vehicle config and the camera as a bundle."""
+
+    lanecost: str = "???"  # the lane-cost network (.onnx)
+    detector: str = ""  # the leading-car detector (.onnx); runtime mode=follow needs it
+    camera_info: str = ""  # intrinsics: a ROS camera_info YAML ...
+    bag: str = ""  # ... or the first CameraInfo of a bag on camera_topic
+    camera_topic: str = TOPIC_CAMERA_INFO
+    extrinsics: str = ""  # "": the packaged configs/camera/autorally.yaml
+    mode: str = "lanecost"  # -> vehicle.runtime.mode (configs/bundle_build.yaml)
+    speed: float = 4.0  # -> vehicle.runtime.speed_mps and vehicle.car.speed_pid.target_mps
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    out: str = "???"  # the bundle directory
+    name: str = ""  # "": the name of out
+    version: str = "1"
+    tar: bool = False  # also write <out>.tar.gz
+    force: bool = False  # replace an existing bundle (once the new one is complete)
+
+
+@dataclass
+class BundleVerifyConfig:
+    """``twopoint bundle verify``: check every file of a bundle against its manifest."""
+
+    path: str = "???"  # a bundle directory or .tar.gz
+
+
+def _camera(cfg: BundleBuildConfig) -> CameraModel:
+    if bool(cfg.camera_info) == bool(cfg.bag):
+        raise TwopointError(
+            "give the camera intrinsics as camera_info=<ROS YAML> or bag=<bag>, exactly one"
+        )
+    extrinsics = cfg.extrinsics or None
+    if cfg.bag:
+        return camera_from_bag(cfg.bag, extrinsics, topic=cfg.camera_topic)
+    return load_intrinsics(cfg.camera_info, load_extrinsics(extrinsics))
+
+
+def _files_table(manifest: Manifest) -> list[str]:
+    width = max(len(n) for n in manifest.files)
+    return [
+        f"  {n:<{width}}  {e.size:>10} bytes  sha256 {e.sha256}"
+        for n, e in sorted(manifest.files.items())
+    ]
+
+
+@hydra_command("bundle_build", BundleBuildConfig)
+def bundle_build_main(cfg: BundleBuildConfig) -> None:
+    """Build the bundle directory (and tarball); print what it holds."""
+    if cfg.vehicle.runtime.mode not in MODES:
+        raise TwopointError(f"mode={cfg.vehicle.runtime.mode}: choose one of {', '.join(MODES)}")
+    if cfg.vehicle.runtime.mode == "follow" and not cfg.detector:
+        raise TwopointError("mode=follow needs the detector: detector=<onnx>")
+    out = build_bundle(
+        cfg.out,
+        cfg.lanecost,
+        cfg.detector or None,
+        cfg.vehicle,
+        _camera(cfg),
+        tar=cfg.tar,
+        force=cfg.force,
+        name=cfg.name or None,
+        version=cfg.version,
+    )
+    manifest = verify_bundle(out)
+    print(f"{out}: bundle {manifest.name} {manifest.version}, mode {cfg.vehicle.runtime.mode}")
+    print("\n".join(_files_table(manifest)))
+    if cfg.tar:
+        print(tarball_path(out))
+
+
+@hydra_command("bundle_verify", BundleVerifyConfig)
+def bundle_verify_main(cfg: BundleVerifyConfig) -> None:
+    """Verify a bundle; print its files and OK (exit 2 with one line if anything is wrong)."""
+    m = verify_bundle(cfg.path)
+    print(
+        f"{cfg.path}: bundle {m.name} {m.version} (format {m.format_version}, "
+        f"twopoint {m.twopoint_version}, commit {m.git_commit[:12]}, created {m.created})"
+    )
+    print("\n".join(_files_table(m)))
+    print("OK")
