@@ -16,8 +16,11 @@ the vehicle model of :mod:`twopoint.control.vehicle_model`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol
+
+import numpy as np
 
 from twopoint.autorally import TOPIC_IMU, TOPIC_WHEELS, ChassisCommand
 from twopoint.control.controllers import Controller
@@ -76,6 +79,15 @@ class CenterlineSource:
 
 
 @dataclass(frozen=True)
+class _Origin:
+    """A pose estimate at the origin of its own frame (for :meth:`CarStack.relative_motion`)."""
+
+    t_ns: int
+    world_T_base: np.ndarray
+    velocity_world: np.ndarray
+
+
+@dataclass(frozen=True)
 class Tick:
     """What one control step saw and did (for logs and plots)."""
 
@@ -97,7 +109,7 @@ class CarStack:
         cfg: CarConfig,
         controller: Controller,
         features: FeatureSource,
-        estimator: Estimator,
+        estimator: Estimator | None,
     ) -> None:
         if not cfg.rate_hz > 0:
             raise TwopointError(f"car.rate_hz={cfg.rate_hz}: must be positive")
@@ -130,7 +142,13 @@ class CarStack:
         elif topic == TOPIC_WHEELS:
             self.wheel_speed_mps = 0.25 * (msg.lfSpeed + msg.rfSpeed + msg.lbSpeed + msg.rbSpeed)
         self.source.receive(topic, t_ns, msg)
-        self.estimator.add(topic, t_ns, msg)
+        if self.estimator is not None:
+            self.estimator.add(topic, t_ns, msg)
+
+    @property
+    def rest_s(self) -> float:
+        """Braked at rest this long after the first tick (s)."""
+        return self.cfg.rest_s
 
     @property
     def horizon_s(self) -> float:
@@ -141,6 +159,8 @@ class CarStack:
 
     def pose(self, t_ns: int) -> PoseReading | None:
         """The latest estimate and its prediction to the command time, or None before init."""
+        if self.estimator is None:
+            return None
         est = self.estimator.latest()
         if est is None:
             return None
@@ -154,10 +174,11 @@ class CarStack:
         t_s = (t_ns - self.t0_ns) * 1e-9
         c = self.controller
         pose = self.pose(t_ns)
-        if pose is not None and self.initialised_ns is None:
+        located = pose is not None or self.estimator is None  # vision only: no pose needed
+        if located and self.initialised_ns is None:
             self.initialised_ns = t_ns
         resting = t_s < self.cfg.rest_s
-        driving = pose is not None and not resting
+        driving = located and not resting
         feats: Features | None = None
         torque = delta = 0.0
         if driving:
@@ -169,12 +190,27 @@ class CarStack:
             d = self.delay.record(wheel_cmd, self.gyro_z_rps, self.wheel_speed_mps, age)
             if d != c.delay_s:
                 c.set_actuation_delay(d)
-        elif resting or pose is None and t_s < self.cfg.rest_s + 0.5:
+        elif resting or not located and t_s < self.cfg.rest_s + 0.5:
             cmd = ChassisCommand(sender=c.name, front_brake=1.0)
         else:  # rolling straight and slowly until the localizer has a heading
             throttle = c.pid.step(self.wheel_speed_mps, self.dt_s, min(1.5, c.speed_mps))
             cmd = ChassisCommand(steering=0.0, throttle=throttle, sender=c.name)
         return Tick(t_ns, cmd, driving, pose, feats, self.wheel_speed_mps, torque, delta)
+
+    def relative_motion(self, from_ns: int, t_ns: int) -> tuple[float, float, float]:
+        """Where base_link will be when a command issued at ``t_ns`` acts, in its frame at ``from_ns``.
+
+        (dx_m forward, dy_m left, dyaw_rad) over ``t_ns - from_ns`` plus the prediction horizon, at
+        the measured wheel speed and the yaw rate model of :func:`predict_pose` (the gyro's last
+        rate relaxing to the commanded wheel's); the vision features use it to carry what a late
+        frame saw to the moment the command takes effect.
+        """
+        v = self.wheel_speed_mps if math.isfinite(self.wheel_speed_mps) else 0.0
+        origin = _Origin(from_ns, np.eye(4), np.array([v, 0.0, 0.0]))
+        p = predict_pose(
+            origin, t_ns, self.horizon_s, self.gyro_z_rps, self.controller.steady_yaw_rate
+        )
+        return p.pred_x_m, p.pred_y_m, p.pred_yaw_rad
 
     def info(self) -> dict[str, Any]:
         """Figures of the stack for the run's metrics."""

@@ -51,6 +51,10 @@ def demo_main(cfg: DemoConfig) -> None:
         if d
         else "no drive result"
     )
+    for mode in ("lanecost", "follow"):
+        v = runner.get(f"drive {mode}")
+        if v:
+            ours += f"; {mode} {v['mean_abs_lateral_error_m']:.4f} m"
     status = "ok" if not failed else f"FAILED: {', '.join(failed)}"
     print(
         f"twopoint demo: {status}; {cfg.world_name} world, TPVDCM {cfg.laps} laps: {ours}; "

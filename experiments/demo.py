@@ -32,6 +32,10 @@ from twopoint.sim.world import WorldConfig
 
 PAPER_MEAN_M = 0.2429
 PAPER_STD_M = 0.1532
+# the paper's experiments 2 and 3: mean absolute lateral error from the centerline (std), m
+PAPER_VISION_M = {"lanecost": (0.3905, 0.2840), "follow": (0.4048, 0.2475)}
+PAPER_LANE_SCORE = 0.97
+PAPER_DETECTOR = {"iou": 0.50, "recall": 0.97, "precision": 0.92}
 
 
 @dataclass
@@ -44,12 +48,24 @@ class DemoConfig(WorldConfig):
     out: str = "demo_out"
     track: str = "paper_oval"
     seed: int = 0
-    survey_laps: float = 1.0
+    survey_laps: float = 5.0  # averaged by `twopoint survey` (a person's wander: 1/sqrt(laps))
     solo_laps: float = 1.0
     laps: int = 5
     speed: float = 4.0
     baselines: list[str] = field(default_factory=lambda: ["pure_pursuit", "stanley"])
     progress: bool = True
+    # experiments 2 and 3: the labelled corpus, the two networks, the bundle, the vision drives
+    vision: bool = True  # false: experiment 1 only (the stages above)
+    corpus_seeds: list[int] = field(default_factory=lambda: [1])
+    corpus_val_seeds: list[int] = field(default_factory=lambda: [2])
+    corpus_laps: float = 2.0
+    lanecost_steps: int = 1500  # sized for 2 CPU cores (the paper's recipe: experiment=paper_*)
+    yolov2_steps: int = 500
+    yolov2_size: list[int] = field(default_factory=lambda: [160, 128])  # width, height
+    threads: int = 2  # torch threads of the training stages
+    drive_overrides: list[str] = field(default_factory=list)  # more overrides of the vision drives
+    # rerun only these stages (names as in report.md); the others' earlier results are reused
+    stages: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -62,15 +78,32 @@ class Stage:
 
 
 class Runner:
-    """Runs the stages in order; a stage is skipped when one it needs has failed."""
+    """Runs the stages in order; a stage is skipped when one it needs has failed.
 
-    def __init__(self, log: Path) -> None:
+    ``only``: run just these stages; any other is taken from its earlier result (``<out>/stages/
+    <name>.json``, written when a stage passes) or, without one, counts as not run."""
+
+    def __init__(self, log: Path, only: list[str] | None = None) -> None:
         self.stages: list[Stage] = []
         self.log = log
+        self.only = list(only or [])
+        self.saved = log.parent / "stages"
+
+    def _saved(self, name: str) -> Path:
+        return self.saved / f"{name.replace(' ', '_')}.json"
 
     def run(self, name: str, fn: Any, needs: tuple[str, ...] = ()) -> Stage:
         st = Stage(name)
         self.stages.append(st)
+        if self.only and name not in self.only:
+            prev = self._saved(name)
+            if prev.is_file():
+                saved = json.loads(prev.read_text())
+                st.ok, st.data, st.seconds = True, saved["data"], saved["seconds"]
+                st.detail = "reused"
+            else:
+                st.detail = "skipped: not in stages= and no earlier result"
+            return st
         failed = [n for n in needs if not self.ok(n)]
         if failed:
             st.detail = f"skipped: needs {', '.join(failed)}"
@@ -83,6 +116,9 @@ class Runner:
         except (TwopointError, OSError, RuntimeError, ValueError) as exc:
             st.detail = f"{type(exc).__name__}: {exc}".splitlines()[0]
         st.seconds = time.perf_counter() - t0
+        if st.ok:
+            self.saved.mkdir(parents=True, exist_ok=True)
+            write_text(self._saved(name), json.dumps({"data": st.data, "seconds": st.seconds}))
         print(
             f"[demo] {name}: {'ok' if st.ok else 'FAILED ' + st.detail} ({st.seconds:.1f} s)",
             flush=True,
@@ -150,8 +186,8 @@ def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
         f"counter-clockwise at {cfg.speed} m/s, seed {cfg.seed}. "
         "TPVDCM with Table I (T_N 0.12 s, T_P 0.06 s, K_a 30, K_c 10, T_L 2.8 s, T_I 0.18 s), "
         "features from the *surveyed* centerline (l_n = 1 m, l_f = 3 m) and the online GTSAM pose, "
-        "scored against the true track. The simulated camera is off in this demo: centerline mode "
-        "does not use images.",
+        "scored against the true track. The simulated camera is off in experiment 1: centerline "
+        "mode does not use images.",
         "",
         "## Result",
         "",
@@ -201,6 +237,9 @@ def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
             "",
             "![signals](drive_tpvdcm/signals.png)",
         ]
+    if cfg.vision:
+        L += vision_report(runner)
+    L += sim_to_real_report(cfg, runner)
     loc = runner.get("localize solo")
     sv = runner.get("survey")
     L += ["", "## Stages", "", "| stage | status | seconds | notes |", "|---|---|---|---|"]
@@ -218,11 +257,112 @@ def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
                 f"max {sv['survey_max_abs_offset_m']:.3f} m"
             )
         status = "ok" if s.ok else ("skipped" if s.detail.startswith("skipped") else "FAILED")
+        if s.ok and s.detail == "reused":
+            status, note = "reused", "the result of an earlier run (not in stages=)"
         L.append(f"| {s.name} | {status} | {s.seconds:.1f} | {note} |")
     L.append("")
     path = out / "report.md"
     write_text(path, "\n".join(L) + "\n")
     return path
+
+
+def sim_to_real_report(cfg: DemoConfig, runner: Runner) -> list[str]:
+    """What of the field world's sim-to-real gap (docs/field_world.md) each drive met."""
+    L = [
+        "",
+        "## The sim-to-real gap these runs met",
+        "",
+        f"World `{cfg.world_name}`: the car-side stack is told none of it (docs/field_world.md has "
+        "the full table: terrain, RTK errors and latency, camera frames delivered 30-50 ms after "
+        "exposure, a hand-driven survey lap, an unknown actuation delay and steering trim).",
+        "",
+        "| drive | actuation delay drawn / estimated [ms] | steering trim [deg] | servo tau [ms] |",
+        "|---|---|---|---|",
+    ]
+    names = ["drive tpvdcm", *(f"drive {b}" for b in cfg.baselines)]
+    if cfg.vision:
+        names += ["drive lanecost", "drive follow"]
+    for name in names:
+        d = runner.get(name)
+        if d and "actuation_delay_s" in d:
+            L.append(
+                f"| {name} | {1000 * d['actuation_delay_s']:.0f} / "
+                f"{1000 * d.get('estimated_actuation_delay_s', float('nan')):.0f} | "
+                f"{_fmt(d.get('steering_trim_deg', float('nan')), 2)} | "
+                f"{1000 * d.get('servo_tau_s', float('nan')):.0f} |"
+            )
+    sv = runner.get("survey")
+    if sv:
+        L += [
+            "",
+            f"The surveyed centerline lies {sv['survey_mean_abs_offset_m']:.3f} m (mean) from the "
+            "true one: the lane net learns the surveyed line, so a vision drive's error from the "
+            "true centerline carries the survey's offset; from the surveyed one it does not.",
+        ]
+    return L
+
+
+def vision_report(runner: Runner) -> list[str]:
+    """The report's section on experiments 2 and 3 (the vision in the loop)."""
+    L = ["", "## Experiments 2 and 3: the networks and the vision in the loop", ""]
+    lane, det = runner.get("train lanecost"), runner.get("train yolov2")
+    corpus = runner.get("corpus")
+    if corpus:
+        L += [
+            f"Corpus: {len(corpus['runs'])} labelled runs ({', '.join(corpus['runs'])}), "
+            f"{corpus['frames']} frames (`data/`). The networks are trained on 2 CPU cores for a "
+            "few minutes (the demo's sizes; `experiment=paper_lanecost|paper_yolov2` hold the "
+            "paper's recipes for a GPU) and scored on the validation runs.",
+            "",
+        ]
+    L += ["| network | figure | paper | ours (validation runs) |", "|---|---|---|---|"]
+    if lane:
+        m = lane["metrics"]
+        L.append(
+            f"| lane net | score 1 - L1 | {PAPER_LANE_SCORE} | {_fmt(m.get('val/score', float('nan')))} |"
+        )
+        L.append(
+            "| lane net | median theta_far error [deg] | n/a | "
+            f"{_fmt(m.get('val/theta_far_deg_median', float('nan')), 2)} |"
+        )
+    if det:
+        m = det["metrics"]
+        for k in ("iou", "recall", "precision"):
+            L.append(
+                f"| YOLOv2-tiny | {k} | {PAPER_DETECTOR[k]} | {_fmt(m.get(f'val/{k}', float('nan')), 3)} |"
+            )
+    L += [
+        "",
+        "| mode | paper mean (std) [m] | ours from the surveyed centerline [m] | ours from the true "
+        "centerline, mean (std) [m] | boundary contacts | notes |",
+        "|---|---|---|---|---|---|",
+    ]
+    for mode in ("lanecost", "follow"):
+        d = runner.get(f"drive {mode}")
+        pm, ps = PAPER_VISION_M[mode]
+        if not d:
+            L.append(f"| {mode} | {pm} ({ps}) | not run | not run | | |")
+            continue
+        note = f"far point from the detector {100 * d.get('far_from_detector_fraction', 0):.0f} %"
+        if mode == "follow" and "lead_mean_abs_lateral_error_m" in d:
+            note += (
+                f"; leading car's own error {_fmt(d['lead_mean_abs_lateral_error_m'], 3)} m; "
+                f"from the leading car's path {_fmt(d['mean_abs_error_from_lead_path_m'], 3)} m; "
+                f"gap {_fmt(d['gap_min_m'], 2)}-{_fmt(d['gap_max_m'], 2)} m"
+            )
+        lat = d.get("latency", {})
+        if lat:
+            note += f"; frame-to-command p99 {_fmt(lat.get('latency_ms_p99', float('nan')), 1)} ms"
+        L.append(
+            f"| {mode} | {pm} ({ps}) | {_fmt(d.get('mean_abs_lateral_error_surveyed_m', float('nan')))} "
+            f"| {_fmt(d['mean_abs_lateral_error_m'])} ({_fmt(d['std_abs_lateral_error_m'])}) | "
+            f"{d['boundary_contacts']} | {note} |"
+        )
+    for mode in ("lanecost", "follow"):
+        if runner.get(f"drive {mode}"):
+            L += ["", f"![{mode} trajectory](drive_{mode}/trajectory.png)", ""]
+            L += [f"![{mode} signals](drive_{mode}/signals.png)"]
+    return L
 
 
 def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
@@ -231,8 +371,14 @@ def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
         raise TwopointError(f"out={out}: exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
     log = out / "demo.log"
-    log.write_text("")
-    runner = Runner(log)
+    if not cfg.stages or not log.exists():
+        log.write_text("")
+    unknown = [n for n in cfg.stages if n not in stage_names(cfg)]
+    if unknown:
+        raise TwopointError(
+            f"stages={unknown}: unknown stage(s); the demo's are: {', '.join(stage_names(cfg))}"
+        )
+    runner = Runner(log, cfg.stages)
     sim = out / "sim"
     prog = "true" if cfg.progress else "false"
 
@@ -291,4 +437,19 @@ def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
             lambda b=b: _drive(cfg, b, centerline, out / f"drive_{b}", log),
             needs=("survey",),
         )
+    if cfg.vision:
+        from twopoint.experiments.demo_vision import run_vision_stages
+
+        run_vision_stages(cfg, out, runner, centerline, log)
     return runner, write_report(cfg, out, runner)
+
+
+def stage_names(cfg: DemoConfig) -> list[str]:
+    """Every stage of the demo, in order."""
+    names = ["simulate survey", "simulate solo", "localize solo", "survey", "drive tpvdcm"]
+    names += [f"drive {b}" for b in cfg.baselines]
+    if cfg.vision:
+        from twopoint.experiments.demo_vision import VISION_STAGES
+
+        names += list(VISION_STAGES)
+    return names

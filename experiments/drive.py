@@ -17,6 +17,7 @@ import csv
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from hydra.utils import instantiate
@@ -27,14 +28,15 @@ from twopoint.control.controllers import Controller, ControllerConfig
 from twopoint.control.stack import CarConfig, CarStack, CenterlineSource
 from twopoint.errors import TwopointError
 from twopoint.experiments.loop import LoopConfig, LoopResult, run_loop
-from twopoint.experiments.metrics import RunMetrics, score_run
+from twopoint.experiments.metrics import RunMetrics, distance_to_recent_path, score_run
 from twopoint.experiments.plots import plot_signals, plot_trajectory
 from twopoint.localization.config import EstimatorConfig, SensorsConfig
 from twopoint.sim.tracks import load_track
 from twopoint.sim.world import WorldConfig
 from twopoint.track import Track
 
-MODES = ("centerline",)
+MODES = ("centerline", "lanecost", "follow")
+VISION_MODES = ("lanecost", "follow")
 FULL_LOCK = 0.999  # |steering command| at or above this counts as full lock
 
 
@@ -43,7 +45,11 @@ class DriveConfig(LoopConfig, WorldConfig):
     """``twopoint drive`` (see module docstring): the loop, the car-side stack, and the world
     (the simulated car and sensors: the :class:`WorldConfig` fields, ``world=ideal|field``)."""
 
-    mode: str = "centerline"
+    mode: str = "centerline"  # centerline | lanecost | follow (the last two need bundle=)
+    bundle: str = ""  # vision modes: the vehicle bundle (twopoint bundle build) the car runs
+    threads: int = 1  # vision modes: onnxruntime threads per network
+    # vision modes: the detector inline on its rate (repeatable) instead of on a worker thread
+    detector_inline: bool = True
     track: str = "paper_oval"  # the TRUE track (built-in name or CSV): scores the run
     centerline: str = ""  # surveyed CSV the features use; "" = survey first; "truth" = debug
     seed: int = 0
@@ -62,10 +68,11 @@ class DriveConfig(LoopConfig, WorldConfig):
 def check_drive_config(cfg: DriveConfig) -> None:
     """Reject settings the loop cannot run, naming the field."""
     if cfg.mode not in MODES:
-        raise TwopointError(
-            f"mode={cfg.mode}: drive supports {', '.join(MODES)} (cost-map and detection features "
-            "need the trained networks of models/)"
-        )
+        raise TwopointError(f"mode={cfg.mode}: expected one of {', '.join(MODES)}")
+    if cfg.mode in VISION_MODES and not cfg.bundle:
+        raise TwopointError(f"mode={cfg.mode} needs bundle=<dir> (twopoint bundle build)")
+    if cfg.mode in VISION_MODES and (cfg.perturb.noise_deg > 0 or cfg.perturb.drop_fraction > 0):
+        raise TwopointError(f"perturb.*: applies to mode=centerline only, not mode={cfg.mode}")
     if not isinstance(cfg.controller, ControllerConfig):
         raise TwopointError("controller=: choose one of tpvdcm, pure_pursuit, stanley")
     if cfg.laps < 1 and cfg.duration_s <= 0:
@@ -110,6 +117,44 @@ def score(result: LoopResult, true_track: Track) -> tuple[RunMetrics, np.ndarray
         tr.array("vx_mps")[drv],
     )
     return m, drv
+
+
+def vision_metrics(runtime: Any, cfg: DriveConfig) -> dict[str, Any]:
+    """What the vision runtime did: the angles' sources, the watchdog, per-stage latency (ms)."""
+    rows = runtime.source.done
+    src = [r.far_source for r in rows]
+    n = max(len(rows), 1)
+    return {
+        "frames": len(rows),
+        "far_from_detector_fraction": src.count("detector") / n,
+        "watchdog_frames": int(sum(r.watchdog for r in rows)),
+        "near_valid_fraction": float(np.mean([math.isfinite(r.theta_near_rad) for r in rows]))
+        if rows
+        else 0.0,
+        "latency": runtime.latency.summary(),
+    }
+
+
+def follow_metrics(result: LoopResult, true_track: Track, drv: np.ndarray) -> dict[str, Any]:
+    """Following: the leading car's own lateral error, the follower's from the leading car's path
+    (the path the lead drove in the 5 s before), and the gap between them (m)."""
+    tr = result.trace
+    t = tr.array("t_s")
+    lead = np.c_[tr.array("lead_x_m"), tr.array("lead_y_m")]
+    ego = np.c_[tr.array("x_m"), tr.array("y_m")]
+    lead_abs = np.abs(true_track.project(lead[drv]).lateral_m)
+    from_path = distance_to_recent_path(t[drv], ego[drv], t, lead, 5.0)
+    gap = np.hypot(*(lead - ego)[drv].T)
+    ok = np.isfinite(from_path)
+    return {
+        "lead_mean_abs_lateral_error_m": float(lead_abs.mean()),
+        "lead_std_abs_lateral_error_m": float(lead_abs.std()),
+        "mean_abs_error_from_lead_path_m": float(from_path[ok].mean()) if ok.any() else math.nan,
+        "std_abs_error_from_lead_path_m": float(from_path[ok].std()) if ok.any() else math.nan,
+        "gap_mean_m": float(gap.mean()),
+        "gap_min_m": float(gap.min()),
+        "gap_max_m": float(gap.max()),
+    }
 
 
 def _write_trace(path: Path, result: LoopResult) -> None:
@@ -176,22 +221,45 @@ def drive(cfg: DriveConfig) -> DriveOutcome:
 
 
 def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
-    centerline, source = resolve_centerline(cfg, true_track, out)
-    stack = build_stack(cfg, centerline)
+    vision = cfg.mode in VISION_MODES
+    if vision and not cfg.centerline:  # the car needs none; the paper's measure is then skipped
+        centerline, source = true_track, ""
+    else:
+        centerline, source = resolve_centerline(cfg, true_track, out)
+    scene = ""
+    if vision:
+        from twopoint.deploy.vehicle import runtime_from_bundle
+
+        stack: Any = runtime_from_bundle(
+            cfg.bundle, cfg.mode, cfg.speed, cfg.threads, cfg.detector_inline
+        )
+        cfg.camera.enabled = True
+        scene = "follow" if cfg.mode == "follow" else "solo"
+    else:
+        stack = build_stack(cfg, centerline)
     out.mkdir(parents=True, exist_ok=True)
     bag_path = out / "run.bag"
-    if cfg.write_bag:
-        from twopoint.bags import AtomicBagWriter
+    try:
+        if cfg.write_bag:
+            from twopoint.bags import AtomicBagWriter
 
-        with AtomicBagWriter(bag_path, overwrite=True) as writer:
-            result = run_loop(true_track, stack, cfg, cfg, cfg.seed, writer.write)
-    else:
-        result = run_loop(true_track, stack, cfg, cfg, cfg.seed)
+            with AtomicBagWriter(bag_path, overwrite=True) as writer:
+                result = run_loop(true_track, stack, cfg, cfg, cfg.seed, writer.write, scene)
+        else:
+            result = run_loop(true_track, stack, cfg, cfg, cfg.seed, scene=scene)
+    finally:
+        if vision:
+            stack.close()
     metrics, drv = score(result, true_track)
     tr = result.trace
     t = tr.array("t_s")[drv]
     lat = true_track.project(np.c_[tr.array("x_m")[drv], tr.array("y_m")[drv]]).lateral_m
-    title = f"{cfg.controller.name}, {cfg.mode} mode, {cfg.track}: mean |e| {metrics.mean_abs_lateral_error_m:.3f} m"
+    name = stack.controller.name
+    title = (
+        f"{name}, {cfg.mode} mode, {cfg.track}: mean |e| {metrics.mean_abs_lateral_error_m:.3f} m"
+    )
+    lead_xy = np.c_[tr.array("lead_x_m"), tr.array("lead_y_m")]
+    has_lead = bool(np.isfinite(lead_xy[:, 0]).any())
     plot_trajectory(
         out / "trajectory.png",
         true_track,
@@ -199,6 +267,7 @@ def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
         tr.array("y_m")[drv],
         surveyed=centerline if centerline is not true_track else None,
         title=title,
+        lead=lead_xy[drv] if has_lead else None,
     )
     plot_signals(
         out / "signals.png",
@@ -217,15 +286,25 @@ def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
     }
     if cfg.write_bag:
         files["bag"] = str(bag_path)
+    extra: dict[str, Any] = {}
+    if vision:
+        from twopoint.deploy.replay import write_frames_csv
+
+        write_frames_csv(out / "frames.csv", stack.source.done)
+        files["frames"] = str(out / "frames.csv")
+        extra.update(vision_metrics(stack, cfg))
+    if has_lead:
+        extra.update(follow_metrics(result, true_track, drv))
     # the paper's measure: lateral error of the car from the SURVEYED centerline (its ground truth
     # there was the surveyed track); beside it the error from the true one (the run's score)
     xy = np.c_[tr.array("x_m")[drv], tr.array("y_m")[drv]]
-    surveyed_abs = np.abs(centerline.project(xy).lateral_m)
+    surveyed_abs = np.abs(centerline.project(xy).lateral_m) if source else np.full(1, np.nan)
     steer = np.abs(tr.array("steering")[drv])
     est_err = tr.array("pose_err_m")[drv]  # estimate vs truth at the estimate's stamp
     yaw_err = tr.array("yaw_err_rad")[drv]
     report = {
         "mode": cfg.mode,
+        "bundle": cfg.bundle,
         "track": cfg.track,
         "centerline": source,
         "pose_source": cfg.pose_source,
@@ -248,6 +327,7 @@ def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
         "std_abs_lateral_error_surveyed_m": float(surveyed_abs.std()),
         "max_abs_lateral_error_surveyed_m": float(surveyed_abs.max()),
         "full_lock_fraction": float(np.mean(steer >= FULL_LOCK)),
+        **extra,
         "files": files,
     }
     write_json(out / "metrics.json", report)

@@ -41,6 +41,7 @@ from twopoint.control.stack import CarStack, FeatureSource
 from twopoint.errors import TwopointError
 from twopoint.poses import odometry_pose, planar_of, quat_from_yaw
 from twopoint.sim.rig import CarRig, InitialState
+from twopoint.sim.scenario import Car, build_cars
 from twopoint.sim.terrain import Ground
 from twopoint.sim.world import WorldConfig, sensor_config
 from twopoint.track import Track
@@ -147,6 +148,8 @@ class Trace:
         "driving",
         "pose_err_m",
         "yaw_err_rad",
+        "lead_x_m",
+        "lead_y_m",
     )
     rows: list[tuple[float, ...]] = field(default_factory=list)
 
@@ -182,8 +185,15 @@ def run_loop(
     cfg: LoopConfig,
     seed: int,
     sink: Callable[[str, int, Any], None] | None = None,
+    scene: str = "",
 ) -> LoopResult:
-    """Drive ``cfg.laps`` laps (or ``cfg.duration_s``); every message goes to ``sink`` if given."""
+    """Drive ``cfg.laps`` laps (or ``cfg.duration_s``); every message goes to ``sink`` if given.
+
+    ``scene``: "" (no camera: centerline mode), ``solo`` (the car's camera renders the track) or
+    ``follow`` (a leading car driven by the simulated human driver starts ahead; the camera sees
+    it). With a scene the cars come from :func:`twopoint.sim.scenario.build_cars` (so a vision
+    drive meets the same world as the recorded runs); the leading car's messages stay in the sim.
+    """
     if cfg.pose_source not in POSE_SOURCES:
         raise TwopointError(f"pose_source={cfg.pose_source}: expected online or ground_truth")
     dt = stack.dt_s
@@ -194,21 +204,28 @@ def run_loop(
     if cfg.perturb.noise_deg > 0 or cfg.perturb.drop_fraction > 0:
         stack.source = PerturbedSource(stack.source, cfg.perturb, g_noise)
     s0 = straightest_s(true_track) if cfg.start_s_m < 0 else float(cfg.start_s_m)
-    rig = CarRig(
-        true_track,
-        world.vehicle,
-        sensor_config(world),
-        g_sim,
-        InitialState.on_track(true_track, s0),
-        actuation=world.actuation,
-        ground=ground,
-    )
+    lead: Car | None = None
+    if scene:
+        if scene not in ("solo", "follow"):
+            raise TwopointError(f"scene={scene}: expected solo or follow")
+        cars = build_cars(scene, true_track, world, seed, start_s_m=s0)
+        rig, lead = cars[-1].rig, (cars[0] if scene == "follow" else None)
+    else:
+        rig = CarRig(
+            true_track,
+            world.vehicle,
+            sensor_config(world),
+            g_sim,
+            InitialState.on_track(true_track, s0),
+            actuation=world.actuation,
+            ground=ground,
+        )
     gt_to_car = cfg.ground_truth_to_car or cfg.pose_source == "ground_truth"
     L = true_track.length_m
     t_max = (
         cfg.duration_s
         if cfg.duration_s > 0
-        else (stack.cfg.rest_s + 20.0 + cfg.max_time_factor * cfg.laps * L / max(cfg.speed, 0.1))
+        else (stack.rest_s + 20.0 + cfg.max_time_factor * cfg.laps * L / max(cfg.speed, 0.1))
     )
     n_ticks = int(math.ceil(t_max / dt))
     trace = Trace()
@@ -231,7 +248,10 @@ def run_loop(
             init_s = t_s
         if tick.driving and pose is not None:
             pose_ages.append((t_ns - pose.t_ns) * 1e-9)
-        msgs = rig.step(cmd, dt)  # the rig's actuator delays it by the world's actuation delay
+        if lead is not None:  # the leading car steps first: the camera looks its pose up
+            lead.rig.step(lead.driver.command(lead.rig.state, dt), dt)
+        # the rig's actuator delays the command by the world's actuation delay
+        msgs = rig.step(cmd, dt, [lead.rig] if lead is not None else ())
         for topic, tm, m in msgs:
             if topic != TOPIC_GROUND_TRUTH or gt_to_car:
                 stack.receive(topic, tm, m)
@@ -272,6 +292,8 @@ def run_loop(
                 float(tick.driving),
                 pos_err,
                 yaw_err,
+                lead.rig.vehicle.s[0] if lead is not None else np.nan,
+                lead.rig.vehicle.s[1] if lead is not None else np.nan,
             )
         )
         # progress along the TRUE track since the controller took over (stop condition only)

@@ -112,3 +112,26 @@ def score_run(
         lap_times_s=[round(v, 4) for v in laps],
         mean_speed_mps=float(np.mean(speed_mps)) if speed_mps is not None else float("nan"),
     )
+
+
+def distance_to_recent_path(
+    t_s: np.ndarray, xy: np.ndarray, path_t_s: np.ndarray, path_xy: np.ndarray, window_s: float
+) -> np.ndarray:
+    """Distance (m) of each point ``xy[i]`` at ``t_s[i]`` from the path another car drove in the
+    ``window_s`` before (the polyline of ``path_xy`` sampled at ``path_t_s``); nan where that
+    stretch is empty or the point lies off its ends (a follower that has not yet reached
+    where the other car started). A follower's error "from the leading car's path"."""
+    out = np.full(len(t_s), np.nan)
+    for i, (t, p) in enumerate(zip(t_s, xy, strict=True)):
+        lo, hi = np.searchsorted(path_t_s, [t - window_s, t])
+        seg = path_xy[lo : hi + 1]
+        if len(seg) < 2:
+            continue
+        a, d = seg[:-1], np.diff(seg, axis=0)
+        w = np.clip(np.einsum("ij,ij->i", p - a, d) / np.maximum((d * d).sum(1), 1e-12), 0, 1)
+        dist = np.hypot(*(a + w[:, None] * d - p).T)
+        k = int(np.argmin(dist))
+        if (k == 0 and w[0] <= 0.0) or (k == len(w) - 1 and w[-1] >= 1.0):
+            continue  # nearest to an end: not (yet) on the stretch the other car drove
+        out[i] = float(dist[k])
+    return out

@@ -28,8 +28,10 @@ def plot_trajectory(
     y_m: np.ndarray,
     surveyed: Track | None = None,
     title: str = "",
+    lead: np.ndarray | None = None,
 ) -> None:
-    """Trajectory over the true track (boundaries, centerline) and the surveyed centerline."""
+    """Trajectory over the true track (boundaries, centerline), the surveyed centerline and, when
+    following, the leading car's path (``lead``: (N, 2) x, y in m)."""
     fig, ax = plt.subplots(figsize=(7.0, 5.5))
     left, right = track.boundaries()
     for b in (left, right):
@@ -44,6 +46,8 @@ def plot_trajectory(
             lw=1.0,
             label="surveyed centerline",
         )
+    if lead is not None:
+        ax.plot(lead[:, 0], lead[:, 1], "-", color="tab:blue", lw=0.7, label="leading car")
     ax.plot(x_m, y_m, "-", color="tab:red", lw=0.9, label="vehicle (ground truth)")
     ax.plot(x_m[:1], y_m[:1], "o", color="tab:red")
     ax.set_aspect("equal")

@@ -41,7 +41,7 @@ from twopoint.autorally import (
     TOPIC_IMAGE_RAW,
     ChassisCommand,
 )
-from twopoint.bags import header, odometry, typestore, vector3
+from twopoint.bags import chassis_command, header, odometry, typestore, vector3
 from twopoint.errors import TwopointError
 from twopoint.sim.vehicle import VehicleState
 
@@ -562,13 +562,7 @@ def chassis_state_message(t_ns: int, cmd: ChassisCommand) -> Any:
 
 
 def chassis_command_message(t_ns: int, cmd: ChassisCommand) -> Any:
-    return _types()["autorally_msgs/msg/chassisCommand"](
-        header=header(t_ns, cmd.sender),
-        sender=cmd.sender,
-        throttle=float(cmd.throttle),
-        steering=float(cmd.steering),
-        frontBrake=float(cmd.front_brake),
-    )
+    return chassis_command(t_ns, cmd)
 
 
 def ground_truth_message(t_ns: int, st: VehicleState) -> Any:

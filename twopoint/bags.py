@@ -112,6 +112,18 @@ def odometry(
     )
 
 
+def chassis_command(t_ns: int, command: Any) -> Any:
+    """autorally_msgs/chassisCommand of a :class:`twopoint.autorally.ChassisCommand` at ``t_ns``."""
+    return msg(
+        CHASSIS_COMMAND,
+        header=header(t_ns, command.sender),
+        sender=command.sender,
+        throttle=float(command.throttle),
+        steering=float(command.steering),
+        frontBrake=float(command.front_brake),
+    )
+
+
 def stamp_ns(hdr: Any) -> int:
     """Header stamp as integer nanoseconds."""
     return int(hdr.stamp.sec) * 1_000_000_000 + int(hdr.stamp.nanosec)

@@ -13,6 +13,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "twopoint.experiments.commands:demo_main",
         "End-to-end paper experiment 1 on embedded defaults",
     ),
+    "replay": (
+        "twopoint.deploy.replay_command:replay_main",
+        "The on-vehicle runtime over a recorded bag: replay.bag (commands), replay.csv",
+    ),
     "simulate": (
         "twopoint.sim.commands:simulate_main",
         "Record a simulated AutoRally run as ROS1 bags",
@@ -73,6 +77,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "export": (
         "twopoint.models.commands:export_main",
         "A trained checkpoint as Darknet .weights + .cfg (model=yolov2 format=darknet)",
+    ),
+    "bundle build": (
+        "twopoint.deploy.commands:bundle_build_main",
+        "The vehicle bundle: ONNX networks, vehicle config, camera calibration, manifest",
+    ),
+    "bundle verify": (
+        "twopoint.deploy.commands:bundle_verify_main",
+        "Check every file of a vehicle bundle (directory or .tar.gz) against its manifest",
     ),
 }
 # config group renamed in this release: `localize=<set>` still selects `sensors=<set>`

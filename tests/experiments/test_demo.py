@@ -14,7 +14,7 @@ def _demo(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_demo_runs_every_stage_and_writes_the_report(tmp_path: Path) -> None:
-    r = _demo(tmp_path / "d", "laps=1", "baselines=[]")
+    r = _demo(tmp_path / "d", "laps=1", "baselines=[]", "vision=false")
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     last = r.stdout.strip().splitlines()[-1]
     assert last.startswith("twopoint demo: ok") and "0.2429" in last
@@ -28,13 +28,52 @@ def test_demo_runs_every_stage_and_writes_the_report(tmp_path: Path) -> None:
     for png in ("trajectory.png", "signals.png"):
         assert (tmp_path / "d" / "drive_tpvdcm" / png).stat().st_size > 1000
         assert f"drive_tpvdcm/{png}" in report
-    assert "camera is off" in report and "World `field`" in report  # the default world
+    assert (
+        "camera is off in experiment 1" in report and "World `field`" in report
+    )  # the default world
     assert "FAILED" not in report
 
 
 def test_demo_reports_a_failed_stage_and_exits_nonzero(tmp_path: Path) -> None:
-    r = _demo(tmp_path / "bad", f"track={tmp_path / 'missing.csv'}", "baselines=[]")
+    r = _demo(tmp_path / "bad", f"track={tmp_path / 'missing.csv'}", "baselines=[]", "vision=false")
     assert r.returncode != 0
     assert "FAILED" in r.stdout.strip().splitlines()[-1]
     report = (tmp_path / "bad" / "report.md").read_text()
     assert "| simulate survey | FAILED |" in report and "skipped" in report
+
+
+def test_demo_vision_stages_run_and_a_stage_reruns_alone(tmp_path: Path) -> None:
+    """The whole paper, shrunk to seconds: a short corpus, a few training steps, tiny nets, 3 s
+    vision drives (with nets this untrained the drives are not expected to stay on the track)."""
+    out = tmp_path / "v"
+    small = [
+        "laps=1",
+        "baselines=[]",
+        "corpus_laps=0.4",
+        "lanecost_steps=4",
+        "yolov2_steps=2",
+        "yolov2_size=[64,64]",
+        "drive_overrides=['duration_s=3','fail_on_contact=false','write_bag=false']",
+    ]
+    r = twopoint(None, "demo", f"out={out}", "progress=false", *small, timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    report = (out / "report.md").read_text()
+    for stage in ("corpus", "train lanecost", "train yolov2", "export", "bundle", "drive follow"):
+        assert f"| {stage} | ok |" in report
+    assert "0.3905" in report and "0.4048" in report  # the paper's modes beside ours
+    assert (out / "bundle" / "manifest.json").is_file()
+    assert (out / "train" / "lanecost" / "train_summary.json").is_file()
+    assert any((out / "data").rglob("boxes.json"))
+    follow = json.loads((out / "drive_follow" / "metrics.json").read_text())
+    assert follow["mode"] == "follow" and "lead_mean_abs_lateral_error_m" in follow
+    assert f"{follow['lead_mean_abs_lateral_error_m']:.3f}" in report
+    # rerun one stage: the others are reused, the report is rebuilt
+    before = (out / "bundle" / "manifest.json").stat().st_mtime_ns
+    r2 = twopoint(
+        None, "demo", f"out={out}", "progress=false", *small, "stages=[drive lanecost]", timeout=300
+    )
+    assert r2.returncode == 0, r2.stdout[-3000:] + r2.stderr[-2000:]
+    report2 = (out / "report.md").read_text()
+    assert "| corpus | ok |" not in report2 and "| corpus | reused |" in report2
+    assert "| drive lanecost | ok |" in report2
+    assert (out / "bundle" / "manifest.json").stat().st_mtime_ns == before

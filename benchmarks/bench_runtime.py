@@ -1,0 +1,95 @@
+"""Frame-to-command latency of the on-vehicle runtime (onnxruntime), lane-cost and following mode.
+
+``python benchmarks/bench_runtime.py --bundle <dir> --bag <run.bag> [--frames 1200] [--threads 1 2]``
+
+Replays the first ``--frames`` camera frames of a recorded run (with its IMU and wheel speeds)
+through :class:`twopoint.deploy.runtime.VisionRuntime` as fast as it can, ticking at 40 Hz on the
+bag clock, and reports per stage (JPEG decode, lane net, features, detector, control step) and in
+all (decode + lane net + features + detector when inline + control) the p50 / p99 / max in ms,
+and the frames per second the runtime sustains. Prints a table; writes
+``benchmarks/results/runtime.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+from twopoint.autorally import TOPIC_IMAGE_COMPRESSED, TOPIC_IMU, TOPIC_WHEELS
+from twopoint.bags import read_messages
+from twopoint.deploy.vehicle import runtime_from_bundle
+
+OUT = Path(__file__).parent / "results" / "runtime.json"
+
+
+def run(bundle: str, msgs: list, mode: str, threads: int) -> dict[str, float]:
+    rt = runtime_from_bundle(bundle, mode, 4.0, threads=threads, detector_inline=True)
+    t = msgs[0].t_ns
+    t0 = time.perf_counter()
+    for m in msgs:
+        while t <= m.t_ns:
+            rt.step(t)
+            t += 25_000_000
+        rt.receive(m.topic, m.t_ns, m.msg)
+    rt.step(t)
+    wall = time.perf_counter() - t0
+    rt.close()
+    s = rt.latency.summary()
+    s["frames"] = len(rt.source.done)
+    s["frames_per_s"] = s["frames"] / wall
+    return s
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--bundle", required=True)
+    ap.add_argument("--bag", required=True)
+    ap.add_argument("--frames", type=int, default=1200)
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--modes", nargs="+", default=["lanecost", "follow"])
+    a = ap.parse_args()
+    msgs, n = [], 0
+    for m in read_messages(a.bag, [TOPIC_IMAGE_COMPRESSED, TOPIC_IMU, TOPIC_WHEELS]):
+        n += m.topic == TOPIC_IMAGE_COMPRESSED
+        if n > a.frames:
+            break
+        msgs.append(m)
+    rows = []
+    for mode in a.modes:
+        for th in a.threads:
+            s = run(a.bundle, msgs, mode, th)
+            rows.append({"mode": mode, "threads": th, **s})
+    cols = ["decode_ms", "lane_ms", "features_ms", "detector_ms", "control_ms", "latency_ms"]
+    print(f"load average {os.getloadavg()[0]:.2f}; {a.frames} frames of {a.bag}")
+    print(
+        f"{'mode':<9} {'thr':>3} " + " ".join(f"{c[:-3] + ' p50/p99':>17}" for c in cols) + "   fps"
+    )
+    for r in rows:
+        cells = []
+        for c in cols:
+            p50, p99 = r.get(f"{c}_p50"), r.get(f"{c}_p99")
+            cells.append(f"{p50:7.2f}/{p99:7.2f}  " if p50 is not None else f"{'-':>17}")
+        print(f"{r['mode']:<9} {r['threads']:>3} " + " ".join(cells) + f" {r['frames_per_s']:5.0f}")
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(
+        json.dumps(
+            {
+                "machine": platform.processor() or platform.machine(),
+                "cpus": os.cpu_count(),
+                "load_average_1min": os.getloadavg()[0],
+                "bundle": a.bundle,
+                "bag": a.bag,
+                "rows": rows,
+            },
+            indent=2,
+        )
+    )
+    print(f"-> {OUT}")
+
+
+if __name__ == "__main__":
+    main()

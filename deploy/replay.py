@@ -1,0 +1,164 @@
+"""``twopoint replay``: the on-vehicle runtime over a recorded bag (open loop).
+
+The bag's camera frames, IMU and wheel speeds go to :class:`twopoint.deploy.runtime.VisionRuntime`
+in record-time order, as the car's node would receive them; the runtime ticks at its control rate
+(40 Hz) on the bag's clock, from the first message. As fast as it can (default) or at the
+recorded speed (``realtime=true``: each tick waits for its wall-clock time).
+
+Writes ``<out>/replay.bag`` (the commands, ``/<sender>/chassisCommand``) and ``<out>/replay.csv``,
+one row per frame: the exposure stamp, the angles and the far point's source of the first command
+that used the frame, the detector's box (px) when it gave theta_far, that command's steering and
+the frame-to-command compute latency (decode + lane net + features + detector when inline + the
+control step, ms; the wait for the next tick is not in it).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omegaconf import MISSING
+
+from twopoint.atomic import atomic_path, write_json
+from twopoint.autorally import TOPIC_IMAGE_COMPRESSED, TOPIC_IMU, TOPIC_WHEELS, command_topic
+from twopoint.bags import AtomicBagWriter, chassis_command, read_messages
+from twopoint.deploy.config import MODES
+from twopoint.deploy.runtime import FrameLog, VisionRuntime
+from twopoint.errors import TwopointError
+
+CSV_COLUMNS = (
+    "stamp_ns",
+    "theta_near_rad",
+    "theta_far_rad",
+    "far_source",
+    "box_x0",
+    "box_y0",
+    "box_x1",
+    "box_y1",
+    "steering",
+    "latency_ms",
+)
+
+
+@dataclass
+class ReplayConfig:
+    """``twopoint replay bag=<in> bundle=<dir> mode=<lanecost|follow> out=<dir>``."""
+
+    bag: str = MISSING
+    bundle: str = MISSING
+    mode: str = "lanecost"
+    out: str = MISSING
+    speed: float = 4.0  # the speed target of the commands (m/s)
+    realtime: bool = False  # true: pace the ticks at the recorded speed
+    threads: int = 1  # onnxruntime threads per network
+    detector_inline: bool = True  # the detector inline on its rate (repeatable), not on a thread
+    progress: bool = True
+
+
+def _fmt(v: float) -> str:
+    return "" if not math.isfinite(v) else f"{v:.6g}"
+
+
+def write_frames_csv(path: str | os.PathLike[str], rows: Iterable[FrameLog]) -> None:
+    """The per-frame log as ``replay.csv`` (columns :data:`CSV_COLUMNS`), written atomically."""
+    with atomic_path(Path(path)) as tmp, tmp.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_COLUMNS)
+        for r in rows:
+            box = [f"{v:.2f}" for v in r.box] if r.box is not None else ["", "", "", ""]
+            w.writerow(
+                [
+                    r.stamp_ns,
+                    _fmt(r.theta_near_rad),
+                    _fmt(r.theta_far_rad),
+                    r.far_source,
+                    *box,
+                    _fmt(r.steering),
+                    _fmt(r.latency_ms),
+                ]
+            )
+
+
+def replay_bag(
+    runtime: VisionRuntime, bag: str, realtime: bool = False, progress: bool = True
+) -> list[tuple[int, Any]]:
+    """Run ``runtime`` over ``bag``; the commands as (tick ns, ChassisCommand)."""
+    from tqdm import tqdm
+
+    topics = [TOPIC_IMAGE_COMPRESSED, TOPIC_IMU, TOPIC_WHEELS]
+    dt_ns = round(runtime.dt_s * 1e9)
+    commands: list[tuple[int, Any]] = []
+    next_tick: int | None = None
+    wall0 = time.perf_counter()
+    t_first: int | None = None
+    bar = tqdm(desc="replay", unit="msg", disable=not progress)
+    for m in read_messages(bag, topics):
+        if t_first is None:
+            t_first = next_tick = m.t_ns
+        assert next_tick is not None
+        while next_tick <= m.t_ns:  # the ticks due before this message arrives
+            if realtime:
+                wait = (next_tick - t_first) * 1e-9 - (time.perf_counter() - wall0)
+                if wait > 0:
+                    time.sleep(wait)
+            commands.append((next_tick, runtime.step(next_tick)))
+            next_tick += dt_ns
+        runtime.receive(m.topic, m.t_ns, m.msg)
+        bar.update(1)
+    bar.close()
+    if t_first is None:
+        raise TwopointError(f"{bag}: no camera, IMU or wheel-speed messages to replay")
+    if not runtime.source.done and not runtime.source.logs:
+        raise TwopointError(f"{bag}: no frames on {TOPIC_IMAGE_COMPRESSED}")
+    assert next_tick is not None
+    commands.append((next_tick, runtime.step(next_tick)))  # the last frames' command
+    return commands
+
+
+def replay(cfg: ReplayConfig) -> dict[str, Any]:
+    """``twopoint replay``: the outputs in ``cfg.out``; returns the summary written to replay.json."""
+    from twopoint.deploy.vehicle import runtime_from_bundle
+
+    if cfg.mode not in MODES:
+        raise TwopointError(f"mode={cfg.mode}: expected lanecost or follow")
+    if not Path(cfg.bag).is_file():
+        raise TwopointError(f"bag={cfg.bag}: no such file")
+    out = Path(cfg.out)
+    if out.exists() and not out.is_dir():
+        raise TwopointError(f"out={out}: exists and is not a directory")
+    runtime = runtime_from_bundle(cfg.bundle, cfg.mode, cfg.speed, cfg.threads, cfg.detector_inline)
+    t0 = time.perf_counter()
+    try:
+        commands = replay_bag(runtime, cfg.bag, cfg.realtime, cfg.progress)
+    finally:
+        runtime.close()
+    wall = time.perf_counter() - t0
+    out.mkdir(parents=True, exist_ok=True)
+    with AtomicBagWriter(out / "replay.bag", overwrite=True) as w:
+        for t_ns, cmd in commands:
+            w.write(command_topic(cmd.sender), t_ns, chassis_command(t_ns, cmd))
+    rows = runtime.source.done
+    write_frames_csv(out / "replay.csv", rows)
+    span_s = (commands[-1][0] - commands[0][0]) * 1e-9 if len(commands) > 1 else 0.0
+    summary = {
+        "bag": cfg.bag,
+        "bundle": cfg.bundle,
+        "mode": cfg.mode,
+        "frames": len(rows),
+        "commands": len(commands),
+        "recorded_s": span_s,
+        "wall_s": wall,
+        "speed_factor": span_s / wall if wall > 0 else math.nan,
+        "far_from_detector_fraction": sum(r.far_source == "detector" for r in rows)
+        / max(len(rows), 1),
+        "watchdog_commands": sum(1 for _, c in commands if c.front_brake >= 1.0),
+        "latency": runtime.latency.summary(),
+    }
+    write_json(out / "replay.json", summary)
+    return summary

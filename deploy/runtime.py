@@ -1,0 +1,523 @@
+"""The on-vehicle process: camera frames, IMU and wheel speeds in, chassis commands out.
+
+Built on the car-side stack (:class:`twopoint.control.stack.CarStack`: TPVDCM, the steering map,
+the speed PID, the actuation-delay fit) with a vision feature source, :class:`VisionSource`:
+
+- every frame goes through the lane net (onnxruntime) to a top-down cost map; the sub-pixel minima
+  of its rows are the lane centre ahead, points in base_link at the frame's EXPOSURE stamp;
+- in following mode the detector runs at its own rate (a worker thread on the car; inline,
+  rate-limited on frame stamps, for repeatable replays and simulated drives) and its newest box
+  gives theta_far while the leading car was seen within ``lead_timeout_s``; otherwise theta_far is
+  the cost map's far point;
+- at each 40 Hz tick the angles are carried from the exposure to when the command acts: the car's
+  motion over that interval (wheel speed, gyro, the controller's yaw model:
+  :meth:`CarStack.relative_motion`) moves the lane centre seen into the predicted base_link frame,
+  where theta_near / theta_far are the angles to its points ``l_n`` / ``l_f`` ahead (the same
+  construction as the centerline mode); the detector's angle is turned by the predicted yaw;
+- a watchdog sends zero throttle and full brake when the newest frame is older than
+  ``watchdog_s`` (exposure stamp to tick).
+
+Frames come from the simulator or a bag (``receive(topic, t_ns, msg)``, the ROS messages) or from
+plain arrays through the callback API (:meth:`VisionRuntime.on_image`, ``on_imu``,
+``on_wheel_speeds``, ``step``) that ``deploy/ros_node.py`` wraps. Per-stage wall-clock latency
+(decode, lane net, features, detector, control) is kept for every frame.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field, replace
+from types import SimpleNamespace
+from typing import Any, Protocol
+
+import cv2
+import numpy as np
+
+from twopoint.autorally import (
+    AXLE_HEIGHT_M,
+    TOPIC_IMAGE_COMPRESSED,
+    TOPIC_IMU,
+    TOPIC_WHEELS,
+    ChassisCommand,
+)
+from twopoint.camera import CameraModel
+from twopoint.control.controllers import Controller
+from twopoint.control.features import (
+    CostMapFeatureConfig,
+    Feature,
+    Features,
+    costmap_features,
+    costmap_row_minimum,
+    detection_feature,
+)
+from twopoint.control.prediction import PoseReading
+from twopoint.control.stack import CarStack, Tick
+from twopoint.deploy.config import MODES, VehicleConfig
+from twopoint.errors import TwopointError
+
+PX_PER_M = 15.0  # the cost map's scale (autolabel's geometry, docs/autolabel.md)
+PATH_ROWS = tuple(range(3, 100, 3))  # rows (from the bottom) whose minima make the lane centre
+
+
+class LaneNet(Protocol):
+    """A camera frame (uint8 RGB, any size) -> the (128, 160) cost map in [0, 1]."""
+
+    def predict(self, rgb: np.ndarray) -> np.ndarray: ...
+
+
+class Detector(Protocol):
+    """A camera frame (uint8 RGB) -> boxes (x0, y0, x1, y1) in its pixels with scores, best first."""
+
+    def detect(self, rgb: np.ndarray) -> list[tuple[tuple[float, float, float, float], float]]: ...
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """What one frame gave: the lane centre ahead and the paper's two angles, at its exposure."""
+
+    exposure_ns: int
+    received_ns: int
+    path_m: np.ndarray  # (n, 2) lane-centre points (x forward, y left) in base_link, near first
+    near: Feature  # the paper's rows (15, 45) read directly, no latency compensation
+    far: Feature
+    decode_ms: float
+    lane_ms: float
+    features_ms: float
+    wall_received_s: float  # time.perf_counter() when the frame arrived
+
+
+@dataclass(frozen=True)
+class DetectionResult:
+    """The detector's best box of one frame (None: no car found) and its angle at exposure."""
+
+    exposure_ns: int
+    box_xyxy_px: tuple[float, float, float, float] | None
+    score: float
+    theta_rad: float  # nan without a box
+    detector_ms: float
+
+
+@dataclass
+class FrameLog:
+    """One row of a run's per-frame log (``replay.csv``); steering and latency filled at the tick."""
+
+    stamp_ns: int
+    theta_near_rad: float = math.nan
+    theta_far_rad: float = math.nan
+    far_source: str = ""
+    box: tuple[float, float, float, float] | None = None
+    steering: float = math.nan
+    latency_ms: float = math.nan
+    decode_ms: float = math.nan
+    lane_ms: float = math.nan
+    features_ms: float = math.nan
+    detector_ms: float = math.nan
+    control_ms: float = math.nan
+    watchdog: bool = False
+
+
+def lane_path(cost: np.ndarray, cfg: CostMapFeatureConfig) -> np.ndarray:
+    """Lane-centre points (x forward, y left, m) in base_link from a cost map's row minima."""
+    h, w = cost.shape
+    pts = []
+    for r in PATH_ROWS:
+        if r >= h:
+            break
+        col = costmap_row_minimum(cost[h - 1 - r], cfg)
+        if math.isfinite(col):
+            pts.append(((r + 0.5) / PX_PER_M, ((w - 1) / 2.0 - col) / PX_PER_M))
+    return np.array(pts, dtype=float).reshape(-1, 2)
+
+
+def lookahead_angle(path_m: np.ndarray, ahead_m: float, max_offset_m: float = 4.0) -> Feature:
+    """Angle (rad, left positive) to the path point nearest to (``ahead_m``, 0); invalid when the
+    path is empty, the nearest point is an end of the path, or it is farther than ``max_offset_m``.
+    """
+    if len(path_m) < 2:
+        return Feature.invalid()
+    a, b = path_m[:-1], path_m[1:]
+    d = b - a
+    q = np.array([ahead_m, 0.0])
+    t = np.clip(
+        np.einsum("ij,ij->i", q - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-12), 0, 1
+    )
+    proj = a + t[:, None] * d
+    dist = np.hypot(*(proj - q).T)
+    i = int(np.argmin(dist))
+    if (i == 0 and t[0] <= 0.0) or (i == len(t) - 1 and t[-1] >= 1.0) or dist[i] > max_offset_m:
+        return Feature.invalid()  # the look-ahead point is beyond the lane the map shows
+    p = proj[i]
+    return Feature(math.atan2(float(p[1]), float(p[0])), True)
+
+
+def ground_range_m(box_xyxy_px: tuple[float, float, float, float], camera: CameraModel) -> float:
+    """Forward distance (m, base_link x) to where the box's bottom-centre pixel meets flat ground
+    (z = -AXLE_HEIGHT_M in base_link); nan when that ray does not reach the ground ahead."""
+    x0, _, x1, y1 = box_xyxy_px
+    ray_cam = np.linalg.solve(camera.K, np.array([0.5 * (x0 + x1), y1, 1.0]))
+    R, o = camera.base_T_cam[:3, :3], camera.base_T_cam[:3, 3]
+    d = R @ ray_cam
+    if d[2] >= -1e-6:
+        return math.nan
+    t = (-AXLE_HEIGHT_M - o[2]) / d[2]
+    x = float(o[0] + t * d[0])
+    return x if x > 0 else math.nan
+
+
+def to_frame(path_m: np.ndarray, motion: tuple[float, float, float]) -> np.ndarray:
+    """Points of base_link's frame at exposure in its frame after ``motion`` = (dx, dy, dyaw)."""
+    dx, dy, dyaw = motion
+    c, s = math.cos(dyaw), math.sin(dyaw)
+    rel = path_m - np.array([dx, dy])
+    return np.c_[c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]]
+
+
+class _AsyncDetector:
+    """The detector on a worker thread: the newest frame waiting replaces an older one."""
+
+    def __init__(self, run: Any) -> None:
+        self._run = run
+        self._cv = threading.Condition()
+        self._pending: tuple[int, np.ndarray] | None = None
+        self._stop = False
+        self._thread = threading.Thread(target=self._loop, name="detector", daemon=True)
+        self._thread.start()
+
+    def submit(self, exposure_ns: int, rgb: np.ndarray) -> None:
+        with self._cv:
+            self._pending = (exposure_ns, rgb)
+            self._cv.notify()
+
+    def _loop(self) -> None:
+        while True:
+            with self._cv:
+                while self._pending is None and not self._stop:
+                    self._cv.wait()
+                if self._stop:
+                    return
+                job, self._pending = self._pending, None
+            assert job is not None
+            self._run(*job)
+
+    def close(self) -> None:
+        with self._cv:
+            self._stop = True
+            self._cv.notify()
+        self._thread.join(timeout=5.0)
+
+
+class VisionSource:
+    """The vision feature source of :class:`CarStack` (see the module docstring)."""
+
+    def __init__(
+        self,
+        vehicle: VehicleConfig,
+        lane_net: LaneNet,
+        camera: CameraModel,
+        detector: Detector | None = None,
+    ) -> None:
+        rt = vehicle.runtime
+        if rt.mode not in MODES:
+            raise TwopointError(f"runtime.mode={rt.mode}: expected lanecost or follow")
+        if rt.mode == "follow" and detector is None:
+            raise TwopointError("runtime.mode=follow needs a detector (the bundle's detector.onnx)")
+        self.cfg = rt
+        self.near_m, self.far_m = vehicle.car.features.near_m, vehicle.car.features.far_m
+        self.lane_net, self.detector, self.camera = lane_net, detector, camera
+        self.motion: Any = None  # CarStack.relative_motion, set by VisionRuntime
+        self.far_source = ""  # where the last features' theta_far came from
+        self.frame: FrameResult | None = None  # the newest processed frame
+        self._lock = threading.Lock()
+        self.detection: DetectionResult | None = None  # the newest detector result
+        self.seen: DetectionResult | None = None  # the newest result WITH a box
+        self._last_detect_ns: int | None = None
+        self.logs: deque[FrameLog] = deque()  # frames processed, awaiting their tick
+        self.done: list[FrameLog] = []  # frames whose command has been sent
+        self._worker = (
+            _AsyncDetector(self._detect)
+            if detector is not None and rt.mode == "follow" and rt.detector_async
+            else None
+        )
+
+    # ----- frames ----------------------------------------------------------------------------------
+    def receive(self, topic: str, t_ns: int, msg: Any) -> None:
+        if topic != TOPIC_IMAGE_COMPRESSED:
+            return
+        t0 = time.perf_counter()
+        buf = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+        bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise TwopointError(f"{topic}: a frame at {t_ns} ns is not a decodable JPEG")
+        rgb = np.ascontiguousarray(bgr[..., ::-1])
+        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        self.on_frame(stamp, t_ns, rgb, (time.perf_counter() - t0) * 1e3, t0)
+
+    def on_frame(
+        self,
+        exposure_ns: int,
+        received_ns: int,
+        rgb: np.ndarray,
+        decode_ms: float = 0.0,
+        wall_s: float | None = None,
+    ) -> None:
+        """One decoded frame (uint8 RGB) exposed at ``exposure_ns``, arrived at ``received_ns``."""
+        wall0 = time.perf_counter() if wall_s is None else wall_s
+        t0 = time.perf_counter()
+        cost = np.asarray(self.lane_net.predict(rgb), dtype=np.float32)
+        t1 = time.perf_counter()
+        near, far = costmap_features(cost, self.cfg.costmap)
+        path = lane_path(cost, self.cfg.costmap)
+        t2 = time.perf_counter()
+        log = FrameLog(exposure_ns, decode_ms=decode_ms, lane_ms=(t1 - t0) * 1e3)
+        log.features_ms = (t2 - t1) * 1e3
+        res = FrameResult(
+            exposure_ns,
+            received_ns,
+            path,
+            near,
+            far,
+            decode_ms,
+            log.lane_ms,
+            log.features_ms,
+            wall0,
+        )
+        if (
+            self.detector is not None
+            and self.cfg.mode == "follow"
+            and self._detect_due(exposure_ns)
+        ):
+            if self._worker is not None:
+                self._worker.submit(exposure_ns, rgb)
+            else:
+                self._detect(exposure_ns, rgb)
+                log.detector_ms = self.detection.detector_ms if self.detection else math.nan
+        with self._lock:
+            self.frame = res
+            self.logs.append(log)
+
+    def _detect_due(self, exposure_ns: int) -> bool:
+        rate = self.cfg.detector_rate_hz
+        if rate <= 0 or self._last_detect_ns is None:
+            self._last_detect_ns = exposure_ns
+            return True
+        # within half a frame of the period: 20 Hz on a 40 Hz camera is every other frame
+        if (exposure_ns - self._last_detect_ns) * 1e-9 >= 1.0 / rate - 0.0125:
+            self._last_detect_ns = exposure_ns
+            return True
+        return False
+
+    def _detect(self, exposure_ns: int, rgb: np.ndarray) -> None:
+        assert self.detector is not None
+        t0 = time.perf_counter()
+        boxes = self.detector.detect(rgb)
+        ms = (time.perf_counter() - t0) * 1e3
+        box, score, theta = None, 0.0, math.nan
+        if boxes:
+            box, score = boxes[0]
+            f = detection_feature(box, self.camera.K, self.camera.width, self.cfg.detection, score)
+            if f.valid:
+                theta = f.theta_rad
+            else:
+                box = None
+        res = DetectionResult(exposure_ns, box, score, theta, ms)
+        with self._lock:
+            self.detection = res
+            if box is not None:
+                self.seen = res
+
+    # ----- features at a tick ----------------------------------------------------------------------
+    def features(self, t_ns: int, pose: PoseReading | None) -> Features:
+        with self._lock:
+            frame, seen = self.frame, self.seen
+        if frame is None:
+            return Features(Feature.invalid(), Feature.invalid())
+        if self.cfg.compensate_latency and self.motion is not None:
+            motion = self.motion(frame.exposure_ns, t_ns)
+            path = to_frame(frame.path_m, motion)
+            near = lookahead_angle(path, self.near_m)
+            far = lookahead_angle(path, self.far_m)
+        else:
+            motion = (0.0, 0.0, 0.0)
+            near, far = frame.near, frame.far
+        self.far_source = "lanecost"
+        if (
+            self.cfg.mode == "follow"
+            and seen is not None
+            and (t_ns - seen.exposure_ns) * 1e-9 <= self.cfg.lead_timeout_s
+        ):
+            dyaw = self.motion(seen.exposure_ns, t_ns)[2] if self.cfg.compensate_latency else 0.0
+            far = Feature(seen.theta_rad - dyaw, True)
+            self.far_source = "detector"
+        return Features(near, far)
+
+    def pop_pending(self) -> list[FrameLog]:
+        """The frames processed since the last call (their first command is being sent)."""
+        with self._lock:
+            pending = list(self.logs)
+            self.logs.clear()
+        return pending
+
+    def close(self) -> None:
+        if self._worker is not None:
+            self._worker.close()
+
+
+@dataclass(frozen=True)
+class RuntimeTick:
+    """One control step of the runtime: the stack's tick, and whether the watchdog overrode it."""
+
+    tick: Tick
+    command: ChassisCommand
+    watchdog: bool
+    frame_age_s: float  # tick - newest frame's exposure (nan before the first frame)
+    far_source: str
+
+
+@dataclass
+class LatencyStats:
+    """Per-stage wall-clock latency over a run (ms)."""
+
+    rows: list[FrameLog] = field(default_factory=list)
+
+    def summary(self) -> dict[str, float]:
+        out: dict[str, float] = {}
+        for name in (
+            "decode_ms",
+            "lane_ms",
+            "features_ms",
+            "detector_ms",
+            "control_ms",
+            "latency_ms",
+        ):
+            v = np.array([getattr(r, name) for r in self.rows], dtype=float)
+            v = v[np.isfinite(v)]
+            if v.size:
+                out[f"{name}_p50"] = float(np.percentile(v, 50))
+                out[f"{name}_p99"] = float(np.percentile(v, 99))
+                out[f"{name}_max"] = float(v.max())
+        return out
+
+
+class VisionRuntime:
+    """The car-side stack driven by the camera; see the module docstring.
+
+    ``receive(topic, t_ns, msg)`` takes the ROS messages (camera, IMU, wheel speeds), ``tick(t_ns)``
+    runs one control step. The callback API (``on_image``, ``on_imu``, ``on_wheel_speeds``,
+    ``step``) does the same from plain values, for a ROS node or another middleware.
+    """
+
+    def __init__(
+        self,
+        vehicle: VehicleConfig,
+        controller: Controller,
+        lane_net: LaneNet,
+        camera: CameraModel,
+        detector: Detector | None = None,
+    ) -> None:
+        if not vehicle.runtime.watchdog_s > 0:
+            raise TwopointError(f"runtime.watchdog_s={vehicle.runtime.watchdog_s}: must be > 0")
+        self.cfg = vehicle.runtime
+        self.source = VisionSource(vehicle, lane_net, camera, detector)
+        self.stack = CarStack(vehicle.car, controller, self.source, None)
+        self.source.motion = self.stack.relative_motion
+        self.latency = LatencyStats()
+        self.last: RuntimeTick | None = None
+
+    # ----- ROS messages ------------------------------------------------------------------------------
+    def receive(self, topic: str, t_ns: int, msg: Any) -> None:
+        """One message as the car's node receives it (record time ``t_ns``)."""
+        self.stack.receive(topic, t_ns, msg)
+
+    # ----- the callback API --------------------------------------------------------------------------
+    def on_image(self, exposure_ns: int, rgb: np.ndarray, received_ns: int) -> None:
+        """A camera frame: uint8 RGB (H, W, 3) of the calibrated camera, exposed at ``exposure_ns``."""
+        self.source.on_frame(exposure_ns, received_ns, rgb)
+
+    def on_imu(self, t_ns: int, gyro_z_rps: float) -> None:
+        """The IMU's yaw rate (rad/s, z up)."""
+        msg = SimpleNamespace(angular_velocity=SimpleNamespace(z=gyro_z_rps))
+        self.stack.receive(TOPIC_IMU, t_ns, msg)
+
+    def on_wheel_speeds(self, t_ns: int, lf: float, rf: float, lb: float, rb: float) -> None:
+        """The four wheel speeds (m/s)."""
+        msg = SimpleNamespace(lfSpeed=lf, rfSpeed=rf, lbSpeed=lb, rbSpeed=rb)
+        self.stack.receive(TOPIC_WHEELS, t_ns, msg)
+
+    def step(self, t_ns: int) -> ChassisCommand:
+        """One control step at ``t_ns``: the command to publish."""
+        return self.tick(t_ns).command
+
+    # ----- what the harness and the stack's users read -----------------------------------------------
+    @property
+    def dt_s(self) -> float:
+        return self.stack.dt_s
+
+    @property
+    def controller(self) -> Controller:
+        return self.stack.controller
+
+    @property
+    def rest_s(self) -> float:
+        return self.stack.rest_s
+
+    # ----- the control step --------------------------------------------------------------------------
+    def tick(self, t_ns: int) -> Tick:
+        """One control step at ``t_ns`` (the stack's tick with the watchdog's command; the
+        runtime's own view of it in ``self.last``)."""
+        t0 = time.perf_counter()
+        src = self.source
+        frame = src.frame
+        age = (t_ns - frame.exposure_ns) * 1e-9 if frame is not None else math.nan
+        src.far_source = ""
+        self.stack.controller.speed_mps = self.speed_target(t_ns)
+        tick = self.stack.tick(t_ns)
+        cmd = tick.command
+        # no frame yet, or the newest one is too old: stop
+        watchdog = not age <= self.cfg.watchdog_s
+        if watchdog:
+            cmd = ChassisCommand(
+                steering=cmd.steering, throttle=0.0, front_brake=1.0, sender=cmd.sender
+            )
+        control_ms = (time.perf_counter() - t0) * 1e3
+        for log in src.pop_pending():  # the frames this command is the first to use
+            log.steering, log.control_ms, log.watchdog = cmd.steering, control_ms, watchdog
+            f = tick.features
+            if f is not None:
+                log.theta_near_rad, log.theta_far_rad = f.near.theta_rad, f.far.theta_rad
+            log.far_source = src.far_source
+            seen = src.seen
+            if src.far_source == "detector" and seen is not None:
+                log.box = seen.box_xyxy_px
+            log.latency_ms = (
+                log.decode_ms
+                + log.lane_ms
+                + log.features_ms
+                + (log.detector_ms if math.isfinite(log.detector_ms) else 0.0)
+                + control_ms
+            )
+            src.done.append(log)
+            self.latency.rows.append(log)
+        self.last = RuntimeTick(tick, cmd, watchdog, age, src.far_source)
+        return replace(tick, command=cmd)
+
+    def speed_target(self, t_ns: int) -> float:
+        """The speed PID's target (m/s): the set speed, or in following mode the gap keeper's."""
+        rt, seen = self.cfg, self.source.seen
+        if rt.mode != "follow" or seen is None or seen.box_xyxy_px is None:
+            return rt.speed_mps
+        if (t_ns - seen.exposure_ns) * 1e-9 > rt.lead_timeout_s:
+            return rt.speed_mps
+        rng = ground_range_m(seen.box_xyxy_px, self.source.camera)
+        if not math.isfinite(rng):
+            return rt.speed_mps
+        v = rt.speed_mps + rt.gap_kp * (rng - rt.gap_m)
+        return min(max(v, 0.0), rt.gap_max_factor * rt.speed_mps)
+
+    def info(self) -> dict[str, Any]:
+        return {**self.stack.info(), "runtime_mode": self.cfg.mode, **self.latency.summary()}
+
+    def close(self) -> None:
+        self.source.close()

@@ -1,0 +1,55 @@
+"""The runtime a bundle describes: its networks in onnxruntime, its controller, its camera."""
+
+from __future__ import annotations
+
+from hydra.utils import instantiate
+
+from twopoint.deploy.bundle import load_bundle
+from twopoint.deploy.config import MODES
+from twopoint.deploy.onnx_models import DetectorOnnx, LaneCostOnnx
+from twopoint.deploy.runtime import VisionRuntime
+from twopoint.errors import TwopointError
+
+
+def runtime_from_bundle(
+    bundle: str, mode: str, speed_mps: float, threads: int = 1, detector_inline: bool = True
+) -> VisionRuntime:
+    """The on-vehicle runtime of ``bundle`` (verified first) in ``mode`` at ``speed_mps``.
+
+    The car runs what the bundle's vehicle.yaml says (controller, car stack, runtime); only the
+    mode, the speed target, the thread count and inline detection are the caller's.
+    """
+    if mode not in MODES:
+        raise TwopointError(f"mode={mode}: expected one of {', '.join(MODES)}")
+    b = load_bundle(bundle)
+    veh = b.vehicle
+    rt = veh.runtime
+    rt.mode, rt.speed_mps, rt.threads, rt.detector_async = (
+        mode,
+        speed_mps,
+        threads,
+        not detector_inline,
+    )
+    if mode == "follow" and b.detector_onnx is None:
+        raise TwopointError(f"bundle={bundle}: mode=follow needs a detector.onnx in the bundle")
+    lane = LaneCostOnnx(b.lanecost_onnx, threads=threads)
+    det = None
+    if mode == "follow":
+        assert b.detector_onnx is not None
+        det = DetectorOnnx(
+            b.detector_onnx,
+            threads=threads,
+            conf_thresh=rt.detection.min_confidence,
+            nms_iou=rt.nms_iou,
+        )
+    car = veh.car
+    controller = instantiate(
+        veh.controller,
+        _convert_="object",
+        vehicle=car.vehicle,
+        dt_s=1.0 / car.rate_hz,
+        speed_mps=speed_mps,
+        speed_pid=car.speed_pid,
+        features=car.features,
+    )
+    return VisionRuntime(veh, controller, lane, b.camera, det)

@@ -1,0 +1,332 @@
+"""The on-vehicle runtime (deploy/runtime.py), ``twopoint replay`` and ``twopoint drive`` in the
+vision modes.
+
+The lane net and the detector are real onnxruntime sessions of seeded random nets exported by
+``export_onnx`` (their outputs are arbitrary: these tests are about the runtime's timing rules, not
+the nets' accuracy), except where a test needs a detector that finds the car: there the detector
+is the ground-truth labelling of the run (autolabel's projected boxes), looked up by frame.
+Frames are those of a real 20 s field-world following run (``field_follow``).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from autolabel_helpers import FollowRun, label
+from cli_helpers import error_line, twopoint
+
+from twopoint.autorally import (
+    AXLE_HEIGHT_M,
+    TOPIC_IMAGE_COMPRESSED,
+    TOPIC_IMU,
+    TOPIC_WHEELS,
+)
+from twopoint.bags import read_messages, stamp_ns
+from twopoint.camera import CameraModel, project_world_points
+from twopoint.control.features import CostMapFeatureConfig
+from twopoint.deploy.bundle import build_bundle
+from twopoint.deploy.config import VehicleConfig
+from twopoint.deploy.onnx_models import LaneCostOnnx
+from twopoint.deploy.runtime import (
+    VisionRuntime,
+    ground_range_m,
+    lane_path,
+    lookahead_angle,
+    to_frame,
+)
+from twopoint.models.common.onnx_export import export_onnx
+from twopoint.models.lanecost.module import LaneCostModule
+from twopoint.models.yolov2.module import YoloV2Module
+from twopoint.poses import planar_matrix
+from twopoint.track import Track
+
+DT_NS = 25_000_000
+
+
+@pytest.fixture(scope="module")
+def nets(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """(lane net, detector) ONNX files of seeded random nets, small sizes."""
+    d = tmp_path_factory.mktemp("nets")
+    torch.manual_seed(0)
+    lane = LaneCostModule(net={"channels": 4, "depth": 3}).eval()
+    det = YoloV2Module("yolov2-tiny-voc", classes=1, width=128, height=96).eval()
+    export_onnx(lane, d / "lanecost.onnx")
+    export_onnx(det, d / "detector.onnx")
+    return d / "lanecost.onnx", d / "detector.onnx"
+
+
+@pytest.fixture(scope="module")
+def bundle(nets: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("bundle") / "car"
+    return build_bundle(out, nets[0], nets[1], VehicleConfig(), CameraModel.autorally())
+
+
+def _controller(veh: VehicleConfig):  # noqa: ANN202
+    from hydra.utils import instantiate
+
+    car = veh.car
+    return instantiate(
+        veh.controller,
+        _convert_="object",
+        vehicle=car.vehicle,
+        dt_s=1.0 / car.rate_hz,
+        speed_mps=veh.runtime.speed_mps,
+        speed_pid=car.speed_pid,
+        features=car.features,
+    )
+
+
+def _messages(bag: Path) -> list:
+    return list(read_messages(bag, [TOPIC_IMAGE_COMPRESSED, TOPIC_IMU, TOPIC_WHEELS]))
+
+
+def _drive_over(runtime: VisionRuntime, msgs: list, frames_until_ns: int | None = None) -> list:
+    """Feed the messages, ticking at 40 Hz on the bag clock; frames after ``frames_until_ns`` are
+    withheld (the camera stops). The runtime's ticks (t_ns, command, last) in order."""
+    ticks = []
+    t = msgs[0].t_ns
+    for m in msgs:
+        while t <= m.t_ns:
+            cmd = runtime.step(t)
+            ticks.append((t, cmd, runtime.last))
+            t += DT_NS
+        if m.topic == TOPIC_IMAGE_COMPRESSED and frames_until_ns is not None:
+            if m.t_ns > frames_until_ns:
+                continue
+        runtime.receive(m.topic, m.t_ns, m.msg)
+    cmd = runtime.step(t)  # the last frames' command
+    ticks.append((t, cmd, runtime.last))
+    return ticks
+
+
+# ----- geometry of the features -------------------------------------------------------------------
+def test_latency_compensation_sees_what_a_fresh_frame_would() -> None:
+    """A cost map drawn for the pose at exposure, carried by the car's motion to a later pose, gives
+    the angles of the map drawn at that later pose (to 0.3 deg); uncompensated it does not."""
+    from twopoint.autolabel.costmap import CenterlineField
+
+    t = np.linspace(0, 2 * np.pi, 2000, endpoint=False)
+    circle = Track(np.c_[8.0 * np.cos(t), 8.0 * np.sin(t)], 3.0)  # CCW, radius 8 m
+    field = CenterlineField(circle)
+    cfg = CostMapFeatureConfig()
+    # at exposure: on the circle at angle 0, heading north, 0.3 m left of the centerline
+    pose0 = (7.7, 0.0, math.pi / 2)
+    # 0.3 s later at 4 m/s: 1.2 m along the lane, turned with it, 0.2 m farther right
+    phi = 1.2 / 8.0
+    r1 = 7.9
+    pose1 = (r1 * math.cos(phi), r1 * math.sin(phi), math.pi / 2 + phi)
+    m0 = field.cost(planar_matrix(*pose0))
+    m1 = field.cost(planar_matrix(*pose1))
+    # pose1 in pose0's frame
+    dx, dy = pose1[0] - pose0[0], pose1[1] - pose0[1]
+    c, s = math.cos(pose0[2]), math.sin(pose0[2])
+    motion = (c * dx + s * dy, -s * dx + c * dy, phi)
+    carried = to_frame(lane_path(m0, cfg), motion)
+    fresh = lane_path(m1, cfg)
+    for ahead in (1.0, 3.0):
+        a = lookahead_angle(carried, ahead)
+        b = lookahead_angle(fresh, ahead)
+        stale = lookahead_angle(lane_path(m0, cfg), ahead)
+        assert a.valid and b.valid
+        assert abs(math.degrees(a.theta_rad - b.theta_rad)) < 0.3
+        assert abs(math.degrees(stale.theta_rad - b.theta_rad)) > 3.0
+    # a lane shown only up to 2 m cannot give the 3 m point
+    assert not lookahead_angle(fresh[fresh[:, 0] < 2.0], 3.0).valid
+
+
+def test_ground_range_of_a_box_bottom() -> None:
+    """The box whose bottom-centre is the image of a ground point 3.5 m ahead gives 3.5 m."""
+    cam = CameraModel.autorally()
+    uv, _ = project_world_points(cam, np.eye(4), np.array([[3.5, 0.2, -AXLE_HEIGHT_M]]))
+    u, v = float(uv[0, 0]), float(uv[0, 1])
+    assert ground_range_m((u - 30, v - 40, u + 30, v), cam) == pytest.approx(3.5, abs=1e-6)
+    assert math.isnan(ground_range_m((0, 0, 10, 100), cam))  # above the horizon
+
+
+# ----- the watchdog and the fallback ----------------------------------------------------------------
+def test_watchdog_brakes_within_one_control_period(
+    nets: tuple[Path, Path], field_follow: FollowRun
+) -> None:
+    veh = VehicleConfig()
+    rt = VisionRuntime(veh, _controller(veh), LaneCostOnnx(nets[0]), CameraModel.autorally())
+    msgs = _messages(field_follow.bag)
+    stop_ns = msgs[0].t_ns + 6_000_000_000  # the camera stops after 6 s; IMU, wheels go on
+    ticks = _drive_over(rt, msgs, frames_until_ns=stop_ns)
+    newest = max(
+        stamp_ns(m.msg.header)
+        for m in msgs
+        if m.topic == TOPIC_IMAGE_COMPRESSED and m.t_ns <= stop_ns
+    )
+    rest_end = msgs[0].t_ns + int(veh.car.rest_s * 1e9) + DT_NS
+    driving = [(t, c, last) for t, c, last in ticks if rest_end <= t]
+    before = [(t, c) for t, c, last in driving if t <= newest + 0.2e9]
+    after = [(t, c) for t, c, last in driving if t > newest + 0.2e9]
+    assert before and after
+    assert all(c.front_brake == 0.0 and c.throttle > 0 for t, c in before[-40:])
+    first = after[0]
+    assert first[0] - (newest + 0.2e9) <= DT_NS  # within one control period
+    assert all(c.front_brake == 1.0 and c.throttle == 0.0 for _, c in after)
+
+
+def _oracle_detector(run: FollowRun, tmp: Path):  # noqa: ANN202
+    """Detector from the run's ground-truth labels: the box of the frame with these pixels."""
+    d = label(run, tmp / "gt_labels", run.gt, run.lead_gt)
+    coco = json.loads((d / "boxes.json").read_text())
+    box_of = {}
+    for a in coco["annotations"]:
+        x, y, w, h = a["bbox"]
+        box_of[a["image_id"]] = (x, y, x + w, y + h)
+    by_pixels = {}
+    for im in coco["images"]:
+        bgr = cv2.imread(str(d / im["file_name"]))
+        key = hashlib.sha1(np.ascontiguousarray(bgr[..., ::-1]).tobytes()).hexdigest()
+        by_pixels[key] = box_of.get(im["id"])
+
+    class Oracle:
+        blind_after: int | None = None  # frames seen after this many: nothing found
+        calls = 0
+
+        def detect(self, rgb: np.ndarray) -> list:
+            self.calls += 1
+            if self.blind_after is not None and self.calls > self.blind_after:
+                return []
+            box = by_pixels.get(hashlib.sha1(rgb.tobytes()).hexdigest())
+            return [] if box is None else [(box, 0.9)]
+
+    return Oracle()
+
+
+def test_lost_leading_car_falls_back_to_the_lane_net(
+    nets: tuple[Path, Path], field_follow: FollowRun, tmp_path: Path
+) -> None:
+    veh = VehicleConfig()
+    veh.runtime.mode, veh.runtime.detector_async = "follow", False
+    veh.runtime.detector_rate_hz = 0.0  # every frame: the oracle is asked once per frame
+    oracle = _oracle_detector(field_follow, tmp_path)
+    rt = VisionRuntime(
+        veh, _controller(veh), LaneCostOnnx(nets[0]), CameraModel.autorally(), oracle
+    )
+    msgs = _messages(field_follow.bag)
+    frames = [m for m in msgs if m.topic == TOPIC_IMAGE_COMPRESSED]
+    blind_at = 400  # frames: the car is in view then (the run starts with it 3.5 m ahead)
+    oracle.blind_after = blind_at
+    last_seen = stamp_ns(frames[blind_at - 1].msg.header)
+    ticks = _drive_over(rt, msgs)
+    srcs = [(t, last.far_source) for t, _, last in ticks if last.tick.driving]
+    seen_phase = [s for t, s in srcs if last_seen - 3e9 < t <= last_seen]
+    assert seen_phase.count("detector") >= 0.95 * len(seen_phase)
+    # within the 0.5 s timeout the last box still steers; after it the cost map's far point
+    hold = [s for t, s in srcs if last_seen + 0.1e9 < t <= last_seen + 0.45e9]
+    lost = [s for t, s in srcs if t > last_seen + 0.55e9]
+    assert hold and set(hold) == {"detector"}
+    assert lost and set(lost) == {"lanecost"}
+    rows = rt.source.done
+    assert len(rows) == len(frames)
+    assert all(r.box is None for r in rows if r.stamp_ns > last_seen + 0.6e9)
+
+
+# ----- the commands ----------------------------------------------------------------------------------
+def test_replay_writes_commands_and_one_row_per_frame(
+    bundle: Path, field_follow: FollowRun, tmp_path: Path
+) -> None:
+    out = tmp_path / "replay"
+    r = twopoint(
+        None,
+        "replay",
+        f"bag={field_follow.bag}",
+        f"bundle={bundle}",
+        "mode=follow",
+        f"out={out}",
+        "progress=false",
+    )
+    assert r.returncode == 0, r.stderr
+    msgs = _messages(field_follow.bag)
+    n_frames = sum(m.topic == TOPIC_IMAGE_COMPRESSED for m in msgs)
+    with (out / "replay.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == n_frames
+    assert list(rows[0]) == [
+        "stamp_ns",
+        "theta_near_rad",
+        "theta_far_rad",
+        "far_source",
+        "box_x0",
+        "box_y0",
+        "box_x1",
+        "box_y1",
+        "steering",
+        "latency_ms",
+    ]
+    stamps = [int(r["stamp_ns"]) for r in rows]
+    assert stamps == sorted(stamps)
+    assert all(float(r["latency_ms"]) > 0 for r in rows)
+    cmds = list(read_messages(out / "replay.bag", ["/tpvdcm/chassisCommand"]))
+    span_s = (msgs[-1].t_ns - msgs[0].t_ns) * 1e-9
+    assert abs(len(cmds) - span_s * 40) <= 2
+    # the same replay again gives the same commands (inline detector, no wall-clock in the loop)
+    r2 = twopoint(
+        None,
+        "replay",
+        f"bag={field_follow.bag}",
+        f"bundle={bundle}",
+        "mode=follow",
+        f"out={tmp_path / 'again'}",
+        "progress=false",
+    )
+    assert r2.returncode == 0
+    again = list(read_messages(tmp_path / "again" / "replay.bag", ["/tpvdcm/chassisCommand"]))
+    assert [c.msg.steering for c in again] == [c.msg.steering for c in cmds]
+
+
+def test_replay_refuses_a_tampered_bundle(
+    bundle: Path, field_follow: FollowRun, tmp_path: Path
+) -> None:
+    import shutil
+
+    bad = tmp_path / "bad"
+    shutil.copytree(bundle, bad)
+    data = bytearray((bad / "lanecost.onnx").read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    (bad / "lanecost.onnx").write_bytes(bytes(data))
+    out = tmp_path / "replay"
+    r = twopoint(None, "replay", f"bag={field_follow.bag}", f"bundle={bad}", f"out={out}")
+    assert "lanecost.onnx" in error_line(r, "replay")
+    assert not out.exists()
+
+
+def test_drive_in_lanecost_mode_runs_the_bundle(bundle: Path, tmp_path: Path) -> None:
+    out = tmp_path / "drive"
+    r = twopoint(
+        None,
+        "drive",
+        "mode=lanecost",
+        f"bundle={bundle}",
+        "duration_s=4",
+        "fail_on_contact=false",
+        "write_bag=false",
+        "world=ideal",
+        "speed=1.5",
+        f"out={out}",
+        "progress=false",
+    )
+    assert r.returncode == 0, r.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["mode"] == "lanecost" and m["bundle"] == str(bundle)
+    assert 4 * 40 - 10 <= m["frames"] <= 4 * 40 + 2  # the camera at 40 Hz, the first late
+    assert m["latency"]["latency_ms_p50"] > 0
+    with (out / "frames.csv").open() as fh:
+        assert len(list(csv.DictReader(fh))) == m["frames"]
+    assert (out / "trajectory.png").stat().st_size > 0
+
+
+def test_drive_vision_mode_needs_a_bundle(tmp_path: Path) -> None:
+    r = twopoint(None, "drive", "mode=follow", f"out={tmp_path / 'd'}")
+    assert "bundle=" in error_line(r, "drive")
