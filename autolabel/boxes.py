@@ -13,10 +13,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from twopoint.autorally import car_box_corners_base
-from twopoint.camera import CameraModel, project_world_points
-
-MIN_DEPTH_M = 0.05  # a corner nearer than this to the optical plane counts as behind the camera
+from twopoint.camera import CameraModel, car_box_px
 
 
 class Drop(StrEnum):
@@ -69,13 +66,10 @@ def project_box(
     cfg: BoxConfig,
 ) -> BoxLabel:
     """The lead's box in the ego camera's image, or why there is none."""
-    corners_world = car_box_corners_base() @ world_T_lead[:3, :3].T + world_T_lead[:3, 3]
-    uv, z = project_world_points(camera, world_T_ego, corners_world)
-    if np.any(z < MIN_DEPTH_M):
+    full = car_box_px(camera, world_T_ego, world_T_lead)
+    if full is None:
         return BoxLabel(None, Drop.BEHIND)
-    x0, y0 = (float(v) for v in uv.min(axis=0))
-    x1, y1 = (float(v) for v in uv.max(axis=0))
-    full = (x0, y0, x1, y1)
+    x0, y0, x1, y1 = full
     cx0, cy0 = max(x0, 0.0), max(y0, 0.0)
     cx1, cy1 = min(x1, float(camera.width)), min(y1, float(camera.height))
     if cx1 <= cx0 or cy1 <= cy0:

@@ -180,7 +180,7 @@ def make_corpus(cfg: CorpusConfig) -> list[Path]:
             f"stride={cfg.stride}",
             "hydra/launcher=joblib",
             f"hydra.launcher.n_jobs={cfg.n_jobs}",
-            "hydra.sweep.dir=.",
+            f"hydra.sweep.dir={root.resolve()}",  # its multirun.yaml beside the runs
             "hydra.sweep.subdir=.",
         ]
         if cfg.sim_overrides:

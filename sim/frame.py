@@ -19,14 +19,12 @@ import cv2
 import numpy as np
 
 from twopoint.atomic import write_bytes
-from twopoint.autorally import TOPIC_IMAGE_COMPRESSED, TOPIC_IMAGE_RAW, car_box_corners_base
+from twopoint.autorally import TOPIC_IMAGE_COMPRESSED, TOPIC_IMAGE_RAW
 from twopoint.bags import bag_topics, open_bag
-from twopoint.camera import CameraModel, camera_from_bag, project_world_points
+from twopoint.camera import CameraModel, camera_from_bag, car_box_px
 from twopoint.errors import TwopointError
 from twopoint.images import decode_image
 from twopoint.poses import read_ground_truth
-
-MIN_DEPTH_M = 0.05  # every box corner at least this far in front of the camera
 
 
 @dataclass
@@ -54,11 +52,10 @@ def lead_in_view(
     min_inside: float,
 ) -> bool:
     """Whether the lead's 1.0 x 0.6 x 0.4 m box is in front of the camera and in the image."""
-    corners = car_box_corners_base() @ world_T_lead[:3, :3].T + world_T_lead[:3, 3]
-    uv, z = project_world_points(camera, world_T_base, corners)
-    if np.any(z <= MIN_DEPTH_M):
+    box = car_box_px(camera, world_T_base, world_T_lead)
+    if box is None:
         return False
-    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    lo, hi = np.array(box[:2]), np.array(box[2:])
     area = float(np.prod(hi - lo))
     if hi[1] - lo[1] < min_box_px or area <= 0:
         return False

@@ -259,3 +259,22 @@ def load_intrinsics(path: str | os.PathLike[str], base_T_cam: np.ndarray) -> Cam
         D=D if D.size else np.zeros(5),
         frame_id=str(data.get("camera_name") or FRAME_CAMERA),
     )
+
+
+MIN_BOX_DEPTH_M = 0.05  # a box corner nearer than this to the optical plane counts as behind
+
+
+def car_box_px(
+    camera: CameraModel, world_T_base: np.ndarray, world_T_car: np.ndarray
+) -> tuple[float, float, float, float] | None:
+    """The unclipped image box (x0, y0, x1, y1, px) of a car's body box (``car_box_corners_base``)
+    at ``world_T_car`` seen from base_link at ``world_T_base``; None when a corner is behind the
+    camera (nearer than ``MIN_BOX_DEPTH_M`` to its optical plane)."""
+    from twopoint.autorally import car_box_corners_base
+
+    corners = car_box_corners_base() @ world_T_car[:3, :3].T + world_T_car[:3, 3]
+    uv, z = project_world_points(camera, world_T_base, corners)
+    if np.any(z < MIN_BOX_DEPTH_M):
+        return None
+    (x0, y0), (x1, y1) = uv.min(axis=0), uv.max(axis=0)
+    return float(x0), float(y0), float(x1), float(y1)
