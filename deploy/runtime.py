@@ -50,7 +50,6 @@ from twopoint.control.features import (
     Feature,
     Features,
     costmap_features,
-    costmap_row_minimum,
     detection_feature,
 )
 from twopoint.control.prediction import PoseReading
@@ -119,17 +118,67 @@ class FrameLog:
     watchdog: bool = False
 
 
+TRACE_WINDOW_PX = 8  # a row's trough is searched within this many columns of the row below's
+START_WINDOW_PX = 40  # the lowest row's within this many of the centre (the car is on its lane)
+TROUGH_DELTA = 0.05  # a trough: the columns within this much cost of the row's minimum
+MAX_TROUGH_PX = 30  # wider than this (2 m): no clear lane in the row
+
+
 def lane_path(cost: np.ndarray, cfg: CostMapFeatureConfig) -> np.ndarray:
-    """Lane-centre points (x forward, y left, m) in base_link from a cost map's row minima."""
+    """Lane-centre points (x forward, y left, m) in base_link from a cost map's row troughs.
+
+    Traced from the bottom up: the lowest row with a clear trough within ``START_WINDOW_PX`` of
+    the centre column starts the lane; each row above is searched within ``TRACE_WINDOW_PX``
+    columns of the last point found, so another stretch of track in view (a hairpin, the far side
+    of a peanut's waist) is not taken for this one. A row's point is the centre of its trough (the
+    columns within ``TROUGH_DELTA`` of the minimum, weighted by how far below that level they lie):
+    a net trained with L1 predicts flat-bottomed troughs whose argmin (and a three-point parabola
+    around it) wanders or fails, while their centre stays on the lane (docs/runtime.md).
+    """
     h, w = cost.shape
-    pts = []
+    pts: list[tuple[float, float]] = []
+    prev: float | None = None
     for r in PATH_ROWS:
         if r >= h:
             break
-        col = costmap_row_minimum(cost[h - 1 - r], cfg)
+        row = cost[h - 1 - r]
+        if prev is None:
+            col = trough_centre(row, (w - 1) / 2.0, START_WINDOW_PX, cfg)
+        else:
+            col = trough_centre(row, prev, TRACE_WINDOW_PX, cfg)
         if math.isfinite(col):
             pts.append(((r + 0.5) / PX_PER_M, ((w - 1) / 2.0 - col) / PX_PER_M))
+            prev = col
     return np.array(pts, dtype=float).reshape(-1, 2)
+
+
+def trough_centre(
+    row: np.ndarray, near_col: float, window_px: int, cfg: CostMapFeatureConfig
+) -> float:
+    """Sub-pixel centre of the trough of ``row`` whose minimum lies within ``window_px`` of
+    ``near_col``; nan without one (a contrast below ``min_contrast``, a trough at the image edge
+    or wider than MAX_TROUGH_PX)."""
+    n = len(row)
+    lo = max(int(math.floor(near_col)) - window_px, 0)
+    hi = min(int(math.ceil(near_col)) + window_px + 1, n)
+    if hi - lo < 3 or not np.all(np.isfinite(row)):
+        return math.nan
+    j = lo + int(np.argmin(row[lo:hi]))
+    low = float(row[j])
+    if float(np.median(row)) - low < cfg.min_contrast:
+        return math.nan
+    level = low + TROUGH_DELTA
+    a = j
+    while a > 0 and row[a - 1] <= level:
+        a -= 1
+    b = j
+    while b < n - 1 and row[b + 1] <= level:
+        b += 1
+    margin = max(1, cfg.edge_margin_px)
+    if a < margin or b > n - 1 - margin or b - a + 1 > MAX_TROUGH_PX:
+        return math.nan
+    weights = level - row[a : b + 1]
+    return float(np.dot(np.arange(a, b + 1), weights) / weights.sum())
 
 
 def lookahead_angle(path_m: np.ndarray, ahead_m: float, max_offset_m: float = 4.0) -> Feature:

@@ -17,4 +17,5 @@ gain_mean: 1.0
 gain_std: 0.1
 gain_min: 0.8
 gain_max: 1.05
+hflip: 0.5           # beyond the paper: mirror frame and cost map left-right (both turn directions)
 seed: ${seed}

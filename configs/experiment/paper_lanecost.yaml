@@ -14,6 +14,7 @@ data:
   batch_size: 10
   num_workers: 4
   pin_memory: true
+  hflip: 0.0  # the paper: colour gains only
 trainer:
   max_steps: 100000
   val_check_interval: 2000

@@ -22,6 +22,10 @@ Augmentation (train only, the paper's): each colour channel of each frame is mul
 drawn from N(gain_mean, gain_std) and clipped to [gain_min, gain_max]. It is applied to the batch in
 ``on_after_batch_transfer`` (on the device) from a generator seeded by (seed, global step, rank),
 so it is the same whatever the number of workers, and continues identically after a resume.
+Beyond the paper, ``hflip`` is the probability that a training frame and its cost map are both
+mirrored left-right (a mirrored world: a left turn becomes a right one): a track driven one way
+round (paper_oval turns only left) otherwise teaches the net only one sign of curvature
+(docs/lanecost.md). It draws from its own stream of the same (seed, step, rank).
 """
 
 from __future__ import annotations
@@ -257,6 +261,7 @@ class LaneCostDataModule(L.LightningDataModule):
         gain_std: float = 0.1,
         gain_min: float = 0.8,
         gain_max: float = 1.05,
+        hflip: float = 0.0,
         seed: int = 0,
     ) -> None:
         super().__init__()
@@ -271,6 +276,9 @@ class LaneCostDataModule(L.LightningDataModule):
         self.cache_dir = cache_dir
         self.augment = augment
         self.gain = (gain_mean, gain_std, gain_min, gain_max)
+        if not 0.0 <= hflip <= 1.0:
+            raise TwopointError(f"data.hflip={hflip}: a probability in [0, 1]")
+        self.hflip = hflip
         self.seed = seed
         self.runs: list[Run] = []
         self.datasets: dict[str, LaneCostDataset] = {}
@@ -359,4 +367,10 @@ class LaneCostDataModule(L.LightningDataModule):
             img.shape[0], self.seed, trainer.global_step, trainer.global_rank, *self.gain
         )
         batch["image"] = (img * gains.to(img.device)).clamp_(0.0, 1.0)
+        if self.hflip > 0:
+            rng = np.random.default_rng([self.seed, trainer.global_step, trainer.global_rank, 1])
+            flip = torch.from_numpy(rng.random(img.shape[0]) < self.hflip).to(img.device)
+            for key in ("image", "cost"):
+                x = batch[key]
+                batch[key] = torch.where(flip[:, None, None, None], x.flip(-1), x)
         return batch

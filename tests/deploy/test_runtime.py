@@ -142,6 +142,24 @@ def test_latency_compensation_sees_what_a_fresh_frame_would() -> None:
     assert not lookahead_angle(fresh[fresh[:, 0] < 2.0], 3.0).valid
 
 
+def test_lane_path_follows_flat_troughs_and_ignores_other_track_in_view() -> None:
+    """A net's flat-bottomed trough (6 px at 0.02) is read at its centre; a deeper trough of
+    another stretch of track near the image edge is not taken for the lane."""
+    cost = np.ones((128, 160), np.float32)
+    for r in range(128):
+        c = 70 + (127 - r) // 16  # drifting right as it goes up: 70 at the bottom, 77 at the top
+        cost[r, c - 3 : c + 3] = 0.02  # flat bottom, centre c - 0.5
+        cost[r, c - 6 : c - 3] = 0.5
+        cost[r, c + 3 : c + 6] = 0.5
+        cost[r, 8:14] = 0.0  # deeper, far left
+    path = lane_path(cost, CostMapFeatureConfig())
+    assert len(path) == len(range(3, 100, 3))
+    for (x, y), r in zip(path, range(3, 100, 3), strict=True):
+        col = 70 + r // 16 - 0.5
+        assert x == pytest.approx((r + 0.5) / 15)
+        assert y == pytest.approx((79.5 - col) / 15, abs=1e-6)
+
+
 def test_ground_range_of_a_box_bottom() -> None:
     """The box whose bottom-centre is the image of a ground point 3.5 m ahead gives 3.5 m."""
     cam = CameraModel.autorally()

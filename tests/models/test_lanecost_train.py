@@ -102,6 +102,24 @@ def test_channel_gains_are_seeded_and_clipped() -> None:
     assert not torch.equal(g, channel_gains(1000, 0, 6, 0, 1.0, 0.1, 0.8, 1.05))
 
 
+def test_hflip_mirrors_frame_and_cost_map_together() -> None:
+    """hflip: a frame is mirrored exactly when its cost map is, about half of them at 0.5."""
+    from types import SimpleNamespace
+
+    dm = LaneCostDataModule(dirs=[], gain_std=0.0, hflip=0.5, seed=3)  # gains all 1
+    dm.trainer = SimpleNamespace(training=True, global_step=7, global_rank=0)  # type: ignore[assignment]
+    g = torch.Generator().manual_seed(0)
+    img, cost = torch.rand(400, 3, 8, 10, generator=g), torch.rand(400, 1, 8, 10, generator=g)
+    out = dm.on_after_batch_transfer({"image": img.clone(), "cost": cost.clone()}, 0)
+    flipped_img = (out["image"] == img.flip(-1)).flatten(1).all(1)
+    flipped_cost = (out["cost"] == cost.flip(-1)).flatten(1).all(1)
+    same_img = (out["image"] == img).flatten(1).all(1)
+    assert torch.equal(flipped_img, flipped_cost) and torch.equal(flipped_img, ~same_img)
+    assert 150 < int(flipped_img.sum()) < 250
+    with pytest.raises(TwopointError, match="hflip"):
+        LaneCostDataModule(dirs=[], hflip=1.5)
+
+
 def test_a_few_steps_decrease_the_loss(lanecost_runs: Path, tmp_path: Path) -> None:
     summary = train_steps(lanecost_runs, tmp_path, 20)
     l1 = [v for _, v in logged(tmp_path, "train/l1")]
