@@ -56,11 +56,11 @@ class DemoConfig(WorldConfig):
     progress: bool = True
     # experiments 2 and 3: the labelled corpus, the two networks, the bundle, the vision drives
     vision: bool = True  # false: experiment 1 only (the stages above)
-    corpus_seeds: list[int] = field(default_factory=lambda: [1])
-    corpus_val_seeds: list[int] = field(default_factory=lambda: [2])
+    corpus_seeds: list[int] = field(default_factory=lambda: [1, 2])
+    corpus_val_seeds: list[int] = field(default_factory=lambda: [3])
     corpus_laps: float = 2.0
-    lanecost_steps: int = 1500  # sized for 2 CPU cores (the paper's recipe: experiment=paper_*)
-    yolov2_steps: int = 500
+    lanecost_steps: int = 3000  # sized for 2 CPU cores (the paper's recipe: experiment=paper_*)
+    yolov2_steps: int = 800
     yolov2_size: list[int] = field(default_factory=lambda: [160, 128])  # width, height
     threads: int = 2  # torch threads of the training stages
     drive_overrides: list[str] = field(default_factory=list)  # more overrides of the vision drives
@@ -179,7 +179,8 @@ def _fmt(v: Any, nd: int = 4) -> str:
 
 def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
     """``<out>/report.md``: the paper's figure beside ours, the stages, the plots."""
-    L: list[str] = ["# twopoint demo: experiment 1 of the paper (centerline following)", ""]
+    title = "the paper's three experiments" if cfg.vision else "experiment 1 of the paper"
+    L: list[str] = [f"# twopoint demo: {title}", "", "## Experiment 1: centerline following", ""]
     d = runner.get("drive tpvdcm")
     L += [
         f"World `{cfg.world_name}` (configs/world/{cfg.world_name}.yaml), track `{cfg.track}`, {cfg.laps} laps "
@@ -189,7 +190,7 @@ def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
         "scored against the true track. The simulated camera is off in experiment 1: centerline "
         "mode does not use images.",
         "",
-        "## Result",
+        "### Result",
         "",
         "The paper measured the error from its surveyed centerline (its ground truth); we report it "
         "from the surveyed centerline and from the true one (the simulator's): a person's survey lap "

@@ -64,7 +64,7 @@ def run_vision_stages(cfg: Any, out: Path, runner: Any, centerline: Path, log: P
         )
         dirs = sorted(p.name for p in runs.iterdir() if (p / "manifest.json").is_file())
         frames = sum(
-            json.loads((runs / d / "manifest.json").read_text()).get("frames", 0) for d in dirs
+            json.loads((runs / d / "manifest.json").read_text())["counts"]["labelled"] for d in dirs
         )
         return {"runs": dirs, "frames": frames}
 

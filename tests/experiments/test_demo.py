@@ -50,6 +50,8 @@ def test_demo_vision_stages_run_and_a_stage_reruns_alone(tmp_path: Path) -> None
         "laps=1",
         "baselines=[]",
         "corpus_laps=0.4",
+        "corpus_seeds=[1]",
+        "corpus_val_seeds=[2]",
         "lanecost_steps=4",
         "yolov2_steps=2",
         "yolov2_size=[64,64]",
