@@ -53,6 +53,22 @@ class CarConfig:
     delay_estimation: DelayEstimationConfig = field(default_factory=DelayEstimationConfig)
 
 
+def build_controller(controller: Any, car: CarConfig, speed_mps: float) -> Controller:
+    """The controller of a ``controller`` group config (its ``_target_``) with the car's own
+    vehicle model, control period, speed PID and look-ahead distances, holding ``speed_mps``."""
+    from hydra.utils import instantiate
+
+    return instantiate(
+        controller,
+        _convert_="object",
+        vehicle=car.vehicle,
+        dt_s=1.0 / car.rate_hz,
+        speed_mps=speed_mps,
+        speed_pid=car.speed_pid,
+        features=car.features,
+    )
+
+
 class FeatureSource(Protocol):
     """Turns what the car sees into :class:`Features` (``receive`` sees every message first)."""
 

@@ -25,7 +25,6 @@ import json
 import os
 import re
 import shutil
-import subprocess
 import tarfile
 import tempfile
 import zlib
@@ -51,6 +50,7 @@ from twopoint.camera import (
 )
 from twopoint.deploy.config import MODES, VehicleConfig
 from twopoint.errors import TwopointError
+from twopoint.provenance import git_commit
 
 FORMAT = "twopoint-bundle"
 FORMAT_VERSION = 1
@@ -170,7 +170,7 @@ def build_bundle(
             version=str(version),
             twopoint_version=twopoint.__version__,
             created=created.isoformat().replace("+00:00", "Z"),
-            git_commit=_git_commit(),
+            git_commit=git_commit(),
             files=files,
         )
         (partial / MANIFEST).write_text(json.dumps(manifest.to_dict(), indent=2) + "\n")
@@ -337,25 +337,6 @@ def _entry(path: Path) -> FileEntry:
             h.update(chunk)
             size += len(chunk)
     return FileEntry(sha256=h.hexdigest(), size=size)
-
-
-def _git_commit() -> str:
-    """``git rev-parse HEAD`` of the twopoint checkout, or "unknown" (no git, not a checkout)."""
-    src = Path(__file__).resolve().parents[1]
-    env = {**os.environ, "GIT_TERMINAL_PROMPT": "0", "GIT_OPTIONAL_LOCKS": "0"}
-    try:
-        res = subprocess.run(
-            ["git", "-C", str(src), "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            env=env,
-            check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    commit = res.stdout.strip()
-    return commit if res.returncode == 0 and re.fullmatch(r"[0-9a-f]{40,64}", commit) else "unknown"
 
 
 # ----- verifying -----------------------------------------------------------------------------------

@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-from hydra.utils import instantiate
-
+from twopoint.control.stack import build_controller
 from twopoint.deploy.bundle import load_bundle
 from twopoint.deploy.config import MODES
 from twopoint.deploy.onnx_models import DetectorOnnx, LaneCostOnnx
@@ -42,14 +41,5 @@ def runtime_from_bundle(
             conf_thresh=rt.detection.min_confidence,
             nms_iou=rt.nms_iou,
         )
-    car = veh.car
-    controller = instantiate(
-        veh.controller,
-        _convert_="object",
-        vehicle=car.vehicle,
-        dt_s=1.0 / car.rate_hz,
-        speed_mps=speed_mps,
-        speed_pid=car.speed_pid,
-        features=car.features,
-    )
+    controller = build_controller(veh.controller, veh.car, speed_mps)
     return VisionRuntime(veh, controller, lane, b.camera, det)

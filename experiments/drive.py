@@ -20,12 +20,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from hydra.utils import instantiate
 from omegaconf import MISSING
 
 from twopoint.atomic import atomic_path, write_json
 from twopoint.control.controllers import Controller, ControllerConfig
-from twopoint.control.stack import CarConfig, CarStack, CenterlineSource
+from twopoint.control.stack import CarConfig, CarStack, CenterlineSource, build_controller
 from twopoint.errors import TwopointError
 from twopoint.experiments.loop import LoopConfig, LoopResult, run_loop
 from twopoint.experiments.metrics import RunMetrics, distance_to_recent_path, score_run
@@ -165,18 +164,9 @@ def _write_trace(path: Path, result: LoopResult) -> None:
             w.writerow([f"{v:.6g}" for v in r])
 
 
-def build_controller(cfg: DriveConfig) -> Controller:
+def drive_controller(cfg: DriveConfig) -> Controller:
     """The controller of ``cfg.controller`` (its ``_target_``) with the car's own vehicle model."""
-    car = cfg.car
-    return instantiate(
-        cfg.controller,
-        _convert_="object",
-        vehicle=car.vehicle,
-        dt_s=1.0 / car.rate_hz,
-        speed_mps=cfg.speed,
-        speed_pid=car.speed_pid,
-        features=car.features,
-    )
+    return build_controller(cfg.controller, cfg.car, cfg.speed)
 
 
 def build_stack(cfg: DriveConfig, centerline: Track) -> CarStack:
@@ -190,7 +180,7 @@ def build_stack(cfg: DriveConfig, centerline: Track) -> CarStack:
 
         estimator = OnlineEstimator(cfg.localizer, cfg.estimator)
     source = CenterlineSource(centerline, cfg.car.features)
-    return CarStack(cfg.car, build_controller(cfg), source, estimator)  # type: ignore[arg-type]
+    return CarStack(cfg.car, drive_controller(cfg), source, estimator)  # type: ignore[arg-type]
 
 
 def drive(cfg: DriveConfig) -> DriveOutcome:

@@ -29,7 +29,6 @@ import hashlib
 import inspect
 import io
 import json
-import subprocess
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -44,6 +43,7 @@ from torch import nn
 
 from twopoint.atomic import write_bytes
 from twopoint.errors import TwopointError
+from twopoint.provenance import git_commit, package_version
 
 OPSET = 17
 INPUT = "image"
@@ -51,7 +51,6 @@ OUTPUTS = {"lanecost": "cost", "yolov2": "region"}
 MODEL_NAMES = tuple(OUTPUTS)
 TOL = 1e-4  # max |onnxruntime - torch| allowed at export
 LANE_HW = (128, 160)  # rows, columns of the lane net's input and output
-REPO = Path(__file__).resolve().parents[2]
 
 
 # ----- what the file says about itself --------------------------------------------------------------
@@ -67,35 +66,6 @@ def _plain(v: Any) -> Any:
     if isinstance(v, list | tuple):
         return [_plain(x) for x in v]
     return v
-
-
-def git_commit(repo: Path = REPO) -> str:
-    """``git rev-parse HEAD`` of ``repo`` (local, no network); ``unknown`` outside a checkout of
-    this project (an installed package has no pyproject.toml above it)."""
-    if not (repo / "pyproject.toml").is_file():
-        return "unknown"
-    try:
-        res = subprocess.run(
-            ["git", "-C", str(repo), "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    sha = res.stdout.strip()
-    return sha if res.returncode == 0 and len(sha) == 40 else "unknown"
-
-
-def package_version() -> str:
-    """The installed ``twopoint`` distribution's version (``unknown`` if not installed)."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("twopoint")
-    except PackageNotFoundError:
-        return "unknown"
 
 
 def input_spec(model_name: str, height: int, width: int) -> dict[str, Any]:

@@ -31,7 +31,9 @@ from twopoint.autorally import (
 )
 from twopoint.bags import read_messages, stamp_ns
 from twopoint.camera import CameraModel, project_world_points
+from twopoint.control.controllers import Controller
 from twopoint.control.features import CostMapFeatureConfig
+from twopoint.control.stack import build_controller
 from twopoint.deploy.bundle import build_bundle
 from twopoint.deploy.config import VehicleConfig
 from twopoint.deploy.onnx_models import LaneCostOnnx
@@ -69,19 +71,8 @@ def bundle(nets: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory) ->
     return build_bundle(out, nets[0], nets[1], VehicleConfig(), CameraModel.autorally())
 
 
-def _controller(veh: VehicleConfig):  # noqa: ANN202
-    from hydra.utils import instantiate
-
-    car = veh.car
-    return instantiate(
-        veh.controller,
-        _convert_="object",
-        vehicle=car.vehicle,
-        dt_s=1.0 / car.rate_hz,
-        speed_mps=veh.runtime.speed_mps,
-        speed_pid=car.speed_pid,
-        features=car.features,
-    )
+def _controller(veh: VehicleConfig) -> Controller:
+    return build_controller(veh.controller, veh.car, veh.runtime.speed_mps)
 
 
 def _messages(bag: Path) -> list:
