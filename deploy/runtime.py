@@ -29,11 +29,10 @@ import math
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from types import SimpleNamespace
 from typing import Any, Protocol
 
-import cv2
 import numpy as np
 
 from twopoint.autorally import (
@@ -43,6 +42,7 @@ from twopoint.autorally import (
     TOPIC_WHEELS,
     ChassisCommand,
 )
+from twopoint.bags import stamp_ns
 from twopoint.camera import CameraModel
 from twopoint.control.controllers import Controller
 from twopoint.control.features import (
@@ -56,6 +56,7 @@ from twopoint.control.prediction import PoseReading
 from twopoint.control.stack import CarStack, Tick
 from twopoint.deploy.config import MODES, VehicleConfig
 from twopoint.errors import TwopointError
+from twopoint.images import decode_image
 
 PX_PER_M = 15.0  # the cost map's scale (autolabel's geometry, docs/autolabel.md)
 PATH_ROWS = tuple(range(3, 100, 3))  # rows (from the bottom) whose minima make the lane centre
@@ -82,10 +83,6 @@ class FrameResult:
     path_m: np.ndarray  # (n, 2) lane-centre points (x forward, y left) in base_link, near first
     near: Feature  # the paper's rows (15, 45) read directly, no latency compensation
     far: Feature
-    decode_ms: float
-    lane_ms: float
-    features_ms: float
-    wall_received_s: float  # time.perf_counter() when the frame arrived
 
 
 @dataclass(frozen=True)
@@ -274,13 +271,12 @@ class VisionSource:
         if rt.mode == "follow" and detector is None:
             raise TwopointError("runtime.mode=follow needs a detector (the bundle's detector.onnx)")
         self.cfg = rt
-        self.near_m, self.far_m = vehicle.car.features.near_m, vehicle.car.features.far_m
+        self.ahead = vehicle.car.features  # l_n, l_f and the validity gate (m)
         self.lane_net, self.detector, self.camera = lane_net, detector, camera
         self.motion: Any = None  # CarStack.relative_motion, set by VisionRuntime
         self.far_source = ""  # where the last features' theta_far came from
         self.frame: FrameResult | None = None  # the newest processed frame
         self._lock = threading.Lock()
-        self.detection: DetectionResult | None = None  # the newest detector result
         self.seen: DetectionResult | None = None  # the newest result WITH a box
         self._last_detect_ns: int | None = None
         self.logs: deque[FrameLog] = deque()  # frames processed, awaiting their tick
@@ -296,13 +292,12 @@ class VisionSource:
         if topic != TOPIC_IMAGE_COMPRESSED:
             return
         t0 = time.perf_counter()
-        buf = np.frombuffer(bytes(msg.data), dtype=np.uint8)
-        bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise TwopointError(f"{topic}: a frame at {t_ns} ns is not a decodable JPEG")
+        try:
+            bgr = decode_image(msg)
+        except TwopointError as exc:
+            raise TwopointError(f"{topic}: the frame at {t_ns} ns: {exc}") from None
         rgb = np.ascontiguousarray(bgr[..., ::-1])
-        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-        self.on_frame(stamp, t_ns, rgb, (time.perf_counter() - t0) * 1e3, t0)
+        self.on_frame(stamp_ns(msg.header), t_ns, rgb, (time.perf_counter() - t0) * 1e3)
 
     def on_frame(
         self,
@@ -310,10 +305,8 @@ class VisionSource:
         received_ns: int,
         rgb: np.ndarray,
         decode_ms: float = 0.0,
-        wall_s: float | None = None,
     ) -> None:
         """One decoded frame (uint8 RGB) exposed at ``exposure_ns``, arrived at ``received_ns``."""
-        wall0 = time.perf_counter() if wall_s is None else wall_s
         t0 = time.perf_counter()
         cost = np.asarray(self.lane_net.predict(rgb), dtype=np.float32)
         t1 = time.perf_counter()
@@ -322,17 +315,7 @@ class VisionSource:
         t2 = time.perf_counter()
         log = FrameLog(exposure_ns, decode_ms=decode_ms, lane_ms=(t1 - t0) * 1e3)
         log.features_ms = (t2 - t1) * 1e3
-        res = FrameResult(
-            exposure_ns,
-            received_ns,
-            path,
-            near,
-            far,
-            decode_ms,
-            log.lane_ms,
-            log.features_ms,
-            wall0,
-        )
+        res = FrameResult(exposure_ns, received_ns, path, near, far)
         if (
             self.detector is not None
             and self.cfg.mode == "follow"
@@ -341,8 +324,7 @@ class VisionSource:
             if self._worker is not None:
                 self._worker.submit(exposure_ns, rgb)
             else:
-                self._detect(exposure_ns, rgb)
-                log.detector_ms = self.detection.detector_ms if self.detection else math.nan
+                log.detector_ms = self._detect(exposure_ns, rgb).detector_ms
         with self._lock:
             self.frame = res
             self.logs.append(log)
@@ -358,7 +340,7 @@ class VisionSource:
             return True
         return False
 
-    def _detect(self, exposure_ns: int, rgb: np.ndarray) -> None:
+    def _detect(self, exposure_ns: int, rgb: np.ndarray) -> DetectionResult:
         assert self.detector is not None
         t0 = time.perf_counter()
         boxes = self.detector.detect(rgb)
@@ -372,10 +354,10 @@ class VisionSource:
             else:
                 box = None
         res = DetectionResult(exposure_ns, box, score, theta, ms)
-        with self._lock:
-            self.detection = res
-            if box is not None:
+        if box is not None:
+            with self._lock:
                 self.seen = res
+        return res
 
     # ----- features at a tick ----------------------------------------------------------------------
     def features(self, t_ns: int, pose: PoseReading | None) -> Features:
@@ -386,8 +368,9 @@ class VisionSource:
         if self.cfg.compensate_latency and self.motion is not None:
             motion = self.motion(frame.exposure_ns, t_ns)
             path = to_frame(frame.path_m, motion)
-            near = lookahead_angle(path, self.near_m)
-            far = lookahead_angle(path, self.far_m)
+            a = self.ahead
+            near = lookahead_angle(path, a.near_m, a.max_offset_m)
+            far = lookahead_angle(path, a.far_m, a.max_offset_m)
         else:
             motion = (0.0, 0.0, 0.0)
             near, far = frame.near, frame.far
@@ -425,29 +408,32 @@ class RuntimeTick:
     far_source: str
 
 
-@dataclass
-class LatencyStats:
-    """Per-stage wall-clock latency over a run (ms)."""
+LATENCY_STAGES = ("decode_ms", "lane_ms", "features_ms", "detector_ms", "control_ms", "latency_ms")
 
-    rows: list[FrameLog] = field(default_factory=list)
 
-    def summary(self) -> dict[str, float]:
-        out: dict[str, float] = {}
-        for name in (
-            "decode_ms",
-            "lane_ms",
-            "features_ms",
-            "detector_ms",
-            "control_ms",
-            "latency_ms",
-        ):
-            v = np.array([getattr(r, name) for r in self.rows], dtype=float)
-            v = v[np.isfinite(v)]
-            if v.size:
-                out[f"{name}_p50"] = float(np.percentile(v, 50))
-                out[f"{name}_p99"] = float(np.percentile(v, 99))
-                out[f"{name}_max"] = float(v.max())
-        return out
+def latency_summary(rows: list[FrameLog]) -> dict[str, float]:
+    """p50, p99 and max of each stage's wall-clock latency over ``rows`` (ms)."""
+    out: dict[str, float] = {}
+    for name in LATENCY_STAGES:
+        v = np.array([getattr(r, name) for r in rows], dtype=float)
+        v = v[np.isfinite(v)]
+        if v.size:
+            out[f"{name}_p50"] = float(np.percentile(v, 50))
+            out[f"{name}_p99"] = float(np.percentile(v, 99))
+            out[f"{name}_max"] = float(v.max())
+    return out
+
+
+def frame_summary(rows: list[FrameLog]) -> dict[str, Any]:
+    """What the runtime did over a run's frames: their sources, the watchdog, the latency."""
+    n = max(len(rows), 1)
+    return {
+        "frames": len(rows),
+        "far_from_detector_fraction": sum(r.far_source == "detector" for r in rows) / n,
+        "watchdog_frames": int(sum(r.watchdog for r in rows)),
+        "near_valid_fraction": sum(math.isfinite(r.theta_near_rad) for r in rows) / n,
+        "latency": latency_summary(rows),
+    }
 
 
 class VisionRuntime:
@@ -472,7 +458,6 @@ class VisionRuntime:
         self.source = VisionSource(vehicle, lane_net, camera, detector)
         self.stack = CarStack(vehicle.car, controller, self.source, None)
         self.source.motion = self.stack.relative_motion
-        self.latency = LatencyStats()
         self.last: RuntimeTick | None = None
 
     # ----- ROS messages ------------------------------------------------------------------------------
@@ -548,7 +533,6 @@ class VisionRuntime:
                 + control_ms
             )
             src.done.append(log)
-            self.latency.rows.append(log)
         self.last = RuntimeTick(tick, cmd, watchdog, age, src.far_source)
         return replace(tick, command=cmd)
 
@@ -566,7 +550,11 @@ class VisionRuntime:
         return min(max(v, 0.0), rt.gap_max_factor * rt.speed_mps)
 
     def info(self) -> dict[str, Any]:
-        return {**self.stack.info(), "runtime_mode": self.cfg.mode, **self.latency.summary()}
+        return {
+            **self.stack.info(),
+            "runtime_mode": self.cfg.mode,
+            **latency_summary(self.source.done),
+        }
 
     def close(self) -> None:
         self.source.close()

@@ -118,22 +118,6 @@ def score(result: LoopResult, true_track: Track) -> tuple[RunMetrics, np.ndarray
     return m, drv
 
 
-def vision_metrics(runtime: Any, cfg: DriveConfig) -> dict[str, Any]:
-    """What the vision runtime did: the angles' sources, the watchdog, per-stage latency (ms)."""
-    rows = runtime.source.done
-    src = [r.far_source for r in rows]
-    n = max(len(rows), 1)
-    return {
-        "frames": len(rows),
-        "far_from_detector_fraction": src.count("detector") / n,
-        "watchdog_frames": int(sum(r.watchdog for r in rows)),
-        "near_valid_fraction": float(np.mean([math.isfinite(r.theta_near_rad) for r in rows]))
-        if rows
-        else 0.0,
-        "latency": runtime.latency.summary(),
-    }
-
-
 def follow_metrics(result: LoopResult, true_track: Track, drv: np.ndarray) -> dict[str, Any]:
     """Following: the leading car's own lateral error, the follower's from the leading car's path
     (the path the lead drove in the 5 s before), and the gap between them (m)."""
@@ -279,10 +263,11 @@ def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
     extra: dict[str, Any] = {}
     if vision:
         from twopoint.deploy.replay import write_frames_csv
+        from twopoint.deploy.runtime import frame_summary
 
         write_frames_csv(out / "frames.csv", stack.source.done)
         files["frames"] = str(out / "frames.csv")
-        extra.update(vision_metrics(stack, cfg))
+        extra.update(frame_summary(stack.source.done))
     if has_lead:
         extra.update(follow_metrics(result, true_track, drv))
     # the paper's measure: lateral error of the car from the SURVEYED centerline (its ground truth
