@@ -19,8 +19,10 @@ import platform
 import time
 from pathlib import Path
 
-from twopoint.autorally import TOPIC_IMAGE_COMPRESSED, TOPIC_IMU, TOPIC_WHEELS
+from twopoint.autorally import TOPIC_IMAGE_COMPRESSED
 from twopoint.bags import read_messages
+from twopoint.deploy.replay import REPLAYED_TOPICS, replay_messages
+from twopoint.deploy.runtime import latency_summary
 from twopoint.deploy.vehicle import runtime_from_bundle
 
 OUT = Path(__file__).parent / "results" / "runtime.json"
@@ -28,17 +30,11 @@ OUT = Path(__file__).parent / "results" / "runtime.json"
 
 def run(bundle: str, msgs: list, mode: str, threads: int) -> dict[str, float]:
     rt = runtime_from_bundle(bundle, mode, 4.0, threads=threads, detector_inline=True)
-    t = msgs[0].t_ns
     t0 = time.perf_counter()
-    for m in msgs:
-        while t <= m.t_ns:
-            rt.step(t)
-            t += 25_000_000
-        rt.receive(m.topic, m.t_ns, m.msg)
-    rt.step(t)
+    replay_messages(rt, msgs)
     wall = time.perf_counter() - t0
     rt.close()
-    s = rt.latency.summary()
+    s = latency_summary(rt.source.done)
     s["frames"] = len(rt.source.done)
     s["frames_per_s"] = s["frames"] / wall
     return s
@@ -53,7 +49,7 @@ def main() -> None:
     ap.add_argument("--modes", nargs="+", default=["lanecost", "follow"])
     a = ap.parse_args()
     msgs, n = [], 0
-    for m in read_messages(a.bag, [TOPIC_IMAGE_COMPRESSED, TOPIC_IMU, TOPIC_WHEELS]):
+    for m in read_messages(a.bag, list(REPLAYED_TOPICS)):
         n += m.topic == TOPIC_IMAGE_COMPRESSED
         if n > a.frames:
             break

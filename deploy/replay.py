@@ -27,9 +27,8 @@ from omegaconf import MISSING
 
 from twopoint.atomic import atomic_path, write_json
 from twopoint.autorally import TOPIC_IMAGE_COMPRESSED, TOPIC_IMU, TOPIC_WHEELS, command_topic
-from twopoint.bags import AtomicBagWriter, chassis_command, read_messages
-from twopoint.deploy.config import MODES
-from twopoint.deploy.runtime import FrameLog, VisionRuntime
+from twopoint.bags import AtomicBagWriter, BagMessage, chassis_command, read_messages
+from twopoint.deploy.runtime import FrameLog, VisionRuntime, frame_summary
 from twopoint.errors import TwopointError
 
 CSV_COLUMNS = (
@@ -85,23 +84,23 @@ def write_frames_csv(path: str | os.PathLike[str], rows: Iterable[FrameLog]) -> 
             )
 
 
-def replay_bag(
-    runtime: VisionRuntime, bag: str, realtime: bool = False, progress: bool = True
-) -> list[tuple[int, Any]]:
-    """Run ``runtime`` over ``bag``; the commands as (tick ns, ChassisCommand)."""
-    from tqdm import tqdm
+REPLAYED_TOPICS = (TOPIC_IMAGE_COMPRESSED, TOPIC_IMU, TOPIC_WHEELS)
 
-    topics = [TOPIC_IMAGE_COMPRESSED, TOPIC_IMU, TOPIC_WHEELS]
+
+def replay_messages(
+    runtime: VisionRuntime, messages: Iterable[BagMessage], realtime: bool = False
+) -> list[tuple[int, Any]]:
+    """Run ``runtime`` over ``messages`` (record-time order), ticking at its rate on their clock
+    from the first one; the commands as (tick ns, ChassisCommand), the last one after the final
+    message (the last frames' command). ``realtime``: each tick waits for its wall-clock time."""
     dt_ns = round(runtime.dt_s * 1e9)
     commands: list[tuple[int, Any]] = []
-    next_tick: int | None = None
-    wall0 = time.perf_counter()
     t_first: int | None = None
-    bar = tqdm(desc="replay", unit="msg", disable=not progress)
-    for m in read_messages(bag, topics):
+    next_tick = 0
+    wall0 = time.perf_counter()
+    for m in messages:
         if t_first is None:
             t_first = next_tick = m.t_ns
-        assert next_tick is not None
         while next_tick <= m.t_ns:  # the ticks due before this message arrives
             if realtime:
                 wait = (next_tick - t_first) * 1e-9 - (time.perf_counter() - wall0)
@@ -110,14 +109,25 @@ def replay_bag(
             commands.append((next_tick, runtime.step(next_tick)))
             next_tick += dt_ns
         runtime.receive(m.topic, m.t_ns, m.msg)
-        bar.update(1)
-    bar.close()
-    if t_first is None:
+    if t_first is not None:
+        commands.append((next_tick, runtime.step(next_tick)))
+    return commands
+
+
+def replay_bag(
+    runtime: VisionRuntime, bag: str, realtime: bool = False, progress: bool = True
+) -> list[tuple[int, Any]]:
+    """:func:`replay_messages` over ``bag``'s camera, IMU and wheel speeds."""
+    from tqdm import tqdm
+
+    msgs = tqdm(
+        read_messages(bag, list(REPLAYED_TOPICS)), desc="replay", unit="msg", disable=not progress
+    )
+    commands = replay_messages(runtime, msgs, realtime)
+    if not commands:
         raise TwopointError(f"{bag}: no camera, IMU or wheel-speed messages to replay")
-    if not runtime.source.done and not runtime.source.logs:
+    if not runtime.source.done:
         raise TwopointError(f"{bag}: no frames on {TOPIC_IMAGE_COMPRESSED}")
-    assert next_tick is not None
-    commands.append((next_tick, runtime.step(next_tick)))  # the last frames' command
     return commands
 
 
@@ -125,8 +135,6 @@ def replay(cfg: ReplayConfig) -> dict[str, Any]:
     """``twopoint replay``: the outputs in ``cfg.out``; returns the summary written to replay.json."""
     from twopoint.deploy.vehicle import runtime_from_bundle
 
-    if cfg.mode not in MODES:
-        raise TwopointError(f"mode={cfg.mode}: expected lanecost or follow")
     if not Path(cfg.bag).is_file():
         raise TwopointError(f"bag={cfg.bag}: no such file")
     out = Path(cfg.out)
@@ -150,15 +158,12 @@ def replay(cfg: ReplayConfig) -> dict[str, Any]:
         "bag": cfg.bag,
         "bundle": cfg.bundle,
         "mode": cfg.mode,
-        "frames": len(rows),
         "commands": len(commands),
         "recorded_s": span_s,
         "wall_s": wall,
         "speed_factor": span_s / wall if wall > 0 else math.nan,
-        "far_from_detector_fraction": sum(r.far_source == "detector" for r in rows)
-        / max(len(rows), 1),
         "watchdog_commands": sum(1 for _, c in commands if c.front_brake >= 1.0),
-        "latency": runtime.latency.summary(),
+        **frame_summary(rows),
     }
     write_json(out / "replay.json", summary)
     return summary
