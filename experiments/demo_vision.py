@@ -104,12 +104,10 @@ def run_vision_stages(cfg: Any, out: Path, runner: Any, centerline: Path, log: P
         val = sorted(p for p in runs.iterdir() if p.name.startswith("solo"))
         frames = [f"frames={val[-1]}"] if val else []
         res = {}
-        for model, extra in (("lanecost", []), ("yolov2", size)):
+        for model in ("lanecost", "yolov2"):  # each net as its checkpoint says (cfg, size)
             ckpt = runner.get(f"train {model}")["ckpt"]
             onnx = export / f"{model}.onnx"
-            run_or_raise(
-                ["export", f"model={model}", f"ckpt={ckpt}", f"out={onnx}", *extra, *frames], log
-            )
+            run_or_raise(["export", f"model={model}", f"ckpt={ckpt}", f"out={onnx}", *frames], log)
             res[model] = str(onnx)
         return res
 

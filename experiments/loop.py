@@ -200,7 +200,6 @@ def run_loop(
     root = np.random.default_rng(seed)
     g_sim, g_noise = root.spawn(2)
     (g_ground,) = root.spawn(1)  # after the above, which it leaves as they were
-    ground = Ground(world.terrain, world.surface, g_ground, world.vehicle)
     if cfg.perturb.noise_deg > 0 or cfg.perturb.drop_fraction > 0:
         stack.source = PerturbedSource(stack.source, cfg.perturb, g_noise)
     s0 = straightest_s(true_track) if cfg.start_s_m < 0 else float(cfg.start_s_m)
@@ -218,7 +217,7 @@ def run_loop(
             g_sim,
             InitialState.on_track(true_track, s0),
             actuation=world.actuation,
-            ground=ground,
+            ground=Ground(world.terrain, world.surface, g_ground, world.vehicle),
         )
     gt_to_car = cfg.ground_truth_to_car or cfg.pose_source == "ground_truth"
     L = true_track.length_m

@@ -77,7 +77,7 @@ def average_laps(first: Track, laps: list[np.ndarray], smooth_m: float) -> Track
     sigma = max(smooth_m / first.spacing_m / 2.0, 0.0)
     if sigma > 0:
         mean = gaussian_filter1d(mean, sigma, mode="wrap")
-    h = np.array([first.heading(v) for v in s_grid])
+    h = first.heading(s_grid)
     normal = np.c_[-np.sin(h), np.cos(h)]  # left of the heading
     xy = first.xy_m + mean[:, None] * normal
     return Track(xy, first.width_m, name="survey", spacing_m=first.spacing_m)

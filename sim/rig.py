@@ -34,6 +34,7 @@ import numpy as np
 
 from twopoint import autorally as ar
 from twopoint.autorally import ChassisCommand
+from twopoint.bags import chassis_command
 from twopoint.poses import planar_matrix
 from twopoint.sim import sensors as S
 from twopoint.sim.actuation import Actuator, draw_actuation
@@ -241,7 +242,7 @@ class CarRig:
         """
         out: list[Message] = []
         t_ns = self.t_ns
-        out.append((ar.command_topic(cmd.sender), t_ns, S.chassis_command_message(t_ns, cmd)))
+        out.append((ar.command_topic(cmd.sender), t_ns, chassis_command(t_ns, cmd)))
         self.actuator.issue(t_ns, cmd)
         n = max(1, round(duration_s / self.params.dt_s))
         sched = self._sched

@@ -41,7 +41,7 @@ from twopoint.autorally import (
     TOPIC_IMAGE_RAW,
     ChassisCommand,
 )
-from twopoint.bags import chassis_command, header, odometry, typestore, vector3
+from twopoint.bags import header, odometry, typestore, vector3
 from twopoint.errors import TwopointError
 from twopoint.sim.vehicle import VehicleState
 
@@ -559,10 +559,6 @@ def chassis_state_message(t_ns: int, cmd: ChassisCommand) -> Any:
         frontBrakeCommander=cmd.sender,
         frontBrake=float(min(max(cmd.front_brake, 0.0), 1.0)),
     )
-
-
-def chassis_command_message(t_ns: int, cmd: ChassisCommand) -> Any:
-    return chassis_command(t_ns, cmd)
 
 
 def ground_truth_message(t_ns: int, st: VehicleState) -> Any:
