@@ -8,16 +8,16 @@ Layout of ``<out>/``::
     manifest.json              sources with sha256, centerline, calibration, config, counts, split
 
 The directory is built as ``<parent>/.<name>.partial`` and renamed when complete, so a directory
-under the real name is always finished; a finished run is skipped unless ``force``.
+under the real name is always finished; a finished run is skipped unless ``force``. One job at a
+time holds ``out=`` (``twopoint.outputs.OutputLock``); a directory that is not an autolabel run
+(its manifest does not say so) is never replaced, with or without ``force`` (``twopoint.outputs``).
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import os
-import shutil
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +27,7 @@ import numpy as np
 from tqdm import tqdm
 
 from twopoint import __version__
-from twopoint.atomic import ensure_parent, partial_path
+from twopoint.outputs import OutputLock, check_parent_writable, check_replaceable, staged_dir
 from twopoint.autolabel.boxes import BoxLabel, Drop, project_box
 from twopoint.autolabel.config import SPLITS, AutolabelConfig
 from twopoint.autolabel.costmap import CenterlineField, encode_png16, heading_pose
@@ -59,9 +59,21 @@ class RunResult:
     counts: dict[str, Any]
 
 
+FORMAT = "twopoint-autolabel/1"
+
+
 def is_finished(out: str | os.PathLike[str]) -> bool:
     """Whether ``out`` is a finished run directory (it has its manifest)."""
     return (Path(out) / MANIFEST).is_file()
+
+
+def is_autolabel_run(out: Path) -> bool:
+    """Whether ``out`` is an autolabel run: its manifest says ``format: twopoint-autolabel/...``."""
+    try:
+        man = json.loads((out / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(man, dict) and str(man.get("format", "")).startswith("twopoint-autolabel/")
 
 
 def _check_config(cfg: AutolabelConfig) -> None:
@@ -82,11 +94,16 @@ def label_run(cfg: AutolabelConfig) -> RunResult:
     a COCO box wherever the lead's projected box is kept."""
     _check_config(cfg)
     out = Path(cfg.out)
-    if is_finished(out) and not cfg.force:
+    check_parent_writable(out)
+    with OutputLock(out, "twopoint autolabel"):
+        return _label_locked(cfg, out)
+
+
+def _label_locked(cfg: AutolabelConfig, out: Path) -> RunResult:
+    if is_autolabel_run(out) and not cfg.force:
         counts = json.loads((out / MANIFEST).read_text()).get("counts", {})
         return RunResult(out, True, counts)
-    if out.exists() and not out.is_dir():
-        raise TwopointError(f"{out}: exists and is not a directory")
+    check_replaceable(out, "an autolabel run", is_autolabel_run, cfg.force)
 
     # everything that can be refused is read before anything is written
     track = Track.from_csv(cfg.centerline)
@@ -102,11 +119,8 @@ def label_run(cfg: AutolabelConfig) -> RunResult:
     if cfg.lead_bag and not Path(cfg.lead_bag).is_file():
         raise TwopointError(f"{cfg.lead_bag}: lead bag not found")
 
-    tmp = partial_path(out)
-    ensure_parent(out)
-    if tmp.exists():
-        shutil.rmtree(tmp)  # left by a job that died: never a finished run
-    try:
+    # a partial left by a job that died is removed (we hold the lock: no live job writes it)
+    with staged_dir(out) as tmp:
         (tmp / "frames").mkdir(parents=True)
         (tmp / "costmaps").mkdir()
         counts, coco = _label_frames(cfg, tmp, track, poses, lead, camera, topic, n_msgs)
@@ -126,25 +140,7 @@ def label_run(cfg: AutolabelConfig) -> RunResult:
         if alignment:
             manifest["lead_height_alignment"] = alignment
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
-        _replace_dir(tmp, out)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            shutil.rmtree(tmp)
-        raise
     return RunResult(out, False, counts)
-
-
-def _replace_dir(tmp: Path, out: Path) -> None:
-    """Move the finished ``tmp`` to ``out``; an old ``out`` is removed only once it is replaced."""
-    if out.exists():
-        old = out.with_name(f".{out.name}.old")
-        if old.exists():
-            shutil.rmtree(old)
-        os.replace(out, old)
-        os.replace(tmp, out)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, out)
 
 
 def _label_frames(
@@ -274,7 +270,7 @@ def _manifest(
         sources["lead_bag"] = file_record(cfg.lead_bag)
         sources["lead_poses"] = file_record(cfg.lead_poses)
     return {
-        "format": "twopoint-autolabel/1",
+        "format": FORMAT,
         "version": __version__,
         "split": cfg.split,
         "mode": "follow" if cfg.lead_bag else "solo",

@@ -19,6 +19,7 @@ threads: null     # torch.set_num_threads (null: one per core; 1 on a shared, bu
 ckpt_path: null    # a last.ckpt (or any checkpoint of this model) to resume from
 test: false        # after fitting, score the test runs with the best checkpoint
 out: outputs/${task_name}/${now:%Y-%m-%d_%H-%M-%S}   # the run directory (= paths.output_dir)
+force: false       # replace a run already in out= (a finished or unfinished train run; never another directory)
 
 hydra:
   run:

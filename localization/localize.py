@@ -3,7 +3,8 @@
 Writes ``<stem>.tum`` (base_link in ENU, IMU rate), ``<stem>.json`` (origin, counts, outages, run
 time) and ``<stem>.bag`` (/pose_estimate nav_msgs/Odometry). Without GPS the poses are in the frame
 the JSON states (``frame``, ``frame_description``: origin at the first pose) and
-``enu_origin_lla`` is null.
+``enu_origin_lla`` is null. The three files appear together or not at all
+(``twopoint.atomic.atomic_paths``); ``out=`` is checked before the fusion.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from twopoint.atomic import atomic_paths
 from twopoint.errors import TwopointError
 from twopoint.localization.config import LocalizeConfig
 from twopoint.localization.io import write_json, write_pose_bag
@@ -22,6 +24,7 @@ from twopoint.localization.pipeline import (
     read_samples,
     withheld_fix_errors,
 )
+from twopoint.outputs import OutputLock, check_parent_writable
 from twopoint.poses import write_tum
 
 
@@ -68,6 +71,17 @@ def report(res: LocalizationResult, bag: str, lever_m: list[float] | None = None
     return out
 
 
+def check_outputs(outputs: list[Path], overwrite: bool) -> None:
+    """TwopointError unless each output can be written: its directory is one (or can be made), it
+    is not a directory, and it does not exist (or ``overwrite``)."""
+    for p in outputs:
+        check_parent_writable(p)
+        if p.is_dir():
+            raise TwopointError(f"{p}: is a directory; choose another out= stem")
+        if p.exists() and not overwrite:
+            raise TwopointError(f"{p}: exists; pass overwrite=true")
+
+
 def run(cfg: LocalizeConfig) -> dict[str, Any]:
     """Localise ``cfg.bag`` and write the three outputs; returns the JSON report."""
     if cfg.out in ("", "???"):
@@ -80,19 +94,27 @@ def run(cfg: LocalizeConfig) -> dict[str, Any]:
         raise TwopointError(
             f"out={cfg.out} would write {pose_bag} over the input bag; choose another out= stem"
         )
-    samples, parser = read_samples(cfg.bag, cfg.sensors, cfg.estimator.progress)
-    res = localize_samples(
-        samples, parser, cfg.sensors, cfg.estimator, cfg.mode, cfg.withhold_gps_after_s, timing=True
-    )
-    tr = res.trajectory
-    if len(tr) == 0:
-        raise TwopointError(f"{cfg.bag}: no poses estimated")
-    for suffix in (".tum", ".json", ".bag"):
-        p = stem.with_name(stem.name + suffix)
-        if p.exists() and not cfg.overwrite:
-            raise TwopointError(f"{p}: exists; pass overwrite=true")
-    write_tum(stem.with_name(stem.name + ".tum"), tr)
-    write_pose_bag(stem.with_name(stem.name + ".bag"), tr.t_ns, tr.world_T_base, tr.velocity_world)
-    rep = report(res, cfg.bag, cfg.sensors.gps.base_p_antenna_m)
-    write_json(stem.with_name(stem.name + ".json"), rep)
+    outputs = [stem.with_name(stem.name + suffix) for suffix in (".tum", ".json", ".bag")]
+    check_outputs(outputs, cfg.overwrite)  # before the fusion, not after it
+    with OutputLock(stem):
+        samples, parser = read_samples(cfg.bag, cfg.sensors, cfg.estimator.progress)
+        res = localize_samples(
+            samples,
+            parser,
+            cfg.sensors,
+            cfg.estimator,
+            cfg.mode,
+            cfg.withhold_gps_after_s,
+            timing=True,
+        )
+        tr = res.trajectory
+        if len(tr) == 0:
+            raise TwopointError(f"{cfg.bag}: no poses estimated")
+        check_outputs(outputs, cfg.overwrite)
+        rep = report(res, cfg.bag, cfg.sensors.gps.base_p_antenna_m)
+        # the three files appear together or not at all
+        with atomic_paths(outputs) as (tum, js, bag):
+            write_tum(tum, tr)
+            write_pose_bag(bag, tr.t_ns, tr.world_T_base, tr.velocity_world)
+            write_json(js, rep)
     return rep

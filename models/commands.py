@@ -11,7 +11,9 @@ exit 2, and under ``-m`` a failed job fails alone.
 
 from __future__ import annotations
 
+import shutil
 import sys
+from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
@@ -44,10 +46,54 @@ def _require_values(dcfg: DictConfig) -> None:
         raise TwopointError(f"{names} {'is' if len(missing) == 1 else 'are'} required")
 
 
-def _check(dcfg: DictConfig, require_values: bool) -> None:
-    """The check of a composed command line before Hydra runs: no ``???`` left (unless --cfg)."""
+def _check(dcfg: DictConfig, require_values: bool, job: list[str], prog: str) -> None:
+    """The check of a composed command line before Hydra runs: no key added that nobody reads
+    (``+misspelt=1``), no ``???`` left (unless --cfg)."""
+    _refuse_added_keys(dcfg, job, prog)
     if require_values:
         _require_values(dcfg)
+
+
+def _refuse_added_keys(dcfg: DictConfig, job: list[str], prog: str) -> None:
+    """TwopointError for a ``+key=value`` that adds a key outside a ``_target_`` node.
+
+    A key added to a ``_target_`` node is an argument ``hydra.utils.instantiate`` passes on (the
+    target refuses a wrong one, in one line); a whole ``_target_`` node may be added to a
+    collection (``+callbacks.x={_target_: ...}``); anything else would land in the config unread.
+    ``+group=option`` (a config group, e.g. ``+experiment=...``) is not a key of the config.
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    for o in OverridesParser.create().parse_overrides(job):
+        if not o.is_add() or o.key_or_group.startswith("hydra"):
+            continue
+        key = o.key_or_group
+        node = OmegaConf.select(dcfg, key, default=_ABSENT, throw_on_missing=False)
+        if node is _ABSENT:
+            continue  # a config group: composed, not a key
+        parent_key, _, leaf = key.rpartition(".")
+        parent = OmegaConf.select(dcfg, parent_key) if parent_key else dcfg
+        if isinstance(parent, DictConfig) and "_target_" in parent:
+            continue
+        if isinstance(node, DictConfig) and "_target_" in node and parent_key in _COLLECTIONS:
+            continue
+        raise TwopointError(
+            f"unknown key {key}{_close(parent, leaf, parent_key)} (see {prog} --help)"
+        )
+
+
+_ABSENT = object()
+_COLLECTIONS = ("callbacks", "logger")
+
+
+def _close(parent: Any, leaf: str, parent_key: str) -> str:
+    """``; did you mean <key>?`` for the closest existing key beside ``leaf`` ('' if none)."""
+    import difflib
+
+    if not isinstance(parent, DictConfig):
+        return ""
+    close = difflib.get_close_matches(leaf, [str(k) for k in parent.keys() if k != leaf], n=1)
+    return f"; did you mean {parent_key + '.' if parent_key else ''}{close[0]}?" if close else ""
 
 
 def _argv_for_ddp_children(word: str) -> None:
@@ -73,9 +119,97 @@ def dict_command(name: str) -> Any:
             _argv_for_ddp_children(name)
             return fn(dcfg)
 
-        return hydra_app(name, f"twopoint {name}", fn, run=run, check=_check)
+        prog = f"twopoint {name}"
+        return hydra_app(
+            name,
+            prog,
+            fn,
+            run=run,
+            check=lambda dcfg, require, job: _check(dcfg, require, job, prog),
+            outputs=_OUTPUTS.get(name),
+        )
 
     return decorate
+
+
+def _pinned_out(dcfg: DictConfig) -> Path:
+    """``out=`` resolved now; a value with interpolations (``${now:...}``) is pinned on the
+    command line, so Hydra's run directory is the one checked and locked here."""
+    raw = dcfg._get_node("out")._value()  # type: ignore[union-attr]
+    out = str(OmegaConf.select(dcfg, "out"))
+    if isinstance(raw, str) and "${" in raw:
+        sys.argv.append(f"out='{out}'" if "'" not in out else f"out={out}")
+    return Path(out)
+
+
+def _train_outputs(dcfg: DictConfig) -> Any:
+    """train's run directory: one job at a time; a finished (or unfinished) run of ours is
+    replaced only with ``force=true`` (a checkpoint inside it in ``ckpt_path`` resumes it); a
+    directory not ours never; a failed new run leaves nothing unless it saved a checkpoint."""
+    from twopoint.outputs import marked_as, note, run_dir
+
+    out = _pinned_out(dcfg)
+
+    def ours(p: Path) -> bool:
+        return marked_as(p, "train") or (p / "train_summary.json").is_file()
+
+    def prepare(p: Path) -> None:
+        if not p.is_dir() or not any(p.iterdir()):
+            return
+        if not ours(p):
+            raise TwopointError(
+                f"out={p}: a directory that is not a twopoint train run; not writing into it, "
+                "with or without force=true: choose another out="
+            )
+        ckpt = dcfg.get("ckpt_path")
+        if ckpt and Path(str(ckpt)).resolve().is_relative_to(p.resolve()):
+            return  # resuming this run in place
+        finished = (p / "train_summary.json").is_file()
+        state = "a finished" if finished else "an unfinished"
+        if not dcfg.get("force"):
+            raise TwopointError(
+                f"out={p}: holds {state} train run; force=true replaces it, "
+                f"ckpt_path={p / 'checkpoints' / 'last.ckpt'} trains on from it"
+            )
+        shutil.rmtree(p)
+        note(f"force=true: removed {state} train run in {p}")
+
+    return run_dir(out, "train", keep=lambda p: any(p.rglob("*.ckpt")), prepare=prepare)
+
+
+def _eval_outputs(dcfg: DictConfig) -> Any:
+    """eval's run directory: one job at a time, ours only, nothing left by a failed new run."""
+    from twopoint.outputs import marked_as, run_dir
+
+    out = _pinned_out(dcfg)
+
+    def prepare(p: Path) -> None:
+        if p.is_dir() and any(p.iterdir()):
+            if not (marked_as(p, "eval") or (p / "metrics.json").is_file()):
+                raise TwopointError(
+                    f"out={p}: a directory that is not a twopoint eval run; not writing into "
+                    "it: choose another out="
+                )
+
+    return run_dir(out, "eval", keep=lambda p: (p / "metrics.json").is_file(), prepare=prepare)
+
+
+def _export_outputs(dcfg: DictConfig) -> Any:
+    """export's file: its directory must be one (or creatable); the file is not a directory."""
+    import contextlib
+
+    from twopoint.outputs import check_parent_writable
+
+    out = Path(str(dcfg.out))
+    check_parent_writable(out)
+    if out.is_dir():
+        raise TwopointError(
+            f"out={out}: is a directory; name the file (<name>.onnx, <name>.weights)"
+        )
+    return contextlib.nullcontext()
+
+
+_OUTPUTS = {"train": _train_outputs, "eval": _eval_outputs, "export": _export_outputs}
 
 
 @dict_command("train")

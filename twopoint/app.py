@@ -16,6 +16,11 @@ Every user mistake ends as one line on stderr, ``twopoint <command>: error: <wha
   one line instead of Hydra's multi-line text and exit 1;
 * inside the task function, a :class:`TwopointError` or an :class:`OSError` raised by the command
   (a bad bag, an output path that cannot be written) is reported the same way.
+
+SIGINT and SIGTERM end every command with one line (``twopoint <command>: interrupted by
+SIGINT``), exit 130 / 143 and no traceback (``twopoint.signals``). A command may hand
+:func:`hydra_app` an ``outputs`` hook: a context manager entered, with the composed config, before
+Hydra creates anything (the lock of ``out=``, the checks of what is there: ``twopoint.outputs``).
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ import functools
 import io
 import os
 import re
+import signal
 import sys
 import tempfile
 import types
@@ -52,6 +58,7 @@ from omegaconf.errors import (
     ValidationError,
 )
 
+from twopoint import signals
 from twopoint.errors import TwopointError
 
 C = TypeVar("C")
@@ -96,7 +103,7 @@ def hydra_command(name: str, schema: type[C]) -> Callable[[Callable[[C], Any]], 
             prog,
             fn,
             run=lambda dcfg: fn(_to_object(dcfg, schema, prog)),
-            check=lambda dcfg, require: _check_config(dcfg, schema, prog, require),
+            check=lambda dcfg, require, job: _check_config(dcfg, schema, prog, require),
             schema=schema,
         )
 
@@ -108,16 +115,19 @@ def hydra_app(
     prog: str,
     fn: Callable[..., Any],
     run: Callable[[DictConfig], Any],
-    check: Callable[[DictConfig, bool], Any],
+    check: Callable[[DictConfig, bool, list[str]], Any],
     schema: type = object,
+    outputs: Callable[[DictConfig], contextlib.AbstractContextManager[Any]] | None = None,
 ) -> Callable[..., Any]:
     """The Hydra app of ``configs/<name>.yaml`` that every command shares.
 
     Before Hydra runs, the command line is composed (each swept value under ``-m``) and each job's
-    config passed to ``check(dcfg, require_values)`` (``require_values`` is false under ``--cfg``);
-    inside Hydra, ``run(dcfg)`` runs within the one-line error boundary. Under ``-m`` a job that
-    fails on a user mistake fails alone and the exit status is the number of failed jobs.
+    config passed to ``check(dcfg, require_values, overrides)`` (``require_values`` is false under
+    ``--cfg``); inside Hydra, ``run(dcfg)`` runs within the one-line error boundary. Under ``-m`` a
+    job that fails on a user mistake fails alone and the exit status is the number of failed jobs.
     ``schema`` names the keys in error lines (``object``: none). ``fn`` lends its name and module.
+    ``outputs(dcfg)`` (single runs) is entered around Hydra's run: it locks and checks ``out=``.
+    ``--help`` lists only the config groups this command composes.
     """
 
     @hydra.main(config_path=CONFIG_PATH, config_name=name, version_base="1.3")
@@ -133,10 +143,21 @@ def hydra_app(
     def main(cfg_passthrough: DictConfig | None = None) -> Any:
         if cfg_passthrough is not None:
             return task(cfg_passthrough)
+        signals.install()
+        with signal_boundary(prog):
+            return _main()
+
+    def _main() -> Any:
+        if any(a in ("--help", "-h") for a in sys.argv[1:]):
+            print(command_help(name, prog, fn))
+            return None
         with error_boundary(prog):
-            _validate_overrides(name, schema, prog, sys.argv[1:], check)
+            composed = _validate_overrides(name, schema, prog, sys.argv[1:], check)
         if not any(a in ("-m", "--multirun") for a in sys.argv[1:]):
-            return task()
+            if outputs is None or composed is None:
+                return task()
+            with error_boundary(prog), outputs(composed):
+                return task()
         with tempfile.TemporaryDirectory(prefix="twopoint-multirun-") as failures:
             os.environ[_FAILURES_ENV] = failures
             try:
@@ -182,6 +203,34 @@ def _multirun_job(prog: str, failures: str, run: Callable[[], Any]) -> Any:
 
 
 @contextlib.contextmanager
+def signal_boundary(prog: str) -> Iterator[None]:
+    """End on SIGINT / SIGTERM with ``<prog>: interrupted by SIGINT`` and exit 130 / 143.
+
+    The signal may arrive as KeyboardInterrupt or :class:`~twopoint.signals.Terminated`, or have
+    been handled by a step (Lightning stops its fit and exits 1; a deferred step returns): the
+    exit status is 128 + the signal whichever way the command ended after it.
+    """
+    try:
+        yield
+    except (KeyboardInterrupt, signals.Terminated) as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        _end_on_signal(prog, signals.received() or signum)
+    except SystemExit:
+        if signals.received() is None:
+            raise
+        _end_on_signal(prog, signals.received() or signal.SIGTERM)
+    if signals.received() is not None:
+        _end_on_signal(prog, signals.received() or signal.SIGTERM)
+
+
+def _end_on_signal(prog: str, signum: int) -> None:
+    with contextlib.suppress(OSError, ValueError):
+        sys.stdout.flush()
+    print(f"{prog}: {signals.describe(signum)}", file=sys.stderr, flush=True)
+    raise SystemExit(signals.exit_status(signum)) from None
+
+
+@contextlib.contextmanager
 def error_boundary(prog: str) -> Iterator[None]:
     """Turn TwopointError and OSError into ``<prog>: error: <one line>`` on stderr and exit 2."""
     try:
@@ -220,26 +269,30 @@ def _validate_overrides(
     schema: type,
     prog: str,
     argv: Sequence[str],
-    check: Callable[[DictConfig, bool], Any],
-) -> None:
+    check: Callable[[DictConfig, bool, list[str]], Any],
+) -> DictConfig | None:
     """Compose ``configs/<name>.yaml`` with the user's overrides; raise TwopointError on a mistake.
 
     Hydra's own flags and ``hydra.*`` / ``hydra/*`` overrides are left to Hydra. Under ``-m``
-    each swept value is checked. Each composed job config goes to ``check(dcfg, require_values)``;
-    with ``--cfg`` a missing ``???`` value is allowed (it is shown).
+    each swept value is checked. Each composed job config goes to
+    ``check(dcfg, require_values, job_overrides)``; with ``--cfg`` a missing ``???`` value is
+    allowed (it is shown). Returns the composed config of a single run (None: under ``-m``,
+    ``--cfg`` or a Hydra flag).
     """
     args = _parse_hydra_args(argv)
     if args is None or any(getattr(args, flag, None) for flag in _SKIP_FLAGS):
-        return
+        return None
     overrides = [o for o in args.overrides if not _is_hydra_override(o)]
     jobs = _job_overrides(overrides) if args.multirun else [overrides]
+    dcfg = None
     with initialize_config_module(config_module=CONFIG_MODULE, version_base="1.3"):
         for job in jobs:
             try:
                 dcfg = compose(config_name=name, overrides=job)
             except (HydraException, OmegaConfBaseException) as exc:
                 raise TwopointError(_compose_error_line(exc, job, schema, prog)) from None
-            check(dcfg, args.cfg is None)
+            check(dcfg, args.cfg is None, job)
+    return dcfg if not args.multirun and args.cfg is None else None
 
 
 def _parse_hydra_args(argv: Sequence[str]) -> argparse.Namespace | None:
@@ -473,3 +526,36 @@ def _describe(tp: Any) -> str:
     if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return f"a mapping of {tp.__name__} keys"
     return f"a {getattr(tp, '__name__', tp)}"
+
+
+# --- --help ------------------------------------------------------------------------------------
+
+
+def command_help(name: str, prog: str, fn: Callable[..., Any]) -> str:
+    """``<prog> --help``: what the command does, the config groups it composes (only those, with
+    their options) and its config with defaults (Hydra's own help lists every group of the
+    project)."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    doc = (fn.__doc__ or "").strip().splitlines()
+    lines = [f"usage: {prog} [key=value ...] [group=option ...]", ""]
+    if doc:
+        lines += [doc[0], ""]
+    with initialize_config_module(config_module=CONFIG_MODULE, version_base="1.3"):
+        cfg = compose(config_name=name, return_hydra_config=True)
+        choices = OmegaConf.to_container(cfg.hydra.runtime.choices)
+        loader = GlobalHydra.instance().config_loader()
+        groups = []
+        for group, choice in sorted(choices.items()):  # type: ignore[union-attr]
+            if group.startswith("hydra/") or group == "hydra" or "@" in group:
+                continue
+            options = loader.get_group_options(group)
+            if not options:
+                continue
+            shown = [f"{o} (default)" if o == choice else o for o in options]
+            groups.append(f"  {group}: {', '.join(shown)}")
+        body = OmegaConf.to_yaml(compose(config_name=name))
+    if groups:
+        lines += ["config groups (group=option):", *groups, ""]
+    lines += ["config (key=value; ??? is required):", body.rstrip()]
+    return "\n".join(lines)

@@ -9,12 +9,14 @@ model_checkpoint:
   mode: ${best.mode}
   save_top_k: 1
   auto_insert_metric_name: false
+  enable_version_counter: false  # a resumed run overwrites its files (no best-...-v1.ckpt beside them)
 last_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: last
   monitor: null
   save_top_k: 1
+  enable_version_counter: false  # one last.ckpt, never last-v1.ckpt beside an old one
 lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: step

@@ -7,14 +7,32 @@ hyperparameters, which is what :func:`check_compatible` compares.
 
 from __future__ import annotations
 
+import io
 import pickle
 from pathlib import Path
 from typing import Any
 
 import lightning as L
 import torch
+from lightning.pytorch.plugins.io import TorchCheckpointIO
 
+from twopoint.atomic import write_bytes
 from twopoint.errors import TwopointError
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """Lightning's checkpoint writer, atomically: the checkpoint is serialised in memory (as
+    Lightning's own writer does), then written to ``.<name>.partial``, fsynced and renamed. On a
+    full disk no truncated ``best-*.ckpt`` stays under its name, and the error names the file."""
+
+    def save_checkpoint(
+        self, checkpoint: dict[str, Any], path: Any, storage_options: Any | None = None
+    ) -> None:
+        if storage_options is not None:
+            raise TypeError("AtomicCheckpointIO.save_checkpoint takes no storage_options")
+        buf = io.BytesIO()
+        torch.save(checkpoint, buf)
+        write_bytes(path, buf.getbuffer())
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:

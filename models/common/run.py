@@ -23,7 +23,11 @@ from omegaconf import DictConfig, OmegaConf
 
 from twopoint.atomic import write_json
 from twopoint.errors import TwopointError
-from twopoint.models.common.checkpoints import check_compatible, load_checkpoint
+from twopoint.models.common.checkpoints import (
+    AtomicCheckpointIO,
+    check_compatible,
+    load_checkpoint,
+)
 
 
 def build(node: DictConfig | None, what: str, **kwargs: Any) -> Any:
@@ -73,7 +77,13 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     datamodule.setup("fit")  # a data mistake is reported before the Trainer starts (idempotent)
     callbacks = build_all(cfg.get("callbacks"), "callbacks")
     loggers = build_all(cfg.get("logger"), "logger")
-    trainer: L.Trainer = build(cfg.trainer, "trainer", callbacks=callbacks, logger=loggers or False)
+    trainer: L.Trainer = build(
+        cfg.trainer,
+        "trainer",
+        callbacks=callbacks,
+        logger=loggers or False,
+        plugins=[AtomicCheckpointIO()],
+    )
     t0 = time.perf_counter()
     trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"), weights_only=True)
     fit_s = time.perf_counter() - t0
