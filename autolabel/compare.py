@@ -50,6 +50,15 @@ def compare_runs(cfg: CompareConfig) -> dict[str, Any]:
     from torchvision.ops import box_iou
 
     ra, rb = Path(cfg.a), Path(cfg.b)
+    for key, run in (("a", ra), ("b", rb)):  # both, before either is loaded
+        if not (run / MANIFEST).is_file():
+            raise TwopointError(f"{key}={run}: not a finished autolabel run (no {MANIFEST})")
+    if cfg.out:
+        from twopoint.outputs import check_parent_writable
+
+        check_parent_writable(Path(cfg.out))
+        if Path(cfg.out).is_dir():
+            raise TwopointError(f"out={cfg.out}: is a directory; name the JSON file")
     ia, ba = _load(ra)
     ib, bb = _load(rb)
     stamps = sorted(set(ia) & set(ib))

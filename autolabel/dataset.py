@@ -27,7 +27,6 @@ import numpy as np
 from tqdm import tqdm
 
 from twopoint import __version__
-from twopoint.outputs import OutputLock, check_parent_writable, check_replaceable, staged_dir
 from twopoint.autolabel.boxes import BoxLabel, Drop, project_box
 from twopoint.autolabel.config import SPLITS, AutolabelConfig
 from twopoint.autolabel.costmap import CenterlineField, encode_png16, heading_pose
@@ -42,6 +41,7 @@ from twopoint.autolabel.sources import (
 )
 from twopoint.camera import CameraModel
 from twopoint.errors import TwopointError
+from twopoint.outputs import OutputLock, check_parent_writable, check_replaceable, staged_dir
 from twopoint.poses import Trajectory
 from twopoint.track import Track
 

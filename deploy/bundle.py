@@ -50,6 +50,7 @@ from twopoint.camera import (
 )
 from twopoint.deploy.config import MODES, VehicleConfig
 from twopoint.errors import TwopointError
+from twopoint.outputs import OutputLock, check_replaceable
 from twopoint.provenance import git_commit
 
 FORMAT = "twopoint-bundle"
@@ -120,7 +121,19 @@ def tarball_path(out: str | os.PathLike[str]) -> Path:
     return out.with_name(f"{out.name}.tar.gz")
 
 
-def build_bundle(
+def build_bundle(out: str | os.PathLike[str], *args: Any, **kwargs: Any) -> Path:
+    """Build the bundle ``out`` holding its lock (``twopoint.outputs.OutputLock``): a second build
+    into the same ``out=`` is refused in one line. Arguments: :func:`_build_bundle`."""
+    with OutputLock(_bundle_dir(out), "twopoint bundle build"):
+        return _build_bundle(out, *args, **kwargs)
+
+
+def _bundle_dir(out: str | os.PathLike[str]) -> Path:
+    p = Path(out)
+    return Path(os.path.abspath(p)) if p.name in ("", ".", "..") else p
+
+
+def _build_bundle(
     out: str | os.PathLike[str],
     lanecost_onnx: str | os.PathLike[str],
     detector_onnx: str | os.PathLike[str] | None,
@@ -138,9 +151,7 @@ def build_bundle(
     existing ``out`` (or tarball) is refused unless ``force``, and then replaced only once the
     new bundle is complete; a failed build leaves no partial directory.
     """
-    out = Path(out)
-    if out.name in ("", ".", ".."):
-        out = Path(os.path.abspath(out))
+    out = _bundle_dir(out)
     lanecost = Path(lanecost_onnx)
     detector = Path(detector_onnx) if detector_onnx not in (None, "") else None
     _check_onnx(lanecost, "lanecost")
@@ -274,20 +285,23 @@ def _camera_yaml(camera: CameraModel) -> str:
 
 
 def _check_replaceable(out: Path, tar_out: Path | None, force: bool) -> None:
-    """Refuse an existing output unless ``force``; never replace a directory that is not a bundle."""
-    for path in (out, tar_out):
-        if path is None or not (path.exists() or path.is_symlink()):
-            continue
+    """Refuse an existing output unless ``force``; never replace a directory that is not a bundle
+    (``twopoint.outputs.check_replaceable``), nor a tarball name that is a directory."""
+    check_replaceable(out, "a bundle", _is_bundle, force)
+    if tar_out is not None and (tar_out.exists() or tar_out.is_symlink()):
+        if tar_out.is_dir():
+            raise TwopointError(f"{tar_out}: is a directory; not replacing it")
         if not force:
-            raise TwopointError(f"{path}: exists; force=true replaces it")
-    if out.is_symlink() or (out.exists() and not out.is_dir()):
-        raise TwopointError(f"{out}: exists and is not a bundle directory; not replacing it")
-    if out.is_dir() and any(out.iterdir()) and not (out / MANIFEST).is_file():
-        raise TwopointError(
-            f"{out}: a directory that is not a bundle (no {MANIFEST}); not replacing it"
-        )
-    if tar_out is not None and tar_out.is_dir():
-        raise TwopointError(f"{tar_out}: is a directory; not replacing it")
+            raise TwopointError(f"{tar_out}: exists; force=true replaces it")
+
+
+def _is_bundle(path: Path) -> bool:
+    """Whether ``path`` is a bundle directory: its manifest has the bundle's format_version."""
+    try:
+        data = json.loads((path / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and "format_version" in data and "files" in data
 
 
 def _swap_in(partial: Path, out: Path) -> None:

@@ -128,8 +128,30 @@ def _split_of(seed: int, cfg: CorpusConfig) -> str:
     return "val" if seed in cfg.val_seeds else "test" if seed in cfg.test_seeds else "train"
 
 
+def check_corpus(cfg: CorpusConfig) -> None:
+    """Every value the survey and the runs will use, checked before the survey starts."""
+    from twopoint.outputs import check_parent_writable
+    from twopoint.sim.tracks import load_track
+
+    for key in ("laps", "survey_laps"):
+        if not getattr(cfg, key) > 0:
+            raise TwopointError(f"{key}={getattr(cfg, key)}: must be positive")
+    if cfg.n_jobs == 0:
+        raise TwopointError("n_jobs=0: must be at least 1 (or -1: one process per core)")
+    if cfg.stride < 1:
+        raise TwopointError(f"stride={cfg.stride}: must be at least 1")
+    if cfg.sim_world not in ("ideal", "field"):
+        raise TwopointError(f"sim_world={cfg.sim_world}: choose ideal or field")
+    load_track(cfg.track)  # a bad name or CSV, in one line
+    root = Path(cfg.out) / cfg.track
+    check_parent_writable(root / "survey")
+    if root.exists() and not root.is_dir():
+        raise TwopointError(f"out={cfg.out}: {root} is a file, not a directory")
+
+
 def make_corpus(cfg: CorpusConfig) -> list[Path]:
     """Survey the track, then label every (seed, scenario) run; the dataset directories."""
+    check_corpus(cfg)
     bad = [s for s in cfg.scenarios if s not in SCENARIOS]
     if bad:
         raise TwopointError(f"scenarios: {', '.join(bad)} not in {', '.join(SCENARIOS)}")

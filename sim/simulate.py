@@ -8,6 +8,7 @@ appear only when both are complete. ``duration_s=20`` overrides ``laps`` for sho
 
 from __future__ import annotations
 
+import contextlib
 import os
 from contextlib import ExitStack
 from dataclasses import dataclass
@@ -73,6 +74,7 @@ def simulate(cfg: SimulateConfig) -> list[Path]:
     track = load_track(cfg.track)
     cars = sc.build_cars(cfg.scenario, track, cfg, cfg.seed, cfg.start_s_m, cfg.follow_start_gap_m)
     paths = output_paths(cfg)  # _check made sure that none of them exists
+    made = [d for d in [Path(cfg.out), *Path(cfg.out).parents] if not d.exists()]
     try:
         with ExitStack() as stack:
             writers = {}
@@ -100,5 +102,8 @@ def simulate(cfg: SimulateConfig) -> list[Path]:
         for p in paths:
             if p.exists():
                 os.remove(p)
+        for d in made:  # the directories this run made, if nothing else is in them
+            with contextlib.suppress(OSError):
+                d.rmdir()
         raise
     return paths

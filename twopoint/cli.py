@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
 from collections.abc import Callable
 from typing import Any
+
+from twopoint import signals
 
 # command words -> ("module:function" of its Hydra main, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -133,9 +136,15 @@ def main(argv: list[str] | None = None) -> None:
     if words not in COMMANDS:
         print(f"twopoint: unknown command '{words}'\n\n{_usage()}", file=sys.stderr)
         raise SystemExit(2)
-    main_fn = resolve(words)
-    sys.argv = [f"twopoint {words}", *_renamed(words, rest)]
-    main_fn()
+    signals.install()
+    try:
+        main_fn = resolve(words)
+        sys.argv = [f"twopoint {words}", *_renamed(words, rest)]
+        main_fn()
+    except (KeyboardInterrupt, signals.Terminated) as exc:  # a signal before the app's boundary
+        signum = signals.received() or getattr(exc, "signum", signal.SIGINT)
+        print(f"twopoint {words}: {signals.describe(signum)}", file=sys.stderr, flush=True)
+        raise SystemExit(signals.exit_status(signum)) from None
 
 
 if __name__ == "__main__":

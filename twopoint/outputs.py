@@ -17,6 +17,7 @@ import os
 import shutil
 import socket
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -184,14 +185,23 @@ def check_replaceable(
 
 
 def check_parent_writable(out: Path) -> None:
-    """TwopointError unless the directories above ``out`` exist as directories or can be made."""
+    """TwopointError unless the nearest existing directory above ``out`` is a directory this
+    process can create files in (probed with a temporary file: permissions, read-only or
+    immutable file systems, a file where a directory should be)."""
     for parent in out.parents:
-        if parent.exists() or parent.is_symlink():
-            if not parent.is_dir():
-                raise TwopointError(f"out={out}: {parent} is a file, not a directory")
-            if not os.access(parent, os.W_OK | os.X_OK):
-                raise TwopointError(f"out={out}: {parent} is not writable")
-            return
+        if not (parent.exists() or parent.is_symlink()):
+            continue
+        if not parent.is_dir():
+            raise TwopointError(f"out={out}: {parent} is a file, not a directory")
+        try:
+            fd, probe = tempfile.mkstemp(dir=parent, prefix=".twopoint-probe-")
+        except OSError as exc:
+            raise TwopointError(
+                f"out={out}: cannot write in {parent} ({exc.strerror or exc})"
+            ) from None
+        os.close(fd)
+        os.unlink(probe)
+        return
 
 
 def replace_dir(tmp: Path, out: Path) -> None:
