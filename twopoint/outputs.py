@@ -76,6 +76,7 @@ class OutputLock:
         self.out = Path(out)
         self.path = lock_path(out)
         self.command = command or prog()
+        self._made: list[Path] = []  # directories made for the lock: removed with it if empty
 
     def __enter__(self) -> OutputLock:
         self.acquire()
@@ -89,6 +90,7 @@ class OutputLock:
         if self.path in _held:
             _held[self.path] += 1
             return
+        self._made = [d for d in self.path.parents if not d.exists()]
         ensure_parent(self.path)
         me = {
             "pid": os.getpid(),
@@ -153,6 +155,11 @@ class OutputLock:
         with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
             if int(json.loads(self.path.read_text())["pid"]) == os.getpid():
                 self.path.unlink()
+        for d in self._made:  # innermost first; a directory the job filled stays
+            try:
+                d.rmdir()
+            except OSError:
+                break
 
 
 def is_empty_dir(path: Path) -> bool:
