@@ -87,7 +87,13 @@ def full_disk(cmd: list[str], folder: Path, small: int, big: int = 256 << 20) ->
     folder.mkdir(parents=True, exist_ok=True)
     argv = [*CLI, *cmd]
     if _mount_works():
-        spec = {"dir": str(folder), "small": small, "big": big, "cmd": argv, "cwd": str(folder.parent)}
+        spec = {
+            "dir": str(folder),
+            "small": small,
+            "big": big,
+            "cmd": argv,
+            "cwd": str(folder.parent),
+        }
         res = subprocess.run(
             ["unshare", "-rm", sys.executable, "-c", _CHILD, json.dumps(spec)],
             capture_output=True,
@@ -110,7 +116,12 @@ def full_disk(cmd: list[str], folder: Path, small: int, big: int = 256 << 20) ->
     r1 = subprocess.run(argv, capture_output=True, text=True, cwd=folder.parent, preexec_fn=limit)
     left = sorted(tree(folder))
     r2 = subprocess.run(argv, capture_output=True, text=True, cwd=folder.parent)
-    return FullDisk(Run(r1.returncode, _lines(r1.stderr)), left, Run(r2.returncode, _lines(r2.stderr)), tree(folder))
+    return FullDisk(
+        Run(r1.returncode, _lines(r1.stderr)),
+        left,
+        Run(r2.returncode, _lines(r2.stderr)),
+        tree(folder),
+    )
 
 
 def start(cmd: list[str], cwd: Path) -> subprocess.Popen[str]:
@@ -135,9 +146,16 @@ def wait_for(path: Path, p: subprocess.Popen[str], timeout: float = 300) -> None
         time.sleep(0.02)
 
 
-def signal_after(cmd: list[str], cwd: Path, signum: int, delay_s: float) -> Run:
-    """``twopoint <cmd>`` sent ``signum`` ``delay_s`` after it started (or finished before)."""
+def signal_after(
+    cmd: list[str], cwd: Path, signum: int, delay_s: float, started: Path | None = None
+) -> Run:
+    """``twopoint <cmd>`` sent ``signum`` ``delay_s`` after it started (after ``started``
+    appeared, if given: the job's lock, so the signal lands in its work), unless it finished."""
     p = start(cmd, cwd)
+    if started is not None:
+        t0 = time.monotonic()
+        while not started.exists() and p.poll() is None and time.monotonic() - t0 < 300:
+            time.sleep(0.01)
     try:
         p.wait(timeout=delay_s)
     except subprocess.TimeoutExpired:

@@ -224,9 +224,21 @@ def signal_boundary(prog: str) -> Iterator[None]:
 
 
 def _end_on_signal(prog: str, signum: int) -> None:
+    """The one line and the exit. Every partial output was removed while the exception unwound;
+    after SIGINT the process ends with ``os._exit``: CPython marks a KeyboardInterrupt that went
+    through an embedded ``PyRun`` (an extension's import) as unhandled and would kill itself
+    with SIGINT at exit instead of returning 130."""
     with contextlib.suppress(OSError, ValueError):
         sys.stdout.flush()
     print(f"{prog}: {signals.describe(signum)}", file=sys.stderr, flush=True)
+    if signum == signal.SIGINT:
+        import logging
+
+        logging.shutdown()
+        with contextlib.suppress(OSError, ValueError):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(signals.exit_status(signum))
     raise SystemExit(signals.exit_status(signum)) from None
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import os
 import signal
 import sys
 from collections.abc import Callable
@@ -144,7 +145,8 @@ def main(argv: list[str] | None = None) -> None:
     except (KeyboardInterrupt, signals.Terminated) as exc:  # a signal before the app's boundary
         signum = signals.received() or getattr(exc, "signum", signal.SIGINT)
         print(f"twopoint {words}: {signals.describe(signum)}", file=sys.stderr, flush=True)
-        raise SystemExit(signals.exit_status(signum)) from None
+        sys.stdout.flush()
+        os._exit(signals.exit_status(signum))  # not SystemExit: see twopoint.app._end_on_signal
 
 
 if __name__ == "__main__":
