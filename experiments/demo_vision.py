@@ -83,6 +83,7 @@ def run_vision_stages(cfg: Any, out: Path, runner: Any, centerline: Path, log: P
                 f"threads={cfg.threads}",
                 f"seed={cfg.seed}",
                 f"out={d}",
+                "force=true",  # a stage rerun starts over (train refuses a run already there)
                 *extra,
             ],
             log,

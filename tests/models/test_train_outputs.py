@@ -8,12 +8,14 @@ import hashlib
 import json
 import random
 import signal
+import subprocess
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 import torch
-from cli_helpers import error_line, twopoint
+from cli_helpers import error_line
+from cli_helpers import twopoint as _twopoint
 from fault_helpers import finish, full_disk, lock_file, signal_after, start, stray, wait_for
 
 TINY = [
@@ -26,6 +28,12 @@ TINY = [
     "trainer.max_steps=2",
     "trainer.val_check_interval=2",
 ]
+
+
+def twopoint(cwd: Path | None, *args: str) -> subprocess.CompletedProcess[str]:
+    """The CLI with a long timeout: torch and Lightning take their time to import on a busy
+    machine."""
+    return _twopoint(cwd, *args, timeout=900)
 
 
 def _train(runs: Path, out: Path, *extra: str) -> list[str]:
@@ -59,7 +67,7 @@ def solo(lanecost_runs: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     ("args", "message"),
     [
         (["train", "+misspelt=1"], "unknown key misspelt"),
-        (["eval", "ckpt=x.ckpt", "+data.bach_size=3"], "unknown key data.bach_size"),
+        (["eval", "ckpt=x.ckpt", "+spilt=test"], "unknown key spilt; did you mean split?"),
         (["export", "ckpt=x.ckpt", "out=m.onnx", "+paths.root=1"], "unknown key paths.root"),
         (["train", "out=notes/run"], "notes is a file, not a directory"),
         (["eval", "ckpt=x.ckpt", "out=notes"], "out=notes: exists and is not a directory"),
