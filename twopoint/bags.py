@@ -327,3 +327,83 @@ def read_messages(path: str | os.PathLike[str], topics: Sequence[str]) -> Iterat
         conns = [c for c in reader.connections if c.topic in topics]
         for conn, t_ns, raw in reader.messages(connections=conns):
             yield BagMessage(conn.topic, t_ns, reader.deserialize(raw, conn.msgtype))
+
+
+@dataclass(frozen=True)
+class SliceReport:
+    """What :func:`slice_bag` wrote: messages per topic, the kept span (bag time, ns)."""
+
+    messages: dict[str, int]
+    dropped_topics: list[str]
+    start_ns: int
+    end_ns: int
+    bag_start_ns: int
+
+
+def slice_bag(
+    src: str | os.PathLike[str],
+    dst: str | os.PathLike[str],
+    start_s: float,
+    end_s: float | None = None,
+    drop_topics: Sequence[str] = (),
+    overwrite: bool = False,
+) -> SliceReport:
+    """Copy the messages of ``src`` with bag times in [start, end] (s from its first message) to ``dst``.
+
+    The raw serialised bytes are copied, so messages are bit-identical; every kept connection keeps
+    its topic, type, message definition, md5sum, callerid and latching; messages stay in bag-time
+    order (ties in the reader's order). ``drop_topics`` must name topics of the bag. ``end_s`` None:
+    to the end. The bag is written atomically (``dst`` appears only when complete).
+    """
+    if start_s < 0 or not np.isfinite(start_s):
+        raise TwopointError(f"start_s={start_s}: needs a time >= 0 (s from the bag start)")
+    if end_s is not None and not end_s > start_s:
+        raise TwopointError(f"end_s={end_s}: must be later than start_s={start_s}")
+    if Path(dst).resolve() == Path(src).resolve():
+        raise TwopointError(f"out={dst}: is the input bag; choose another out=")
+    with open_bag(src) as reader:
+        topics = {c.topic for c in reader.connections}
+        unknown = [t for t in drop_topics if t not in topics]
+        if unknown:
+            raise TwopointError(
+                f"{src}: drop_topics names {', '.join(unknown)}, not in the bag; "
+                f"it has: {', '.join(sorted(topics))}"
+            )
+        t0 = int(reader.start_time)
+        lo = t0 + round(start_s * 1e9)
+        hi = int(reader.end_time) if end_s is None else t0 + round(end_s * 1e9)
+        if lo > int(reader.end_time):
+            span = (int(reader.end_time) - t0) * 1e-9
+            raise TwopointError(f"{src}: start_s={start_s} is past the bag's end ({span:.3f} s)")
+        keep = [c for c in reader.connections if c.topic not in set(drop_topics)]
+        counts: dict[str, int] = {}
+        with AtomicBagWriter(dst, overwrite=overwrite) as out:
+            assert out._writer is not None
+            conns: dict[int, Connection] = {}
+            made: dict[tuple[Any, ...], Connection] = {}
+            for c in keep:
+                ext = c.ext
+                key = (
+                    c.topic,
+                    c.msgtype,
+                    c.digest,
+                    getattr(ext, "callerid", None),
+                    getattr(ext, "latching", None),
+                )
+                if key not in made:
+                    made[key] = out._writer.add_connection(
+                        c.topic,
+                        c.msgtype,
+                        msgdef=c.msgdef.data,
+                        md5sum=c.digest,
+                        callerid=key[3],
+                        latching=key[4],
+                    )
+                conns[c.id] = made[key]
+            # rosbags' stop is exclusive: hi + 1 keeps a message stamped at end_s
+            for conn, t_ns, raw in reader.messages(connections=keep, start=lo, stop=hi + 1):
+                out._writer.write(conns[conn.id], t_ns, raw)
+                counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if not counts:
+                raise TwopointError(f"{src}: no message between start_s={start_s} and end_s={end_s}")
+    return SliceReport(counts, sorted(set(drop_topics)), lo, hi, t0)

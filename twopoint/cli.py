@@ -78,6 +78,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "twopoint.models.commands:export_main",
         "A trained checkpoint as Darknet .weights + .cfg (model=yolov2 format=darknet)",
     ),
+    "bag slice": (
+        "twopoint.bag_commands:bag_slice_main",
+        "A part of a bag (time span, topics dropped), connections and definitions kept",
+    ),
     "bundle build": (
         "twopoint.deploy.commands:bundle_build_main",
         "The vehicle bundle: ONNX networks, vehicle config, camera calibration, manifest",
