@@ -45,6 +45,8 @@ def _graph(
             graph.add(m.wheel_factor(s.k, s.wheel))
         if s.yaw_rate is not None:
             graph.add(m.yaw_rate_factor(s.k, s.omega_base, s.yaw_rate))
+        if s.still and s.omega_imu is not None:
+            graph.add(m.zero_rate_factor(s.k, s.omega_imu))
         if s.attitude is not None:
             for f in m.orientation_factors(s.k, s.attitude):
                 graph.add(f)

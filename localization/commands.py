@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from twopoint.app import hydra_command
 from twopoint.errors import TwopointError
 from twopoint.localization import evaluate
@@ -14,6 +16,14 @@ from twopoint.localization.survey import survey_centerline
 def localize_main(cfg: LocalizeConfig) -> None:
     """Localise a bag; print the counts and where the outputs went."""
     rep = run(cfg)
+    if rep["mode"] == "dead_reckoning":
+        print(
+            f"dead_reckoning: {rep['poses']} poses, {rep['distance_m']} m, attitude from "
+            f"{rep['attitude_source']}, {rep['run_time_s']} s -> {cfg.out}.tum/.json/.bag"
+        )
+        print(f"no GPS: poses in frame {rep['frame']} ({rep['frame_description']})")
+        _mounting_note(rep)
+        return
     print(
         f"{rep['mode']}: {rep['poses']} poses, {rep['states']} states, GPS used {rep['gps_fixes_used']}, "
         f"rejected {rep['gps_fixes_rejected']}, no-fix {rep['gps_fixes_no_fix']}, "
@@ -28,6 +38,22 @@ def localize_main(cfg: LocalizeConfig) -> None:
         )
     if rep["out_of_order_stamps"]:
         print(f"out-of-order stamps dropped: {rep['out_of_order_stamps']}")
+    _mounting_note(rep)
+    for line in rep.get("warnings", []):
+        print(f"twopoint localize: warning: {line}", file=sys.stderr)
+
+
+def _mounting_note(rep: dict) -> None:
+    """One line when the IMU mounting was estimated rather than given."""
+    m = rep.get("imu_mounting")
+    if m and m["source"] == "estimated":
+        rest = "at rest" if m["gravity_window_at_rest"] else "NOT at rest (no still second found)"
+        yaw = "from motion" if m["yaw_from"] == "motion" else "assumed 0 (too little motion)"
+        print(
+            f"IMU mounting not given (sensors.imu.base_rpy_imu_rad=null): estimated roll, pitch "
+            f"from gravity {rest}, yaw {yaw}: rpy {m['base_rpy_imu_rad']} rad",
+            file=sys.stderr,
+        )
 
 
 @hydra_command("survey", SurveyConfig)

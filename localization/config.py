@@ -36,7 +36,9 @@ class ImuConfig:
     """IMU extrinsic and continuous-time noise densities (sigma per sqrt(Hz))."""
 
     base_p_imu_m: list[float] = field(default_factory=lambda: list(ar.IMU_MOUNT_M))
-    base_rpy_imu_rad: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # null: not given; estimated from the bag (roll, pitch from gravity at rest, yaw about the
+    # vertical from motion: twopoint.localization.mounting) and reported in the JSON
+    base_rpy_imu_rad: list[float] | None = field(default_factory=lambda: [0.0, 0.0, 0.0])
     gravity_mps2: float = 9.80665
     gyro_scale: float = 1.0  # readings are multiplied by these (scale-factor calibration)
     accel_scale: float = 1.0
@@ -55,6 +57,16 @@ class ImuConfig:
     use_orientation: bool = False
     orientation_yaw_sigma_rad: float = 0.5
     orientation_tilt_sigma_rad: float = 0.0
+    # sensor_msgs/Imu covariances (per-sample variances; used when not all 0 and not -1) replace
+    # accel_sigma and gyro_sigma (as densities: sigma / sqrt(rate)) and orientation_yaw_sigma_rad
+    use_covariance: bool = False
+    # floor the accel and gyro densities at the white noise measured on the bag (robust std of
+    # successive differences / sqrt(2), per axis, the largest): an IMU noisier than stated is
+    # then not trusted beyond what it delivers
+    noise_floor_from_data: bool = False
+    # a state whose odometry reads exactly standing still (STILL_MPS, STILL_RPS) gets a factor:
+    # gyro bias = the interval's mean gyro (what keeps the heading still at rest without GPS)
+    zero_rate_update: bool = True
 
 
 @dataclass
@@ -99,6 +111,10 @@ class WheelConfig:
     sigma_forward_mps: float = 0.05
     sigma_lateral_mps: float = 0.5
     sigma_vertical_mps: float = 0.05
+    # an Odometry's twist covariance (when not all 0) replaces the three sigmas above and, when
+    # its yaw-rate variance is set, turns on yaw_rate_sigma_rps with it; axes whose variance is
+    # >= 1e3 (the "unknown" convention) keep the config's sigma
+    use_covariance: bool = False
     max_gap_s: float = 0.3  # no factor for a state farther than this from any wheel sample
     # > 0: an Odometry source's twist.angular.z (base_link yaw rate, rad/s) measures the gyro bias
     # on every state: the state interval's mean gyro minus the bias against the odometry's mean rate
@@ -155,7 +171,7 @@ class LocalizeConfig:
 
     bag: str = "???"
     out: str = "???"
-    mode: str = "batch"
+    mode: str = "batch"  # batch | online | dead_reckoning
     withhold_gps_after_s: float = -1.0  # >= 0: drop fixes later than this (s from bag start)
     overwrite: bool = True
     sensors: SensorsConfig = field(default_factory=SensorsConfig)

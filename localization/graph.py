@@ -6,6 +6,7 @@ V(k) world velocity of base_link (m/s), B(k) IMU bias (accelerometer m/s^2, gyro
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import gtsam
@@ -43,6 +44,11 @@ class GraphModel:
         if self.estimator.rate_hz <= 0:
             raise ValueError("estimator.rate_hz must be positive")
         self.period_ns = round(1e9 / self.estimator.rate_hz)
+        if imu.base_rpy_imu_rad is None:
+            raise ValueError(
+                "sensors.imu.base_rpy_imu_rad is null: estimate the mounting first "
+                "(twopoint.localization.mounting.resolve_mounting)"
+            )
         self.base_R_imu = rpy_matrix(imu.base_rpy_imu_rad)
         self.base_p_imu = np.asarray(imu.base_p_imu_m, dtype=float)
         self.lever = np.asarray(self.sensors.gps.base_p_antenna_m, dtype=float)
@@ -60,6 +66,10 @@ class GraphModel:
         p.setBiasOmegaCovariance(i3 * imu.gyro_bias_rw**2)
         p.setBodyPSensor(gtsam.Pose3(gtsam.Rot3(self.base_R_imu), self.base_p_imu))
         self.pim_params = p
+        # standing still: the gyro's mean over a state interval is its bias (white noise over it)
+        self.zero_rate_sigma_rps = (
+            imu.gyro_sigma * math.sqrt(self.estimator.rate_hz) if imu.zero_rate_update else 0.0
+        )
 
     # ----- grid -----------------------------------------------------------------------------
     def state_index(self, t_ns: int) -> int:
@@ -98,6 +108,15 @@ class GraphModel:
             float(omega_base[2]),
             measured_rps,
             self.sensors.wheel.yaw_rate_sigma_rps,
+        )
+
+    def zero_rate_factor(self, k: int, omega_imu: np.ndarray) -> gtsam.NonlinearFactor:
+        """Standing still: the gyro bias on B(k) equals the interval's mean raw gyro (IMU frame)."""
+        sig = np.r_[[1e3] * 3, [self.zero_rate_sigma_rps] * 3]
+        return gtsam.PriorFactorConstantBias(
+            B(k),
+            gtsam.imuBias.ConstantBias(np.zeros(3), np.asarray(omega_imu, dtype=float)),
+            gtsam.noiseModel.Diagonal.Sigmas(sig),
         )
 
     def base_attitude(self, world_R_imu: np.ndarray) -> np.ndarray:

@@ -1,4 +1,7 @@
-"""Localise a bag and write its outputs (``twopoint localize bag=<in.bag> out=<stem> mode=<batch|online>``).
+"""Localise a bag and write its outputs (``twopoint localize bag=<in.bag> out=<stem> mode=<batch|online|dead_reckoning>``).
+
+``mode=dead_reckoning`` (:mod:`twopoint.localization.dead_reckoning`) ignores GPS and writes the
+same three outputs; its poses are in the no-GPS frame of :func:`online.output_frame`.
 
 Writes ``<stem>.tum`` (base_link in ENU, IMU rate), ``<stem>.json`` (origin, counts, outages, run
 time) and ``<stem>.bag`` (/pose_estimate nav_msgs/Odometry). Without GPS the poses are in the frame
@@ -8,6 +11,8 @@ the JSON states (``frame``, ``frame_description``: origin at the first pose) and
 
 from __future__ import annotations
 
+import copy
+import time
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +20,10 @@ import numpy as np
 
 from twopoint.errors import TwopointError
 from twopoint.localization.config import LocalizeConfig
+from twopoint.localization.dead_reckoning import dead_reckon
 from twopoint.localization.io import write_json, write_pose_bag
+from twopoint.localization.mounting import resolve_mounting
+from twopoint.localization.online import output_frame
 from twopoint.localization.pipeline import (
     LocalizationResult,
     localize_samples,
@@ -65,34 +73,78 @@ def report(res: LocalizationResult, bag: str, lever_m: list[float] | None = None
             "median": float(np.median(lat)),
             "p99": float(np.percentile(lat, 99)),
         }
+    if res.mounting is not None:
+        out["imu_mounting"] = res.mounting.report()
+    out["sigmas"] = res.sigmas
+    out["residuals"] = res.residuals
+    out["warnings"] = res.warnings
     return out
+
+
+def _dead_reckoning(cfg: LocalizeConfig) -> tuple[Any, dict[str, Any]]:
+    """The dead-reckoned trajectory of ``cfg.bag`` and its JSON report (GPS ignored)."""
+    t_start = time.perf_counter()
+    sensors = copy.deepcopy(cfg.sensors)
+    sensors.topics.gps = None
+    samples, parser = read_samples(cfg.bag, sensors, cfg.estimator.progress)
+    sensors, mounting = resolve_mounting(samples, sensors)
+    dr = dead_reckon(samples, sensors, mounting)
+    frame = output_frame(sensors)
+    rep: dict[str, Any] = {
+        "bag": str(cfg.bag),
+        "mode": "dead_reckoning",
+        "enu_origin_lla": None,
+        "frame": frame[0],
+        "frame_description": frame[1],
+        "poses": len(dr.trajectory),
+        "attitude_source": dr.attitude_source,
+        "gyro_bias_rps": dr.gyro_bias_rps,
+        "gyro_bias_from_rest": dr.gyro_bias_from_rest,
+        "distance_m": round(dr.distance_m, 3),
+        "imu_mounting": mounting.report(),
+        "imu_messages": parser.stats.imu,
+        "wheel_messages": parser.stats.wheel,
+        "out_of_order_stamps": dict(parser.stats.out_of_order),
+        "t_start_ns": int(dr.trajectory.t_ns[0]),
+        "run_time_s": round(time.perf_counter() - t_start, 3),
+    }
+    return dr.trajectory, rep
 
 
 def run(cfg: LocalizeConfig) -> dict[str, Any]:
     """Localise ``cfg.bag`` and write the three outputs; returns the JSON report."""
     if cfg.out in ("", "???"):
         raise TwopointError("out=<stem> is required")
-    if cfg.mode not in ("batch", "online"):
-        raise TwopointError(f"mode={cfg.mode}: expected batch or online")
+    if cfg.mode not in ("batch", "online", "dead_reckoning"):
+        raise TwopointError(f"mode={cfg.mode}: expected batch, online or dead_reckoning")
     stem = Path(cfg.out)
     pose_bag = stem.with_name(stem.name + ".bag")
     if pose_bag.exists() and pose_bag.resolve() == Path(cfg.bag).resolve():
         raise TwopointError(
             f"out={cfg.out} would write {pose_bag} over the input bag; choose another out= stem"
         )
-    samples, parser = read_samples(cfg.bag, cfg.sensors, cfg.estimator.progress)
-    res = localize_samples(
-        samples, parser, cfg.sensors, cfg.estimator, cfg.mode, cfg.withhold_gps_after_s, timing=True
-    )
-    tr = res.trajectory
-    if len(tr) == 0:
-        raise TwopointError(f"{cfg.bag}: no poses estimated")
     for suffix in (".tum", ".json", ".bag"):
         p = stem.with_name(stem.name + suffix)
         if p.exists() and not cfg.overwrite:
             raise TwopointError(f"{p}: exists; pass overwrite=true")
+    if cfg.mode == "dead_reckoning":
+        tr, rep = _dead_reckoning(cfg)
+    else:
+        samples, parser = read_samples(cfg.bag, cfg.sensors, cfg.estimator.progress)
+        res = localize_samples(
+            samples,
+            parser,
+            cfg.sensors,
+            cfg.estimator,
+            cfg.mode,
+            cfg.withhold_gps_after_s,
+            timing=True,
+        )
+        tr = res.trajectory
+        rep = report(res, cfg.bag, cfg.sensors.gps.base_p_antenna_m)
+    if len(tr) == 0:
+        raise TwopointError(f"{cfg.bag}: no poses estimated")
     write_tum(stem.with_name(stem.name + ".tum"), tr)
     write_pose_bag(stem.with_name(stem.name + ".bag"), tr.t_ns, tr.world_T_base, tr.velocity_world)
-    rep = report(res, cfg.bag, cfg.sensors.gps.base_p_antenna_m)
     write_json(stem.with_name(stem.name + ".json"), rep)
     return rep

@@ -68,6 +68,12 @@ class InputStats:
     gps_by_status: dict[int, int] = field(default_factory=dict)  # NavSatStatus -> valid fixes
     gps_latency_ns: list[int] = field(default_factory=list)  # record (arrival) time - stamp
     out_of_order: dict[str, int] = field(default_factory=dict)
+    # the covariances the first message of each kind carried (row-major, as published)
+    imu_accel_cov: list[float] | None = None
+    imu_gyro_cov: list[float] | None = None
+    imu_orientation_cov: list[float] | None = None
+    odom_twist_cov: list[float] | None = None
+    odom_yaw_rates: int = 0  # odometry samples with a yaw rate (when the parser keeps it)
 
 
 Sample = ImuSample | GpsSample | WheelSample
@@ -177,6 +183,10 @@ class MessageParser:
             if not self._in_order(topic, t):
                 return None
             self.stats.imu += 1
+            if self.stats.imu == 1:
+                self.stats.imu_accel_cov = [float(v) for v in msg.linear_acceleration_covariance]
+                self.stats.imu_gyro_cov = [float(v) for v in msg.angular_velocity_covariance]
+                self.stats.imu_orientation_cov = [float(v) for v in msg.orientation_covariance]
             w, a = msg.angular_velocity, msg.linear_acceleration
             imu = self.sensors.imu
             gyro = np.array([w.x, w.y, w.z]) * imu.gyro_scale
@@ -192,7 +202,9 @@ class MessageParser:
                 return None
             self.stats.wheel += 1
             rate = math.nan
-            if self.sensors.wheel.yaw_rate_sigma_rps > 0:
+            if self.wheel_kind == "odometry":
+                if self.stats.wheel == 1:
+                    self.stats.odom_twist_cov = [float(v) for v in msg.twist.covariance]
                 rate = float(msg.twist.twist.angular.z)
             return WheelSample(t, self._wheel_speed(msg), rate)
         return self._gps(topic, t, msg, int(t_ns))

@@ -52,6 +52,10 @@ COURSE_CHORD_S = 0.5
 GRAVITY_WINDOW_S = 1.0
 # sigma of the first state's position (m) and yaw (rad) without GPS: they define the output frame
 FRAME_SIGMA = 1e-3
+# odometry this close to zero (speed m/s, yaw rate rad/s) on every sample of a state: standing still
+# (encoders that do not turn read exactly 0); the state then gets the zero-angular-rate factor
+STILL_MPS = 1e-3
+STILL_RPS = 1e-3
 
 
 def output_frame(sensors: SensorsConfig) -> tuple[str, str]:
@@ -119,6 +123,10 @@ class StateRecord:
     wheel_done: bool = False
     attitude: np.ndarray | None = None  # world_R_base from the IMU's orientation (when used)
     yaw_rate: float | None = None  # odometry yaw rate around t (rad/s, when used)
+    omega_imu: np.ndarray | None = (
+        None  # mean raw gyro over the interval before t (IMU frame, rad/s)
+    )
+    still: bool = False  # the odometry said standing still: zero-angular-rate factor
 
 
 @dataclass
@@ -206,6 +214,7 @@ class OnlineEstimator:
         self._pending_factors = gtsam.NonlinearFactorGraph()
         self._last_imu: ImuSample | None = None
         self._omega_sum = np.zeros(3)
+        self._omega_imu_sum = np.zeros(3)
         self._omega_dt = 0.0
         self._last_accepted_ns: int | None = None
         self._rejecting_since_ns: int | None = None
@@ -555,6 +564,7 @@ class OnlineEstimator:
                 dt = (end - t) * NS
                 self.pim.integrateMeasurement(acc, gyro, dt)
                 self._omega_sum += self.model.base_gyro(gyro) * dt
+                self._omega_imu_sum += gyro * dt
                 self._omega_dt += dt
             t = end
             if t < t_next:
@@ -590,12 +600,14 @@ class OnlineEstimator:
         factor = gtsam.CombinedImuFactor(X(k0), V(k0), X(k1), V(k1), B(k0), B(k1), self.pim)
         self.log.imu_factors.append(factor)
         omega = self._omega_sum / max(self._omega_dt, 1e-9)
-        self._omega_sum, self._omega_dt = np.zeros(3), 0.0
+        omega_imu = self._omega_imu_sum / max(self._omega_dt, 1e-9)
+        self._omega_sum, self._omega_imu_sum, self._omega_dt = np.zeros(3), np.zeros(3), 0.0
         self.log.states.append(
             StateRecord(
                 k1, m.state_time(k1), omega, nav1.pose(), np.asarray(nav1.velocity()), self._bias
             )
         )
+        self.log.states[-1].omega_imu = omega_imu
         self.k = k1
         self._est[k1] = (nav1.pose().rotation().matrix(), np.asarray(nav1.velocity()))
         graph = self._pending_factors
@@ -659,13 +671,27 @@ class OnlineEstimator:
             r.wheel = m.wheel_measurement(speed, r.omega_base)
             self._pending_factors.add(m.wheel_factor(r.k, r.wheel))
             rates = [w.yaw_rate_rps for w in ws if math.isfinite(w.yaw_rate_rps)]
-            if rates and r.k > self.log.states[0].k:  # the first state has no gyro interval
+            first = r.k == self.log.states[0].k  # the first state has no gyro interval
+            if rates and not first and m.sensors.wheel.yaw_rate_sigma_rps > 0:
                 r.yaw_rate = float(np.mean(rates))
                 self._pending_factors.add(m.yaw_rate_factor(r.k, r.omega_base, r.yaw_rate))
+            if not first and m.zero_rate_sigma_rps > 0 and self._still(ws):
+                r.still = True
+                self._pending_factors.add(m.zero_rate_factor(r.k, r.omega_imu))
         # drop wheel samples no state needs any more
         keep_from = self.log.states[-1].t_ns - 2 * max_gap - m.period_ns
         while len(self._wheels) > 2 and self._wheels[1].t_ns < keep_from:
             self._wheels.popleft()
+
+    @staticmethod
+    def _still(ws: list[WheelSample]) -> bool:
+        """The odometry says the robot stands still: >= 2 samples, every speed and yaw rate 0."""
+        if len(ws) < 2:
+            return False
+        return all(
+            abs(w.speed_mps) < STILL_MPS and abs(np.nan_to_num(w.yaw_rate_rps)) < STILL_RPS
+            for w in ws
+        )
 
     def _add_nonholonomic(self) -> None:
         """Without wheel speeds: zero lateral and vertical velocity of the no-side-slip point.

@@ -20,7 +20,10 @@ from twopoint.localization import batch
 from twopoint.localization.config import EstimatorConfig, SensorsConfig
 from twopoint.localization.graph import B, V, X
 from twopoint.localization.measurements import GpsSample, ImuSample, MessageParser, Sample
+from twopoint.localization.mounting import Mounting, resolve_mounting
+from twopoint.localization.noise import resolve_noise
 from twopoint.localization.online import GRAVITY_WINDOW_S, NS, OnlineEstimator, output_frame
+from twopoint.localization.residuals import residual_report
 from twopoint.poses import Trajectory
 
 
@@ -47,6 +50,12 @@ class LocalizationResult:
     withheld_fixes: list[GpsSample] = field(default_factory=list)
     estimator: OnlineEstimator | None = None
     frame: tuple[str, str] = ("enu", "")  # (kind, description), online.output_frame
+    mounting: Mounting | None = None  # the IMU mounting used (config or estimated)
+    sigmas: dict = field(
+        default_factory=dict
+    )  # noise.resolve_noise's report: which sigmas were used
+    residuals: dict = field(default_factory=dict)  # residuals.residual_report
+    warnings: list[str] = field(default_factory=list)
 
 
 def read_samples(
@@ -205,6 +214,9 @@ def localize_samples(
     if mode not in ("batch", "online"):
         raise TwopointError(f"mode={mode}: expected batch or online")
     t_start = time.perf_counter()
+    sensors, mounting = resolve_mounting(samples, sensors)
+    sensors, sigmas = resolve_noise(samples, parser, sensors)
+    parser.sensors = sensors
     est = OnlineEstimator(sensors, estimator, record_predictions=(mode == "online"), timing=timing)
     est.parser = parser
     t_first = samples[0].t_ns
@@ -230,12 +242,14 @@ def localize_samples(
         values = batch.smooth(est)
         traj = dense_from_states(est, values, samples)
     else:
+        values = est.estimate()
         p = est.predictions
         traj = Trajectory(
             np.array([q[0] for q in p], dtype=np.int64),
             np.array([q[1] for q in p]),
             np.array([q[2] for q in p]),
         )
+    residuals, warnings = residual_report(est, values)
     k0 = est.log.states[0].k
     in_graph = [r for r in est.log.gps if r.k >= k0]
     used = [r.t_ns for r in in_graph if r.accepted]
@@ -266,4 +280,8 @@ def localize_samples(
         update_latency_s=list(est.log.update_s),
         estimator=est,
         frame=output_frame(sensors),
+        mounting=mounting,
+        sigmas=sigmas,
+        residuals=residuals,
+        warnings=warnings,
     )

@@ -405,5 +405,7 @@ def slice_bag(
                 out._writer.write(conns[conn.id], t_ns, raw)
                 counts[conn.topic] = counts.get(conn.topic, 0) + 1
             if not counts:
-                raise TwopointError(f"{src}: no message between start_s={start_s} and end_s={end_s}")
+                raise TwopointError(
+                    f"{src}: no message between start_s={start_s} and end_s={end_s}"
+                )
     return SliceReport(counts, sorted(set(drop_topics)), lo, hi, t0)

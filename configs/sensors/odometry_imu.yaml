@@ -2,13 +2,20 @@
 # GPS (dead reckoning: origin at the first pose, axes from the initial heading, or from the IMU's
 # orientation reference with sensors.imu.use_orientation=true). Set the topics by override:
 #   sensors=odometry_imu sensors.topics.imu=/imu/data sensors.topics.odometry=/x/odom
-# The IMU extrinsic and noise densities are SensorsConfig's (AutoRally's Microstrain with base_link
-# axes): override sensors.imu.base_p_imu_m, base_rpy_imu_rad and the densities for another robot.
+# The IMU's rotation is estimated from the bag unless given (base_rpy_imu_rad: null; roll and
+# pitch from gravity at rest, yaw from motion; the run says so); give it from the robot's tf when
+# known, with base_p_imu_m (default: AutoRally's offset). The noise comes from the messages' covariances where they carry them,
+# floored by the white noise measured on the bag; the JSON's "sigmas" says which were used.
 name: odometry_imu
 topics:
   imu: /imu/data
   gps: null
   odometry: /odom
+imu:
+  base_rpy_imu_rad: null
+  use_covariance: true
+  noise_floor_from_data: true
 wheel:
   # the twist is of the Odometry's child frame, base_link
   contact_p_m: [0.0, 0.0, 0.0]
+  use_covariance: true

@@ -1,0 +1,117 @@
+"""The sigmas a run uses: the config's, the messages' covariances, or the noise measured on the bag.
+
+Order, per sensor (each step only when its switch is on and the data carry it):
+
+1. the config (``sensors.imu.accel_sigma`` ..., ``sensors.wheel.sigma_*_mps``);
+2. ``use_covariance``: the first message's covariance when it is not all 0 and not -1 (ROS's "no
+   estimate" conventions): sensor_msgs/Imu per-sample variances become densities
+   ``sigma_density = sigma_sample / sqrt(rate)`` (rate: the median IMU rate), the orientation's
+   yaw variance the per-state yaw sigma; nav_msgs/Odometry's twist diagonal the body-velocity
+   sigmas (axes at >= 1e3, "unknown", keep the config) and its yaw-rate variance the yaw-rate
+   factor's sigma;
+3. ``noise_floor_from_data``: the accel and gyro densities are raised to the white noise measured
+   on the bag (robust std of successive differences over sqrt(2), per axis, the largest one, as a
+   density): an IMU noisier than stated is not trusted beyond what it delivers.
+
+:func:`resolve_noise` returns the sensors with the sigmas in place (a copy) and the report the JSON
+carries (``sigmas``: the value used and where it came from, with the candidates).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any
+
+import numpy as np
+
+from twopoint.localization.config import SensorsConfig
+from twopoint.localization.measurements import ImuSample, MessageParser, Sample
+
+UNKNOWN_VARIANCE = 1e3
+
+
+def _diag(cov: list[float] | None, n: int) -> np.ndarray | None:
+    """Diagonal of a row-major n x n covariance, or None when it carries nothing."""
+    if cov is None or len(cov) != n * n:
+        return None
+    c = np.asarray(cov, dtype=float)
+    if c[0] == -1.0 or not np.any(c != 0.0):
+        return None
+    d = c.reshape(n, n).diagonal().copy()
+    return d if np.all(d >= 0) else None
+
+
+def measured_white_noise(imus: list[ImuSample]) -> tuple[float, float, float] | None:
+    """(accel density m/s^2/sqrt(Hz), gyro density rad/s/sqrt(Hz), rate Hz) measured on the data."""
+    if len(imus) < 20:
+        return None
+    t = np.array([s.t_ns for s in imus], dtype=float) * 1e-9
+    rate = 1.0 / float(np.median(np.diff(t)))
+
+    def density(x: np.ndarray) -> float:
+        d = np.diff(x, axis=0)
+        mad = np.median(np.abs(d - np.median(d, axis=0)), axis=0)
+        return float(np.max(1.4826 * mad / math.sqrt(2.0)) / math.sqrt(rate))
+
+    acc = np.array([s.accel for s in imus])
+    gyro = np.array([s.gyro for s in imus])
+    return density(acc), density(gyro), rate
+
+
+def resolve_noise(
+    samples: list[Sample], parser: MessageParser, sensors: SensorsConfig
+) -> tuple[SensorsConfig, dict[str, Any]]:
+    """The sensors with the sigmas of the module docstring (a copy) and the JSON report."""
+    out = copy.deepcopy(sensors)
+    imu, wheel = out.imu, out.wheel
+    st = parser.stats
+    rep: dict[str, Any] = {}
+
+    def used(key: str, value: float, source: str, **candidates: float | None) -> None:
+        rep[key] = {"value": value, "source": source} | {
+            k: v for k, v in candidates.items() if v is not None
+        }
+
+    imus = [s for s in samples if isinstance(s, ImuSample)]
+    meas = measured_white_noise(imus)
+    rate = meas[2] if meas else None
+    acc_d, gyr_d = _diag(st.imu_accel_cov, 3), _diag(st.imu_gyro_cov, 3)
+    acc_msg = (
+        math.sqrt(float(acc_d.mean())) / math.sqrt(rate) if acc_d is not None and rate else None
+    )
+    gyr_msg = (
+        math.sqrt(float(gyr_d.mean())) / math.sqrt(rate) if gyr_d is not None and rate else None
+    )
+    for key, cfg_v, msg_v, data_v in (
+        ("accel_sigma", imu.accel_sigma, acc_msg, meas[0] if meas else None),
+        ("gyro_sigma", imu.gyro_sigma, gyr_msg, meas[1] if meas else None),
+    ):
+        value, source = cfg_v, "config"
+        if imu.use_covariance and msg_v is not None and msg_v > 0:
+            value, source = msg_v, "message_covariance"
+        if imu.noise_floor_from_data and data_v is not None and data_v > value:
+            value, source = data_v, "measured_on_bag"
+        setattr(imu, key, float(value))
+        used(f"imu.{key}", float(value), source, config=cfg_v, message=msg_v, measured=data_v)
+    ori = _diag(st.imu_orientation_cov, 3)
+    if imu.use_orientation:
+        value, source = imu.orientation_yaw_sigma_rad, "config"
+        if imu.use_covariance and ori is not None and ori[2] > 0:
+            value, source = math.sqrt(float(ori[2])), "message_covariance"
+        imu.orientation_yaw_sigma_rad = float(value)
+        used("imu.orientation_yaw_sigma_rad", float(value), source)
+    tw = _diag(st.odom_twist_cov, 6)
+    for key, i in (("sigma_forward_mps", 0), ("sigma_lateral_mps", 1), ("sigma_vertical_mps", 2)):
+        value, source = getattr(wheel, key), "config"
+        if wheel.use_covariance and tw is not None and 0 < tw[i] < UNKNOWN_VARIANCE:
+            value, source = math.sqrt(float(tw[i])), "message_covariance"
+        setattr(wheel, key, float(value))
+        used(f"wheel.{key}", float(value), source)
+    if parser.wheel_kind == "odometry":
+        value, source = wheel.yaw_rate_sigma_rps, "config"
+        if wheel.use_covariance and tw is not None and 0 < tw[5] < UNKNOWN_VARIANCE:
+            value, source = math.sqrt(float(tw[5])), "message_covariance"
+        wheel.yaw_rate_sigma_rps = float(value)
+        used("wheel.yaw_rate_sigma_rps", float(value), source)
+    return out, rep
