@@ -179,3 +179,23 @@ def run(cfg: EvaluateConfig) -> dict[str, Any]:
     out = cfg.json_out or str(Path(cfg.est).with_suffix("")) + "_eval.json"
     write_json(out, res)
     return res
+
+
+def first_pose_drift(
+    est: Trajectory, gt: Trajectory, align_yaw: bool = True
+) -> tuple[float, float]:
+    """Dead-reckoning drift: (final horizontal error m, path length m of the truth) after mapping the
+    estimate's first pose onto the truth's (position, and yaw when ``align_yaw``: the no-GPS frames
+    have their origin at the first pose and x along the initial heading; with the IMU's
+    orientation only the position is mapped). Over the estimate's stamps inside the truth's span."""
+    t = est.t_ns[(est.t_ns >= gt.t_ns[0]) & (est.t_ns <= gt.t_ns[-1])]
+    if len(t) < 2:
+        raise TwopointError("the estimate and the truth share fewer than two stamps")
+    e, g = est.at_many(t), gt.at_many(t)
+    d = 0.0
+    if align_yaw:
+        d = float(np.arctan2(g[0, 1, 0], g[0, 0, 0]) - np.arctan2(e[0, 1, 0], e[0, 0, 0]))
+    r = np.array([[np.cos(d), -np.sin(d)], [np.sin(d), np.cos(d)]])
+    p = (e[:, :2, 3] - e[0, :2, 3]) @ r.T + g[0, :2, 3]
+    path = float(np.sum(np.linalg.norm(np.diff(g[:, :2, 3], axis=0), axis=1)))
+    return float(np.linalg.norm(p[-1] - g[-1, :2, 3])), path
