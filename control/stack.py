@@ -56,17 +56,25 @@ class CarConfig:
 def build_controller(controller: Any, car: CarConfig, speed_mps: float) -> Controller:
     """The controller of a ``controller`` group config (its ``_target_``) with the car's own
     vehicle model, control period, speed PID and look-ahead distances, holding ``speed_mps``."""
+    from hydra.errors import InstantiationException
     from hydra.utils import instantiate
 
-    return instantiate(
-        controller,
-        _convert_="object",
-        vehicle=car.vehicle,
-        dt_s=1.0 / car.rate_hz,
-        speed_mps=speed_mps,
-        speed_pid=car.speed_pid,
-        features=car.features,
-    )
+    if not (car.rate_hz > 0 and math.isfinite(car.rate_hz)):
+        raise TwopointError(f"car.rate_hz={car.rate_hz}: must be positive")
+    try:
+        return instantiate(
+            controller,
+            _convert_="object",
+            vehicle=car.vehicle,
+            dt_s=1.0 / car.rate_hz,
+            speed_mps=speed_mps,
+            speed_pid=car.speed_pid,
+            features=car.features,
+        )
+    except InstantiationException as exc:  # the controller's own refusal, not Hydra's 4 lines
+        if isinstance(exc.__cause__, TwopointError):
+            raise exc.__cause__ from None
+        raise
 
 
 class FeatureSource(Protocol):

@@ -48,7 +48,7 @@ from twopoint.camera import (
     load_intrinsics,
     mount_matrix,
 )
-from twopoint.deploy.config import MODES, VehicleConfig
+from twopoint.deploy.config import MODES, VehicleConfig, validate_vehicle
 from twopoint.errors import TwopointError
 from twopoint.provenance import git_commit
 
@@ -148,6 +148,7 @@ def build_bundle(
         _check_onnx(detector, "detector")
     vehicle_text = _vehicle_yaml(vehicle, has_detector=detector is not None)
     camera_text = _camera_yaml(camera)
+    check_runnable(lanecost, detector, vehicle, camera, "vehicle.")
     tar_out = tarball_path(out) if tar else None
     _check_replaceable(out, tar_out, force)
 
@@ -340,19 +341,26 @@ def _entry(path: Path) -> FileEntry:
 
 
 # ----- verifying -----------------------------------------------------------------------------------
-def verify_bundle(path: str | os.PathLike[str]) -> Manifest:
+def verify_bundle(path: str | os.PathLike[str], contents: bool = True) -> Manifest:
     """The manifest of the bundle at ``path`` (a directory or a ``.tar.gz``), every file checked.
 
     TwopointError naming the file for a missing, extra or changed file, an unreadable manifest
-    or one of an unknown format version, and for an unsafe tarball member.
+    or one of an unknown format version, and for an unsafe tarball member. With ``contents``
+    also what the runtime needs (:func:`check_runnable`): a bundle that verifies can be run.
     """
     p = Path(path)
     if p.is_dir():
-        return _verify_dir(p, f"{p}/")
+        manifest = _verify_dir(p, f"{p}/")
+        if contents:
+            _check_contents(p, f"{p}/", manifest)
+        return manifest
     _require_tarball(p)
     with tempfile.TemporaryDirectory(prefix="twopoint-bundle-") as tmp:
         root, prefix = _safe_extract(p, Path(tmp))
-        return _verify_dir(root, prefix)
+        manifest = _verify_dir(root, prefix)
+        if contents:
+            _check_contents(root, prefix, manifest)
+        return manifest
 
 
 def _require_tarball(p: Path) -> None:
@@ -425,6 +433,89 @@ def _read_manifest(path: Path, where: str) -> Manifest:
         if name not in entries:
             raise TwopointError(f"{where}: does not list {name}")
     return Manifest(format_version=fv, files=entries, **text)
+
+
+# ----- what the runtime needs ----------------------------------------------------------------------
+def _check_contents(root: Path, prefix: str, manifest: Manifest) -> None:
+    """:func:`check_runnable` of a verified bundle directory; messages name the bundle's files."""
+    has_detector = DETECTOR in manifest.files
+    vehicle = load_vehicle_yaml(root / VEHICLE, f"{prefix}{VEHICLE}")
+    _check_mode(vehicle, has_detector, f"{prefix}{VEHICLE}")
+    camera = _load_camera(root / CAMERA, f"{prefix}{CAMERA}")
+    try:
+        check_runnable(
+            root / LANECOST,
+            root / DETECTOR if has_detector else None,
+            vehicle,
+            camera,
+            f"{prefix}{VEHICLE}: ",
+        )
+    except TwopointError as exc:
+        raise TwopointError(str(exc).replace(f"{root}/", prefix)) from None
+
+
+def check_runnable(
+    lanecost: Path,
+    detector: Path | None,
+    vehicle: VehicleConfig,
+    camera: CameraModel,
+    where: str,
+) -> None:
+    """TwopointError (one line) unless the runtime can be built from these and run a frame.
+
+    ``vehicle`` in the schema's ranges (:func:`twopoint.deploy.config.validate_vehicle`, keys
+    prefixed by ``where``); each model loaded in onnxruntime as the runtime loads it, its kind
+    (``metadata_props`` ``model_name``: the lane net in the lane slot, a YOLOv2 in the
+    detector's) and input checked, and one blank frame run through it: the lane net must answer
+    ``(1, 1, 128, 160)``, the detector its head ``(1, num (5 + classes), H/32, W/32)``; then the
+    controller and :class:`~twopoint.deploy.runtime.VisionRuntime` are built as ``replay`` builds
+    them.
+    """
+    from twopoint.control.stack import build_controller
+    from twopoint.deploy.onnx_models import DetectorOnnx, LaneCostOnnx
+    from twopoint.deploy.runtime import VisionRuntime
+    from twopoint.models.common.onnx_export import INPUT, LANE_HW
+
+    validate_vehicle(vehicle, where)
+    lane = LaneCostOnnx(lanecost, threads=1)
+    if lane.input_hw != LANE_HW:
+        raise TwopointError(
+            f"{lanecost}: lane net input {lane.input_hw[0]}x{lane.input_hw[1]}, "
+            f"the runtime needs {LANE_HW[0]}x{LANE_HW[1]}"
+        )
+    _run_blank(lane.session, lanecost, INPUT, lane.input_hw, (1, 1, *LANE_HW), "lane net")
+    det = None
+    if detector is not None:
+        det = DetectorOnnx(detector, threads=1, nms_iou=vehicle.runtime.nms_iou)
+        h, w = det.input_hw
+        if h % 32 or w % 32:
+            raise TwopointError(f"{detector}: detector input {h}x{w}, not a multiple of 32")
+        r = det.region
+        head = (1, r.num * (5 + r.classes), h // 32, w // 32)
+        _run_blank(det.session, detector, INPUT, det.input_hw, head, "detector")
+    speed = vehicle.runtime.speed_mps
+    controller = build_controller(vehicle.controller, vehicle.car, speed)
+    VisionRuntime(
+        vehicle, controller, lane, camera, det if vehicle.runtime.mode == "follow" else None
+    )
+
+
+def _run_blank(
+    session: Any, path: Path, name: str, hw: tuple[int, int], want: tuple[int, ...], role: str
+) -> None:
+    """Run one blank frame through ``session``; TwopointError unless its output is ``want``."""
+    try:
+        (out, *rest) = session.run(None, {name: np.zeros((1, 3, *hw), np.float32)})
+    except Exception as exc:  # onnxruntime's RuntimeException and friends
+        raise TwopointError(
+            f"{path}: the {role} does not run a frame ({_first_line(exc)})"
+        ) from None
+    if rest or tuple(out.shape) != want or not np.all(np.isfinite(out)):
+        got = "x".join(map(str, out.shape))
+        raise TwopointError(
+            f"{path}: the {role} answers {got}{' and more' if rest else ''}, "
+            f"the runtime needs {'x'.join(map(str, want))} (finite)"
+        )
 
 
 # ----- safe extraction -----------------------------------------------------------------------------
@@ -516,6 +607,7 @@ def _load_root(root: Path, prefix: str, manifest: Manifest) -> Bundle:
     has_detector = DETECTOR in manifest.files
     vehicle = load_vehicle_yaml(root / VEHICLE, f"{prefix}{VEHICLE}")
     _check_mode(vehicle, has_detector, f"{prefix}{VEHICLE}")
+    validate_vehicle(vehicle, f"{prefix}{VEHICLE}: ")
     return Bundle(
         root=root,
         manifest=manifest.to_dict(),

@@ -76,7 +76,7 @@ def bundle_build_main(cfg: BundleBuildConfig) -> None:
         name=cfg.name or None,
         version=cfg.version,
     )
-    manifest = verify_bundle(out)
+    manifest = verify_bundle(out, contents=False)  # build_bundle checked the contents
     print(f"{out}: bundle {manifest.name} {manifest.version}, mode {cfg.vehicle.runtime.mode}")
     print("\n".join(_files_table(manifest)))
     if cfg.tar:

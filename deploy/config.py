@@ -7,11 +7,14 @@ car's own (Table I, the steering map, the rows, the look-ahead distances), never
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from twopoint.control.controllers import TpvdcmControllerConfig
 from twopoint.control.features import CostMapFeatureConfig, DetectionFeatureConfig
 from twopoint.control.stack import CarConfig
+from twopoint.errors import TwopointError
 
 MODES = ("lanecost", "follow")
 
@@ -48,3 +51,103 @@ class VehicleConfig:
     controller: TpvdcmControllerConfig = field(default_factory=TpvdcmControllerConfig)
     car: CarConfig = field(default_factory=CarConfig)
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+
+
+# ----- the schema's ranges -------------------------------------------------------------------------
+# (key, lower bound, inclusive?, upper bound or None, inclusive?): what the runtime can run. Types and
+# unknown keys are the structured config's; these are the values a typed field still must not take.
+_RANGES: tuple[tuple[str, float, bool, float | None, bool], ...] = (
+    ("runtime.speed_mps", 0.0, False, None, False),
+    ("car.rate_hz", 0.0, False, None, False),
+    ("car.rest_s", 0.0, True, None, False),
+    ("car.localizer_lag_s", 0.0, True, None, False),
+    ("car.vehicle.lf_m", 0.0, False, None, False),
+    ("car.vehicle.lr_m", 0.0, False, None, False),
+    ("car.vehicle.mass_kg", 0.0, False, None, False),
+    ("car.vehicle.yaw_inertia_kgm2", 0.0, False, None, False),
+    ("car.vehicle.cornering_stiffness_front_per_load", 0.0, False, None, False),
+    ("car.vehicle.cornering_stiffness_rear_per_load", 0.0, False, None, False),
+    ("car.vehicle.max_steer_deg", 0.0, False, 90.0, False),
+    ("car.vehicle.servo_tau_s", 0.0, False, None, False),
+    ("car.vehicle.servo_rate_rps", 0.0, False, None, False),
+    ("car.vehicle.actuation_delay_s", 0.0, True, None, False),
+    ("car.speed_pid.target_mps", 0.0, False, None, False),
+    ("car.speed_pid.i_limit", 0.0, True, None, False),
+    ("car.speed_pid.d_filter_s", 0.0, True, None, False),
+    ("car.speed_pid.max_throttle", -1.0, True, 1.0, True),
+    ("car.speed_pid.min_throttle", -1.0, True, 1.0, True),
+    ("car.features.near_m", 0.0, False, None, False),
+    ("car.features.far_m", 0.0, False, None, False),
+    ("car.features.max_offset_m", 0.0, False, None, False),
+    ("car.delay_estimation.window_s", 0.0, False, None, False),
+    ("car.delay_estimation.update_s", 0.0, False, None, False),
+    ("car.delay_estimation.max_delay_s", 0.0, True, None, False),
+    ("car.delay_estimation.step_s", 0.0, False, None, False),
+    ("car.delay_estimation.keep", 1.0, True, None, False),
+    ("controller.model.T_N", 0.0, True, None, False),
+    ("controller.model.T_P", 0.0, True, None, False),
+    ("controller.model.T_L", 0.0, True, None, False),
+    ("controller.model.T_I", 0.0, True, None, False),
+    ("controller.steering.gain_radius_m", 0.0, True, None, False),
+    ("controller.steering.gain_rad_per_torque", 0.0, True, None, False),
+    ("controller.steering.gain_scale", 0.0, False, None, False),
+    ("runtime.watchdog_s", 0.0, False, None, False),
+    ("runtime.lead_timeout_s", 0.0, False, None, False),
+    ("runtime.threads", 1.0, True, None, False),
+    ("runtime.costmap.near_row", 0.0, True, 128.0, False),
+    ("runtime.costmap.far_row", 0.0, True, 128.0, False),
+    ("runtime.costmap.min_contrast", 0.0, True, None, False),
+    ("runtime.costmap.edge_margin_px", 0.0, True, 80.0, False),
+    ("runtime.costmap.ambiguity_ratio", 0.0, True, 1.0, True),
+    ("runtime.detection.min_confidence", 0.0, True, 1.0, False),
+    ("runtime.nms_iou", 0.0, False, 1.0, True),
+    ("runtime.gap_m", 0.0, False, None, False),
+    ("runtime.gap_kp", 0.0, True, None, False),
+    ("runtime.gap_max_factor", 0.0, False, None, False),
+)
+_CHOICES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("runtime.mode", MODES),
+    ("runtime.costmap.angle", ("paper", "pixel_centres")),
+    ("runtime.detection.form", ("pinhole", "paper_linear")),
+)
+
+
+def _get(cfg: Any, key: str) -> Any:
+    for part in key.split("."):
+        cfg = getattr(cfg, part, None)
+    return cfg
+
+
+def _bounds(lo: float, lo_in: bool, hi: float | None, hi_in: bool) -> str:
+    low = f"{'>=' if lo_in else '>'} {lo:g}"
+    return low if hi is None else f"{low} and {'<=' if hi_in else '<'} {hi:g}"
+
+
+def validate_vehicle(vehicle: VehicleConfig, prefix: str = "") -> None:
+    """TwopointError naming ``<prefix><key>=<value>`` for the first value the runtime cannot run
+    (a non-finite or out-of-range number, an unknown choice, near look-ahead beyond far)."""
+    for key, lo, lo_in, hi, hi_in in _RANGES:
+        v = _get(vehicle, key)
+        if not isinstance(v, int | float) or isinstance(v, bool):
+            continue  # a controller without this field (pure pursuit, Stanley)
+        ok = math.isfinite(v) and (v >= lo if lo_in else v > lo)
+        ok = ok and (hi is None or (v <= hi if hi_in else v < hi))
+        if not ok:
+            raise TwopointError(f"{prefix}{key}={v}: must be {_bounds(lo, lo_in, hi, hi_in)}")
+    for key, choices in _CHOICES:
+        v = _get(vehicle, key)
+        if v not in choices:
+            raise TwopointError(f"{prefix}{key}={v}: choose one of {', '.join(choices)}")
+    c = vehicle.car.speed_pid
+    if c.min_throttle > c.max_throttle:
+        raise TwopointError(
+            f"{prefix}car.speed_pid.min_throttle={c.min_throttle}: above max_throttle={c.max_throttle}"
+        )
+    f = vehicle.car.features
+    if f.near_m >= f.far_m:
+        raise TwopointError(f"{prefix}car.features.near_m={f.near_m}: must be < far_m={f.far_m}")
+    r = vehicle.runtime.costmap
+    if r.near_row >= r.far_row:
+        raise TwopointError(
+            f"{prefix}runtime.costmap.near_row={r.near_row}: must be < far_row={r.far_row}"
+        )

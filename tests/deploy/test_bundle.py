@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import onnx
 import pytest
+import torch
 from cli_helpers import error_line, twopoint
 from onnx import TensorProto, helper
 
@@ -36,6 +37,9 @@ from twopoint.deploy.bundle import (
 )
 from twopoint.deploy.config import VehicleConfig
 from twopoint.errors import TwopointError
+from twopoint.models.common.onnx_export import export_onnx
+from twopoint.models.lanecost.module import LaneCostModule
+from twopoint.models.yolov2.module import YoloV2Module
 
 REPO = Path(__file__).resolve().parents[2]
 EXTRINSICS = REPO / "configs" / "camera" / "autorally.yaml"
@@ -82,9 +86,16 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("inputs")
     (d / "left.yaml").write_text(INTRINSICS)
     (d / "not_onnx.onnx").write_text("camera_matrix: not a network\n")
+    torch.manual_seed(0)
+    lane = LaneCostModule(net={"channels": 4, "depth": 3}).eval()
+    det = YoloV2Module("yolov2-tiny-voc", classes=1, width=128, height=96).eval()
+    export_onnx(lane, d / "lane.onnx")
+    export_onnx(det, d / "yolo.onnx")
     return {
-        "lanecost": _identity_onnx(d / "lane.onnx"),
-        "detector": _conv_onnx(d / "yolo.onnx"),
+        "lanecost": d / "lane.onnx",
+        "detector": d / "yolo.onnx",
+        "identity": _identity_onnx(d / "identity.onnx"),
+        "conv": _conv_onnx(d / "conv.onnx"),
         "intrinsics": d / "left.yaml",
         "not_onnx": d / "not_onnx.onnx",
     }
@@ -279,25 +290,103 @@ def test_tampering_is_refused_naming_the_file(tmp_path, inputs, camera, tamper) 
         assert "\n" not in str(exc.value)
 
 
-def test_vehicle_yaml_is_merged_onto_the_schema(tmp_path, inputs, camera) -> None:
+_RESIGNED = {
+    # edit of the built bundle's vehicle.yaml (re-signed in manifest.json) -> verify's message
+    "unknown_key": (("K_a: 25.0", "K_x: 25.0"), r"vehicle.yaml: unknown key controller.model.K_x"),
+    "rate_word": (("rate_hz: 40.0", "rate_hz: fast"), r"vehicle.yaml: car.rate_hz: "),
+    "rate_negative": (
+        ("rate_hz: 40.0", "rate_hz: -40"),
+        r"vehicle.yaml: car.rate_hz=-40.0: must be > 0",
+    ),
+    "speed_zero": (
+        ("speed_mps: 5.5", "speed_mps: 0"),
+        r"vehicle.yaml: runtime.speed_mps=0.0: must be > 0",
+    ),
+    "broken_yaml": (("controller:", "controller: [ {"), r"vehicle.yaml: not valid YAML"),
+    "rows_swapped": (
+        ("far_row: 40", "far_row: 10"),
+        r"vehicle.yaml: runtime.costmap.near_row=15: must be < far_row=10",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(_RESIGNED))
+def test_verify_refuses_a_resigned_vehicle_yaml_the_runtime_cannot_run(
+    tmp_path, inputs, camera, case
+) -> None:
+    (old, new), message = _RESIGNED[case]
     b = _build(tmp_path / "bundle", inputs, camera)
     text = (b / "vehicle.yaml").read_text()
-    (b / "vehicle.yaml").write_text(text.replace("K_a: 25.0", "K_x: 25.0"))
+    assert old in text
+    (b / "vehicle.yaml").write_text(text.replace(old, new, 1))
+    _rehash(b, "vehicle.yaml")  # the files agree with the manifest: only the contents refuse it
+    for fn in (verify_bundle, load_bundle):
+        with pytest.raises(TwopointError, match=rf"^{re.escape(str(b))}/{message}") as exc:
+            fn(b)
+        assert "\n" not in str(exc.value)
+    assert verify_bundle(b, contents=False).files  # the manifest alone still agrees
+
+
+def test_verify_refuses_swapped_models(tmp_path, inputs, camera) -> None:
+    b = _build(tmp_path / "bundle", inputs, camera)
+    lane, det = (b / "lanecost.onnx").read_bytes(), (b / "detector.onnx").read_bytes()
+    (b / "lanecost.onnx").write_bytes(det)
+    (b / "detector.onnx").write_bytes(lane)
+    _rehash(b, "lanecost.onnx")
+    _rehash(b, "detector.onnx")
+    with pytest.raises(TwopointError, match=rf"^{re.escape(str(b))}/lanecost.onnx: a yolov2 ONNX"):
+        verify_bundle(b)
+    # an ONNX of ours with its kind but no runnable shape: a lane "net" answering 3 channels
+    (b / "lanecost.onnx").write_bytes(_tagged(inputs["identity"], tmp_path / "x.onnx").read_bytes())
+    (b / "detector.onnx").write_bytes(det)
+    _rehash(b, "lanecost.onnx")
+    _rehash(b, "detector.onnx")
+    with pytest.raises(
+        TwopointError, match=r"lanecost.onnx: lane net input 8x8, the runtime needs"
+    ):
+        verify_bundle(b)
+
+
+def _tagged(src: Path, dest: Path, name: str = "lanecost") -> Path:
+    """``src`` with metadata_props model_name=``name`` (our kind, but not our shapes)."""
+    m = onnx.load(str(src))
+    onnx.helper.set_model_props(m, {"model_name": name})
+    onnx.save(m, str(dest))
+    return dest
+
+
+@pytest.mark.parametrize(
+    "slot, model, message",
+    [
+        ("lanecost", "detector", "a yolov2 ONNX model, not lanecost"),
+        ("detector", "lanecost", "a lanecost ONNX model, not yolov2"),
+        ("lanecost", "identity", "not a twopoint ONNX export"),
+    ],
+)
+def test_build_refuses_a_model_in_the_wrong_slot(
+    tmp_path, inputs, camera, slot, model, message
+) -> None:
+    paths = {"lanecost": inputs["lanecost"], "detector": inputs["detector"], slot: inputs[model]}
+    with pytest.raises(TwopointError, match=rf"^{re.escape(str(inputs[model]))}: {message}"):
+        build_bundle(tmp_path / "car", paths["lanecost"], paths["detector"], _vehicle(), camera)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_loading_a_bundle_refuses_what_replay_cannot_run(tmp_path, inputs, camera) -> None:
+    """The negative rate reached replay as Hydra's 4-line InstantiationException (exit 1)."""
+    from twopoint.deploy.vehicle import runtime_from_bundle
+
+    b = _build(tmp_path / "bundle", inputs, camera)
+    text = (b / "vehicle.yaml").read_text()
+    (b / "vehicle.yaml").write_text(text.replace("rate_hz: 40.0", "rate_hz: -40"))
     _rehash(b, "vehicle.yaml")
-    verify_bundle(b)  # the files agree with the manifest: only the schema refuses it
-    with pytest.raises(TwopointError, match=rf"^{re.escape(str(b))}/vehicle.yaml: .*K_x"):
-        load_bundle(b)
-    (b / "vehicle.yaml").write_text(text.replace("K_a: 25.0", "K_a: fast"))
-    _rehash(b, "vehicle.yaml")
-    with pytest.raises(TwopointError, match=r"vehicle.yaml: controller.model.K_a: ") as exc:
-        load_bundle(b)
-    assert "\n" not in str(exc.value)
+    with pytest.raises(TwopointError, match=r"vehicle.yaml: car.rate_hz=-40.0: must be > 0"):
+        runtime_from_bundle(str(b), "lanecost", 4.0)
     (b / "vehicle.yaml").write_text(text.replace("K_a: 25.0", "K_a: 27.5"))
     _rehash(b, "vehicle.yaml")
     assert load_bundle(b).vehicle.controller.model.K_a == 27.5
 
 
-# ----- tarballs ------------------------------------------------------------------------------------
 def test_tarball_round_trip(tmp_path, inputs, camera) -> None:
     out = _build(tmp_path / "car", inputs, camera, tar=True)
     tar = tarball_path(out)
@@ -534,3 +623,40 @@ def test_cli_refusals_and_bag_intrinsics(tmp_path, inputs, camera) -> None:
 
     res = twopoint(None, "bundle", "verify", f"path={tmp_path / 'nowhere'}")
     assert "nowhere: no such bundle" in error_line(res, "bundle verify")
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["speed=-1"], "vehicle.runtime.speed_mps=-1.0: must be > 0"),
+        (["vehicle.car.rate_hz=-40"], "vehicle.car.rate_hz=-40.0: must be > 0"),
+        (["vehicle.runtime.nms_iou=0"], "vehicle.runtime.nms_iou=0.0: must be > 0 and <= 1"),
+        (["swap"], "a yolov2 ONNX model, not lanecost"),
+    ],
+)
+def test_cli_build_refuses_what_the_runtime_cannot_run(tmp_path, inputs, args, message) -> None:
+    lane, det = inputs["lanecost"], inputs["detector"]
+    if args == ["swap"]:
+        lane, det, args = det, lane, []
+    res = twopoint(
+        None,
+        "bundle",
+        "build",
+        f"lanecost={lane}",
+        f"detector={det}",
+        f"camera_info={inputs['intrinsics']}",
+        f"out={tmp_path / 'car'}",
+        *args,
+    )
+    assert message in error_line(res, "bundle build")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_verify_refuses_a_resigned_bundle_in_one_line(tmp_path, inputs, camera) -> None:
+    b = _build(tmp_path / "bundle", inputs, camera)
+    text = (b / "vehicle.yaml").read_text()
+    (b / "vehicle.yaml").write_text(text.replace("rate_hz: 40.0", "rate_hz: fast"))
+    _rehash(b, "vehicle.yaml")
+    res = twopoint(None, "bundle", "verify", f"path={b}")
+    assert f"{b}/vehicle.yaml: car.rate_hz: " in error_line(res, "bundle verify")
+    assert "OK" not in res.stdout
