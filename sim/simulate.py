@@ -91,6 +91,7 @@ def simulate(cfg: SimulateConfig) -> list[Path]:
                         w = writers[car.name]
                         for topic, t_ns, m in msgs:
                             w.write(topic, t_ns, m)
+                    progress = min(progress, total)  # the last tick passes the goal
                     if progress - shown >= 0.01 * total:
                         bar.update(progress - shown)
                         shown = progress

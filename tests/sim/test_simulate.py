@@ -166,3 +166,18 @@ def test_a_run_failing_midway_leaves_neither_follow_bag(tmp_path: Path) -> None:
     )
     _one_line_error(proc, "stalled")
     assert out.is_dir() and list(out.iterdir()) == []  # both bags were open: no bag, no partial
+
+
+def test_a_run_by_laps_shows_its_bar_without_a_tqdm_warning(tmp_path: Path, sim_config) -> None:
+    """The last tick passes the lap goal: the bar was updated past its total (TqdmWarning:
+    clamping frac to range [0, 1], printed by every run)."""
+    import warnings
+
+    from tqdm import TqdmWarning
+
+    cfg = sim_config("solo", None, 0, tmp_path / "laps", laps=0.03, camera__enabled=False)
+    cfg.progress = True
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TqdmWarning)
+        (bag,) = simulate(cfg)
+    assert bag.is_file()
