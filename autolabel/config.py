@@ -39,6 +39,12 @@ class AutolabelConfig:
     extrinsics: str = ""  # base_link -> camera YAML (default: configs/camera/autorally.yaml)
     jpeg_quality: int = 95  # a raw Image topic is encoded once at this quality
     stride: int = 1  # label every n-th frame
+    # a frame whose JPEG does not decode completely (a damaged bag): refused, or with
+    # skip_damaged=true left out and counted (manifest counts.damaged_frames)
+    skip_damaged: bool = False
+    # refused when the poses cover less than this fraction of the (stride-kept) frames: a
+    # localization of part of the bag labels part of the run (0: label whatever they cover)
+    min_pose_coverage: float = 0.5
     costmap: CostmapConfig = field(default_factory=CostmapConfig)
     boxes: BoxConfig = field(default_factory=BoxConfig)
     lead_height: HeightAlignConfig = field(default_factory=HeightAlignConfig)  # shared-ground z

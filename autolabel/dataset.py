@@ -19,6 +19,7 @@ import json
 import os
 import shutil
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,6 +43,7 @@ from twopoint.autolabel.sources import (
 )
 from twopoint.camera import CameraModel
 from twopoint.errors import TwopointError
+from twopoint.images import jpeg_damage
 from twopoint.poses import Trajectory
 from twopoint.track import Track
 
@@ -75,6 +77,8 @@ def _check_config(cfg: AutolabelConfig) -> None:
         raise TwopointError("boxes.min_visible_fraction must lie in [0, 1]")
     if not 1 <= cfg.jpeg_quality <= 100:
         raise TwopointError(f"jpeg_quality={cfg.jpeg_quality}: must lie in 1..100")
+    if not 0.0 <= cfg.min_pose_coverage <= 1.0:
+        raise TwopointError(f"min_pose_coverage={cfg.min_pose_coverage}: must lie in [0, 1]")
 
 
 def label_run(cfg: AutolabelConfig) -> RunResult:
@@ -162,10 +166,11 @@ def _label_frames(
     images: list[dict[str, Any]] = []
     annotations: list[dict[str, Any]] = []
     drops: Counter[str] = Counter()
-    n_frames = n_outside = n_on_track = n_dup = n_reencoded = n_stride = 0
+    n_frames = n_outside = n_on_track = n_dup = n_reencoded = n_stride = n_damaged = 0
     seen: set[int] = set()
     bar = tqdm(total=n_msgs, desc=f"autolabel {Path(cfg.out).name}", disable=not cfg.progress)
-    for i, (frame, width, height) in enumerate(frames(cfg.bag, topic, cfg.jpeg_quality)):
+    # the bar is closed (its line ended) before an error is printed
+    for i, (frame, width, height) in enumerate(_closing(bar, cfg.bag, topic, cfg.jpeg_quality)):
         bar.update(1)
         n_frames += 1
         if i % cfg.stride:
@@ -181,6 +186,15 @@ def _label_frames(
             continue
         if frame.stamp_ns in seen:
             n_dup += 1
+            continue
+        if not frame.encoded_here and (why := jpeg_damage(frame.jpeg)) is not None:
+            if not cfg.skip_damaged:
+                bar.close()
+                raise TwopointError(
+                    f"{cfg.bag}: {topic} frame at {frame.stamp_ns} ns does not decode ({why}); "
+                    "skip_damaged=true leaves such frames out and counts them"
+                )
+            n_damaged += 1
             continue
         seen.add(frame.stamp_ns)
         world_T_base = poses.at(frame.stamp_ns)
@@ -220,11 +234,20 @@ def _label_frames(
             }
         )
     bar.close()
+    kept = n_frames - n_stride
+    if images and kept and n_outside / kept > 1.0 - cfg.min_pose_coverage:
+        a, b = poses.span_ns
+        raise TwopointError(
+            f"{cfg.poses}: the poses [{a}, {b}] ns cover {kept - n_outside} of the {kept} frames "
+            f"of {cfg.bag} ({100.0 * (kept - n_outside) / kept:.0f}%, min_pose_coverage="
+            f"{cfg.min_pose_coverage:g}); localize the whole bag, or lower min_pose_coverage"
+        )
     counts: dict[str, Any] = {
         "frames": n_frames,
         "labelled": len(images),
         "skipped_outside_poses": n_outside,
         "skipped_stride": n_stride,
+        "damaged_frames": n_damaged,
         "duplicate_stamps": n_dup,
         "on_track": n_on_track,
         "off_track": len(images) - n_on_track,
@@ -241,6 +264,15 @@ def _label_frames(
         "annotations": annotations,
     }
     return counts, coco
+
+
+def _closing(bar: tqdm, bag: str, topic: str, quality: int) -> Iterator[tuple[Any, int, int]]:
+    """:func:`frames` of ``bag``, closing ``bar`` first when reading them fails."""
+    try:
+        yield from frames(bag, topic, quality)
+    except BaseException:
+        bar.close()
+        raise
 
 
 def _lead_box(

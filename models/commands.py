@@ -88,7 +88,11 @@ def train_main(cfg: DictConfig) -> None:
         return
     data = summary.get("data") or {}
     for split, d in data.items():
-        if d["frames"] is not None:
+        if split == "skipped":  # frames left out as damaged (data.skip_damaged=true)
+            n = {k: v for k, v in d.items() if isinstance(v, int) and v}
+            if n:
+                print("skipped: " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in n.items()))
+        elif d["frames"] is not None:
             print(f"{split}: {d['frames']} frames of {len(d['runs'])} runs")
     print(f"{summary['model']}: {summary['global_step']} steps in {summary['fit_s']} s")
     val = {k.removeprefix("val/"): v for k, v in summary["metrics"].items() if k.startswith("val/")}

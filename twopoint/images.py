@@ -6,6 +6,7 @@ The car's camera driver publishes JPEG ``CompressedImage`` on ``/left_camera/ima
 
 from __future__ import annotations
 
+import io
 from typing import Any
 
 import cv2
@@ -84,3 +85,31 @@ def decode_image(message: Any) -> np.ndarray:
     if ch == 1:
         return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
     return img.copy()
+
+
+def jpeg_damage(data: bytes) -> str | None:
+    """Why the JPEG ``data`` does not decode completely, or None if it does.
+
+    OpenCV's decoder fills a truncated or broken scan with grey and only prints libjpeg's warning,
+    so frames are checked here: the SOI and EOI markers, then a full decode by Pillow, which
+    raises on a truncated or broken entropy-coded stream.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    if (why := jpeg_truncation(data)) is not None:
+        return why
+    try:
+        with Image.open(io.BytesIO(data)) as im:
+            im.load()
+    except (OSError, UnidentifiedImageError, SyntaxError, ValueError) as exc:
+        return str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return None
+
+
+def jpeg_truncation(data: bytes) -> str | None:
+    """The cheap part of :func:`jpeg_damage`: why ``data`` lacks a JPEG's start or end marker."""
+    if len(data) < 4 or data[:2] != b"\xff\xd8":
+        return "no JPEG start marker"
+    if data.rstrip(b"\x00")[-2:] != b"\xff\xd9":
+        return "truncated (no JPEG end marker)"
+    return None

@@ -19,3 +19,4 @@ gain_min: 0.8
 gain_max: 1.05
 hflip: 0.5           # beyond the paper: mirror frame and cost map left-right (both turn directions)
 seed: ${seed}
+skip_damaged: false  # true: frames that do not decode, or lack their cost map, left out and counted

@@ -14,3 +14,4 @@ saturation: 1.5
 exposure: 1.5
 flip: true
 augment: true
+skip_damaged: false  # true: frames with a damaged box or JPEG left out and counted

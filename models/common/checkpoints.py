@@ -16,17 +16,32 @@ import torch
 
 from twopoint.errors import TwopointError
 
+_ZIP = b"PK\x03\x04"  # torch.save's zip format (torch >= 1.6)
+_PICKLE = b"\x80"  # the legacy format: a pickle's PROTO opcode
+
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
     """The checkpoint dict at ``path`` (on the CPU); TwopointError if it is not a plain one."""
     p = Path(path)
     if not p.is_file():
         raise TwopointError(f"{path}: no such checkpoint file")
+    with open(p, "rb") as f:
+        head = f.read(4)
+    if not (head.startswith(_ZIP) or head[:1] == _PICKLE):  # torch.save writes one of these
+        what = "an empty file" if not head else f"it starts with {head!r}"
+        raise TwopointError(f"{path}: not a torch checkpoint ({what}; a .ckpt of twopoint train?)")
     try:
         ckpt = torch.load(p, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        why = str(exc).strip().splitlines()[0] if str(exc).strip() else "unpickling refused"
-        raise TwopointError(f"{path}: not a weights-only checkpoint ({why[:160]})") from None
+        # PyTorch's text advises weights_only=False, i.e. running the file's code: not offered
+        text = str(exc).strip()
+        why = next((ln.strip() for ln in text.splitlines() if "Unsupported" in ln), "")
+        why = why.split(" was not an allowed global")[0].split(". Please")[0]
+        why = f" ({why[:120]})" if why else ""
+        raise TwopointError(
+            f"{path}: not a weights-only checkpoint: it holds pickled objects besides tensors "
+            f"and plain values{why}, which twopoint does not load"
+        ) from None
     except (RuntimeError, EOFError, ValueError, OSError) as exc:
         why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise TwopointError(f"{path}: not a torch checkpoint ({why[:160]})") from None

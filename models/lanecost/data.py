@@ -47,10 +47,11 @@ from torch.utils.data import DataLoader, Dataset
 
 from twopoint.atomic import ensure_parent
 from twopoint.errors import TwopointError
+from twopoint.images import jpeg_damage
 from twopoint.models.lanecost.model import HEIGHT, WIDTH
 
 SPLITS = ("train", "val", "test")
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: the count of damaged frames left out
 
 
 # ----- run directories ------------------------------------------------------------------------------
@@ -89,9 +90,16 @@ def find_runs(dirs: list[str]) -> list[Path]:
         if not p.is_dir():
             raise TwopointError(f"data.dirs: {d}: no such directory")
         if (p / "manifest.json").is_file():
+            _refuse_unfinished(p)
             runs.append(p)
             continue
         children = sorted(c for c in p.iterdir() if c.is_dir() and (c / "frames").is_dir())
+        for c in [c for c in children if _unfinished(c)]:
+            print(
+                f"note: {c}: an unfinished or replaced run (.partial/.old), skipped",
+                file=sys.stderr,
+            )
+            children.remove(c)
         complete = [c for c in children if (c / "manifest.json").is_file()]
         for c in children:
             if c not in complete:
@@ -102,6 +110,19 @@ def find_runs(dirs: list[str]) -> list[Path]:
             )
         runs += complete
     return sorted(dict.fromkeys(r.resolve() for r in runs))
+
+
+def _unfinished(run: Path) -> bool:
+    """Whether ``run`` is autolabel's temporary ``.<name>.partial`` (or a replaced ``.old``)."""
+    return run.name.startswith(".") and run.name.endswith((".partial", ".old"))
+
+
+def _refuse_unfinished(run: Path) -> None:
+    if _unfinished(run):
+        raise TwopointError(
+            f"data.dirs: {run}: an unfinished autolabel run (its job died or is still writing); "
+            "label it again"
+        )
 
 
 def _matches(run: Path, names: list[str]) -> bool:
@@ -136,12 +157,27 @@ def assign_splits(
 
 
 # ----- decoding and the cache -----------------------------------------------------------------------
+def _stamp_order(s: str) -> tuple[int, str]:
+    return (len(s), s)
+
+
 def _pairs(run: Path) -> list[tuple[str, Path, Path]]:
     """(stamp, frame, cost map) for every stamp with both files, in stamp order."""
     frames = {p.stem: p for p in (run / "frames").glob("*.jpg")}
     costs = {p.stem: p for p in (run / "costmaps").glob("*.png")}
-    stamps = sorted(set(frames) & set(costs), key=lambda s: (len(s), s))
+    stamps = sorted(set(frames) & set(costs), key=_stamp_order)
     return [(s, frames[s], costs[s]) for s in stamps]
+
+
+def _unpaired(run: Path) -> list[str]:
+    """Files of ``run`` without their partner: a frame without its cost map or the reverse."""
+    frames = {p.stem for p in (run / "frames").glob("*.jpg")}
+    costs = {p.stem for p in (run / "costmaps").glob("*.png")}
+    return [
+        f"frames/{s}.jpg has no costmaps/{s}.png" for s in sorted(frames - costs, key=_stamp_order)
+    ] + [
+        f"costmaps/{s}.png has no frames/{s}.jpg" for s in sorted(costs - frames, key=_stamp_order)
+    ]
 
 
 def cache_key(pairs: list[tuple[str, Path, Path]]) -> str:
@@ -155,8 +191,12 @@ def cache_key(pairs: list[tuple[str, Path, Path]]) -> str:
 
 
 def decode_frame(path: Path) -> np.ndarray:
-    """A camera JPEG as uint8 RGB (128, 160, 3), resized with INTER_AREA."""
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    """A camera JPEG as uint8 RGB (128, 160, 3), resized with INTER_AREA; TwopointError for one
+    that does not decode completely (OpenCV alone would fill a truncated scan with grey)."""
+    data = path.read_bytes()
+    if (why := jpeg_damage(data)) is not None:
+        raise TwopointError(f"{path}: a damaged frame ({why})")
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
     if bgr is None:
         raise TwopointError(f"{path}: cannot decode the image")
     if bgr.shape[:2] != (HEIGHT, WIDTH):
@@ -176,10 +216,30 @@ def decode_costmap(path: Path) -> np.ndarray:
     return img
 
 
-def load_run(run: Path, cache: bool = True, cache_dir: str | None = None) -> dict[str, np.ndarray]:
+def load_run(
+    run: Path, cache: bool = True, cache_dir: str | None = None, skip_damaged: bool = False
+) -> dict[str, np.ndarray]:
     """``frames`` (N, 128, 160, 3) uint8 RGB, ``costmaps`` (N, 128, 160) uint16, ``stamps`` (N,)
-    int64 of one run, from its cache when the files have not changed."""
+    int64 of one run, from its cache when the files have not changed.
+
+    Damaged data (a frame or cost map that does not decode, one without its partner, fewer
+    frames than the manifest's ``counts.labelled``) is refused, or with ``skip_damaged`` left
+    out and counted: ``damaged`` (N,) int64 holds the number of frames left out.
+    """
     pairs = _pairs(run)
+    problems = _unpaired(run)
+    labelled = read_manifest(run).get("counts", {}).get("labelled")
+    found = len(pairs) + len(problems)  # stamps with a frame or a cost map
+    gone = labelled - found if isinstance(labelled, int) and labelled > found else 0
+    if gone:
+        problems.append(f"{gone} of the manifest's {labelled} labelled frames are gone")
+    missing = len(problems) - (1 if gone else 0) + gone
+    if problems and not skip_damaged:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise TwopointError(
+            f"{run}: {problems[0]}{more}; data.skip_damaged=true leaves such frames out and "
+            "counts them"
+        )
     if not pairs:
         raise TwopointError(f"{run}: no frames/<stamp>.jpg with a costmaps/<stamp>.png")
     key = cache_key(pairs)
@@ -187,14 +247,40 @@ def load_run(run: Path, cache: bool = True, cache_dir: str | None = None) -> dic
     path = where / f"lanecost_{key}.npz"
     if cache and path.is_file():
         with np.load(path) as z:
-            return {k: z[k] for k in ("frames", "costmaps", "stamps")}
+            data = {k: z[k] for k in ("frames", "costmaps", "stamps", "damaged")}
+        if int(data["damaged"][0]) and not skip_damaged:
+            raise TwopointError(
+                f"{run}: {int(data['damaged'][0])} damaged frames (seen when it was cached); "
+                "data.skip_damaged=true leaves them out and counts them"
+            )
+        data["missing"] = np.array([missing], dtype=np.int64)
+        return data
+    images, costs, stamps = [], [], []
+    damaged = 0
+    for s, f, c in pairs:
+        try:
+            img, cost = decode_frame(f), decode_costmap(c)
+        except TwopointError as exc:
+            if not skip_damaged:
+                raise TwopointError(
+                    f"{exc}; data.skip_damaged=true leaves such frames out and counts them"
+                ) from None
+            damaged += 1
+            continue
+        images.append(img)
+        costs.append(cost)
+        stamps.append(int(s))
+    if not images:
+        raise TwopointError(f"{run}: every one of its {len(pairs)} frames is damaged")
     data = {
-        "frames": np.stack([decode_frame(f) for _, f, _ in pairs]),
-        "costmaps": np.stack([decode_costmap(c) for _, _, c in pairs]),
-        "stamps": np.array([int(s) for s, _, _ in pairs], dtype=np.int64),
+        "frames": np.stack(images),
+        "costmaps": np.stack(costs),
+        "stamps": np.array(stamps, dtype=np.int64),
+        "damaged": np.array([damaged], dtype=np.int64),
     }
     if cache:
         _write_cache(path, data)
+    data["missing"] = np.array([missing], dtype=np.int64)
     return data
 
 
@@ -263,8 +349,11 @@ class LaneCostDataModule(L.LightningDataModule):
         gain_max: float = 1.05,
         hflip: float = 0.0,
         seed: int = 0,
+        skip_damaged: bool = False,
     ) -> None:
         super().__init__()
+        self.skip_damaged = skip_damaged
+        self.damaged: dict[str, dict[str, int]] = {}  # run name -> frames left out, by cause
         self.dirs = [dirs] if isinstance(dirs, str) else list(dirs or [])
         self.lists = {"train": train_runs, "val": val_runs, "test": test_runs}
         self.batch_size = batch_size
@@ -305,9 +394,13 @@ class LaneCostDataModule(L.LightningDataModule):
                     f"no {split} run among data.dirs ({len(self.runs)} runs); set the manifests' "
                     f"split or data.{split}_runs=[<run>, ...]{hint}"
                 )
-            self.datasets[split] = LaneCostDataset(
-                [load_run(r.path, self.cache, self.cache_dir) for r in runs]
-            )
+            arrays = [load_run(r.path, self.cache, self.cache_dir, self.skip_damaged) for r in runs]
+            for r, a in zip(runs, arrays, strict=True):
+                self.damaged[r.name] = {
+                    "damaged_frames": int(a["damaged"][0]),
+                    "missing_frames": int(a["missing"][0]),
+                }
+            self.datasets[split] = LaneCostDataset(arrays)
 
     def use_for_test(self, split: str) -> None:
         """Evaluate on ``split`` (train, val, test) or ``all`` runs: those become the test split."""
@@ -325,14 +418,20 @@ class LaneCostDataModule(L.LightningDataModule):
         self.datasets.pop("test", None)
 
     def summary(self) -> dict[str, Any]:
-        """Runs and frames per split."""
-        return {
+        """Runs and frames per split; the frames left out as damaged or missing (skip_damaged)."""
+        out: dict[str, Any] = {
             s: {
                 "runs": [r.name for r in self.runs_of(s)],
                 "frames": len(self.datasets[s]) if s in self.datasets else None,
             }
             for s in SPLITS
         }
+        out["skipped"] = {
+            "damaged_frames": sum(d["damaged_frames"] for d in self.damaged.values()),
+            "missing_frames": sum(d["missing_frames"] for d in self.damaged.values()),
+            "runs": {n: d for n, d in sorted(self.damaged.items()) if any(d.values())},
+        }
+        return out
 
     def _loader(self, split: str, shuffle: bool, batch_size: int) -> DataLoader[Any]:
         g = torch.Generator()

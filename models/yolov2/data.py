@@ -25,6 +25,7 @@ Image and boxes go through ``torchvision.transforms.v2.functional`` together (``
 from __future__ import annotations
 
 import json
+import sys
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +40,7 @@ from torchvision import tv_tensors
 from torchvision.transforms.v2 import functional as TF
 
 from twopoint.errors import TwopointError
+from twopoint.images import jpeg_truncation
 
 SPLITS = ("train", "val", "test")
 
@@ -65,15 +67,31 @@ def find_runs(dirs: list[str | Path]) -> list[Path]:
     for d in dirs:
         p = Path(d)
         if (p / "boxes.json").is_file():
+            if _unfinished(p):
+                raise TwopointError(
+                    f"{p}: an unfinished autolabel run (its job died or is still writing); "
+                    "label it again"
+                )
             runs.append(p)
             continue
         if not p.is_dir():
             raise TwopointError(f"{p}: no such directory")
         kids = sorted(c for c in p.iterdir() if (c / "boxes.json").is_file())
+        for c in [c for c in kids if _unfinished(c)]:
+            print(
+                f"note: {c}: an unfinished or replaced run (.partial/.old), skipped",
+                file=sys.stderr,
+            )
+            kids.remove(c)
         if not kids:
             raise TwopointError(f"{p}: neither a run (no boxes.json) nor a parent of runs")
         runs.extend(kids)
     return runs
+
+
+def _unfinished(run: Path) -> bool:
+    """Whether ``run`` is autolabel's temporary ``.<name>.partial`` (or a replaced ``.old``)."""
+    return run.name.startswith(".") and run.name.endswith((".partial", ".old"))
 
 
 def run_split(run: Path) -> str:
@@ -88,8 +106,35 @@ def run_split(run: Path) -> str:
     return str(split)
 
 
-def load_run(run: Path) -> list[Frame]:
-    """The frames of one run from its ``boxes.json`` (every listed image, with or without boxes)."""
+BOX_TOLERANCE_PX = 0.5  # a box may reach this far past the frame's edge (rounding of the labels)
+
+
+def _box_damage(bbox: Any, width: int, height: int) -> str | None:
+    """Why a COCO ``bbox`` [x, y, w, h] cannot be a label of a ``width`` x ``height`` frame."""
+    try:
+        x, y, w, h = (float(v) for v in bbox)
+    except (TypeError, ValueError):
+        return f"bbox {bbox!r} is not four numbers"
+    if not all(np.isfinite([x, y, w, h])):
+        return f"bbox {bbox} is not finite"
+    if w <= 0 or h <= 0:
+        return f"bbox {bbox} has a negative or zero size"
+    t = BOX_TOLERANCE_PX
+    if x < -t or y < -t or x + w > width + t or y + h > height + t:
+        return f"bbox {bbox} lies outside the {width}x{height} frame"
+    return None
+
+
+def load_run(
+    run: Path, skip_damaged: bool = False, counts: dict[str, int] | None = None
+) -> list[Frame]:
+    """The frames of one run from its ``boxes.json`` (every listed image, with or without boxes).
+
+    A box of negative or zero size or outside its frame, or a listed frame whose file is missing
+    or truncated, is refused (TwopointError naming ``boxes.json`` and the image); with
+    ``skip_damaged`` the frame is left out and counted in ``counts`` (``damaged_boxes``,
+    ``damaged_frames``, ``missing_frames``).
+    """
     path = run / "boxes.json"
     try:
         coco = json.loads(path.read_text())
@@ -100,14 +145,33 @@ def load_run(run: Path) -> list[Frame]:
     by_image: dict[int, list[dict[str, Any]]] = {}
     for a in anns:
         by_image.setdefault(int(a["image_id"]), []).append(a)
+    counts = counts if counts is not None else {}
     frames = []
     for im in images:
         boxes, labels = [], []
+        why, kind = None, ""
         for a in by_image.get(int(im["id"]), []):
+            why = _box_damage(a.get("bbox"), int(im["width"]), int(im["height"]))
+            if why is not None:
+                why, kind = f"annotation {a.get('id')}: {why}", "damaged_boxes"
+                break
             x, y, w, h = (float(v) for v in a["bbox"])
-            if w > 0 and h > 0:
-                boxes.append((x, y, x + w, y + h))
-                labels.append(int(a.get("category_id", 1)) - 1)
+            boxes.append((x, y, x + w, y + h))
+            labels.append(int(a.get("category_id", 1)) - 1)
+        if why is None:
+            frame_path = run / im["file_name"]
+            if not frame_path.is_file():
+                why, kind = f"{im['file_name']} is missing", "missing_frames"
+            elif (bad := jpeg_truncation(_head_tail(frame_path))) is not None:
+                why, kind = f"{im['file_name']}: {bad}", "damaged_frames"
+        if why is not None:
+            if not skip_damaged:
+                raise TwopointError(
+                    f"{path}: image {im['id']}: {why}; data.skip_damaged=true leaves such frames "
+                    "out and counts them"
+                )
+            counts[kind] = counts.get(kind, 0) + 1
+            continue
         frames.append(
             Frame(
                 path=run / im["file_name"],
@@ -220,9 +284,22 @@ class BoxDataset(Dataset[tuple[torch.Tensor, dict[str, Any]]]):
         return x.as_subclass(torch.Tensor), target
 
 
+def _head_tail(path: Path) -> bytes:
+    """The first and last 4 bytes of ``path`` (enough for the JPEG markers)."""
+    with open(path, "rb") as f:
+        head = f.read(4)
+        f.seek(0, 2)
+        f.seek(max(f.tell() - 4, 0))
+        return head + f.read(4)
+
+
 def read_rgb(path: Path) -> torch.Tensor:
-    """A frame as uint8 (3, H, W) RGB (OpenCV's decoder)."""
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    """A frame as uint8 (3, H, W) RGB (OpenCV's decoder); TwopointError for a truncated JPEG
+    (which OpenCV would decode half grey with only libjpeg's warning)."""
+    data = path.read_bytes() if path.is_file() else b""
+    if path.suffix.lower() in (".jpg", ".jpeg") and (why := jpeg_truncation(data)) is not None:
+        raise TwopointError(f"{path}: cannot read the frame ({why})")
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if data else None
     if bgr is None:
         raise TwopointError(f"{path}: cannot read the frame (missing or not an image)")
     rgb = np.ascontiguousarray(bgr[:, :, ::-1].transpose(2, 0, 1))
@@ -277,8 +354,15 @@ class BoxDataModule(L.LightningDataModule):
         exposure: float = 1.5,
         flip: bool = True,
         augment: bool = True,
+        skip_damaged: bool = False,
     ) -> None:
         super().__init__()
+        self.skip_damaged = skip_damaged
+        self.skipped: dict[str, int] = {
+            "damaged_boxes": 0,
+            "damaged_frames": 0,
+            "missing_frames": 0,
+        }
         for what, v in (("width", width), ("height", height)):
             if v <= 0 or v % 32:
                 raise TwopointError(f"data: {what}={v} is not a positive multiple of 32")
@@ -296,7 +380,7 @@ class BoxDataModule(L.LightningDataModule):
                 raise TwopointError("data: no dirs given (data.dirs=[<run or parent>, ...])")
             frames: dict[str, list[Frame]] = {s: [] for s in SPLITS}
             for run in find_runs(self.dirs):
-                frames[run_split(run)].extend(load_run(run))
+                frames[run_split(run)].extend(load_run(run, self.skip_damaged, self.skipped))
             self.frames = frames
         if stage == "fit" and not self.frames["train"]:
             raise TwopointError(f"data: no train run among {', '.join(self.dirs)}")
@@ -362,6 +446,7 @@ class BoxDataModule(L.LightningDataModule):
                 )
             )
             out[s] = {"runs": sorted({f.run.name for f in frames}), "frames": len(frames)}
+        out["skipped"] = dict(self.skipped)  # frames left out as damaged (skip_damaged)
         return out
 
     def train_dataloader(self) -> DataLoader[Any]:
