@@ -17,12 +17,13 @@ Seeds draw everything a real run differs by (the car, the lighting, the GPS epis
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from twopoint.autolabel.dataset import is_finished
+from twopoint.autolabel.dataset import MANIFEST, is_finished
 from twopoint.errors import TwopointError
-from twopoint.experiments.cli_runs import run_logged, run_or_raise
+from twopoint.experiments.cli_runs import _HYDRA_HINT, run_logged, run_or_raise
 
 SCENARIOS = ("solo", "follow")
 
@@ -76,6 +77,7 @@ def corpus_run(cfg: CorpusRunConfig) -> Path:
     root = Path(cfg.out) / cfg.track
     run_dir, data = root / "runs" / name, root / "data" / name
     if is_finished(data):
+        _check_split(data, cfg.split)
         return data
     run_dir.mkdir(parents=True, exist_ok=True)
     log = run_dir / "corpus.log"
@@ -124,15 +126,49 @@ def corpus_run(cfg: CorpusRunConfig) -> Path:
     return data
 
 
+def _check_split(data: Path, split: str) -> None:
+    """TwopointError unless the finished run ``data`` was labelled as ``split``."""
+    try:
+        have = json.loads((data / MANIFEST).read_text()).get("split")
+    except (OSError, ValueError, AttributeError):
+        have = None
+    if have != split:
+        raise TwopointError(
+            f"{data}: a finished run labelled split={have}, this corpus asks for split={split} "
+            "(seeds moved between seeds/val_seeds/test_seeds?); move it away or use another out="
+        )
+
+
+def _check_corpus(cfg: CorpusConfig) -> None:
+    """Everything :func:`make_corpus` can refuse before its survey: scenarios, seeds that sit
+    in two splits, the job count, finished runs of another split."""
+    bad = [s for s in cfg.scenarios if s not in SCENARIOS]
+    if bad:
+        raise TwopointError(f"scenarios: {', '.join(bad)} not in {', '.join(SCENARIOS)}")
+    lists = {"seeds": cfg.seeds, "val_seeds": cfg.val_seeds, "test_seeds": cfg.test_seeds}
+    names = list(lists)
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            both = sorted(set(lists[a]) & set(lists[b]))
+            if both:
+                raise TwopointError(f"seed {both[0]} is in {a} and {b}: a run belongs to one split")
+    if cfg.n_jobs < 1:
+        raise TwopointError(f"n_jobs={cfg.n_jobs}: the joblib processes, at least 1")
+    root = Path(cfg.out) / cfg.track
+    for seed in dict.fromkeys([*cfg.seeds, *cfg.val_seeds, *cfg.test_seeds]):
+        for sc in cfg.scenarios:
+            data = root / "data" / run_name(sc, seed)
+            if is_finished(data):
+                _check_split(data, _split_of(seed, cfg))
+
+
 def _split_of(seed: int, cfg: CorpusConfig) -> str:
     return "val" if seed in cfg.val_seeds else "test" if seed in cfg.test_seeds else "train"
 
 
 def make_corpus(cfg: CorpusConfig) -> list[Path]:
     """Survey the track, then label every (seed, scenario) run; the dataset directories."""
-    bad = [s for s in cfg.scenarios if s not in SCENARIOS]
-    if bad:
-        raise TwopointError(f"scenarios: {', '.join(bad)} not in {', '.join(SCENARIOS)}")
+    _check_corpus(cfg)
     seeds = list(dict.fromkeys([*cfg.seeds, *cfg.val_seeds, *cfg.test_seeds]))
     if not seeds or not cfg.scenarios:
         raise TwopointError("seeds= and scenarios= must not be empty")
@@ -185,7 +221,17 @@ def make_corpus(cfg: CorpusConfig) -> list[Path]:
         ]
         if cfg.sim_overrides:
             args.append(f"sim_overrides=[{','.join(cfg.sim_overrides)}]")
-        run_logged(args[0].split() + args[1:], log)  # failed runs are found below, by name
+        r = run_logged(args[0].split() + args[1:], log)  # failed runs are found below, by name
+        if r.returncode != 0 and not any(
+            (root / "runs" / run_name(sc, s)).is_dir() for s in these for sc in cfg.scenarios
+        ):  # the multirun itself failed (its launcher, its config): no run even started
+            lines = [
+                ln for ln in r.stderr.strip().splitlines() if ln and not ln.startswith(_HYDRA_HINT)
+            ]
+            why = lines[-1].strip() if lines else f"exit {r.returncode}"
+            raise TwopointError(
+                f"the multirun of the {split} runs failed to start: {why} (see {log})"
+            )
     done = [root / "data" / run_name(sc, seed) for seed, sc in jobs]
     missing = [d for d in done if not is_finished(d)]
     if missing:

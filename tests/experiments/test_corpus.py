@@ -38,3 +38,26 @@ def test_corpus_of_two_runs(tmp_path: Path) -> None:
     again = twopoint(tmp_path, *args, timeout=300)
     assert again.returncode == 0, again.stderr
     assert [p.stat().st_mtime_ns for p in outputs] == stamps  # nothing is redone
+
+
+def _refused(tmp_path: Path, *args: str) -> str:
+    from cli_helpers import error_line
+
+    res = twopoint(tmp_path, "corpus", f"out={tmp_path}", "sim_world=ideal", *args, timeout=120)
+    line = error_line(res, "corpus")
+    assert not (tmp_path / "paper_oval" / "survey").exists()  # refused before the survey
+    return line
+
+
+def test_overlapping_seeds_zero_jobs_and_a_finished_run_of_another_split_are_refused(
+    tmp_path: Path,
+) -> None:
+    line = _refused(tmp_path, "seeds=[1,2]", "val_seeds=[2]")
+    assert line.endswith("seed 2 is in seeds and val_seeds: a run belongs to one split")
+    assert "n_jobs=0: the joblib processes" in _refused(tmp_path, "n_jobs=0")
+    # a run labelled for training under this out=; the seed is now a validation seed
+    data = tmp_path / "paper_oval" / "data" / "solo_s4"
+    data.mkdir(parents=True)
+    (data / "manifest.json").write_text(json.dumps({"split": "train", "counts": {}}))
+    line = _refused(tmp_path, "seeds=[3]", "val_seeds=[4]", "scenarios=[solo]")
+    assert f"{data}: a finished run labelled split=train, this corpus asks for split=val" in line
