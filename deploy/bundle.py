@@ -276,13 +276,15 @@ def _camera_yaml(camera: CameraModel) -> str:
 
 def _check_replaceable(out: Path, tar_out: Path | None, force: bool) -> None:
     """Refuse an existing output unless ``force``; never replace a directory that is not a bundle."""
+    if out.is_symlink() or (out.exists() and not out.is_dir()):  # not even with force=true
+        raise TwopointError(f"{out}: exists and is not a bundle directory; not replacing it")
+    if tar_out is not None and tar_out.is_dir():
+        raise TwopointError(f"{tar_out}: is a directory; not replacing it")
     for path in (out, tar_out):
         if path is None or not (path.exists() or path.is_symlink()):
             continue
         if not force:
             raise TwopointError(f"{path}: exists; force=true replaces it")
-    if out.is_symlink() or (out.exists() and not out.is_dir()):
-        raise TwopointError(f"{out}: exists and is not a bundle directory; not replacing it")
     if out.is_dir() and any(out.iterdir()) and not (out / MANIFEST).is_file():
         raise TwopointError(
             f"{out}: a directory that is not a bundle (no {MANIFEST}); not replacing it"

@@ -660,3 +660,14 @@ def test_cli_verify_refuses_a_resigned_bundle_in_one_line(tmp_path, inputs, came
     res = twopoint(None, "bundle", "verify", f"path={b}")
     assert f"{b}/vehicle.yaml: car.rate_hz: " in error_line(res, "bundle verify")
     assert "OK" not in res.stdout
+
+
+def test_out_naming_a_file_is_refused_without_offering_force(tmp_path, inputs, camera) -> None:
+    """It said "exists; force=true replaces it", and then force=true refused."""
+    f = tmp_path / "notes.txt"
+    f.write_text("mine")
+    for force in (False, True):
+        with pytest.raises(TwopointError, match="exists and is not a bundle directory") as exc:
+            _build(f, inputs, camera, force=force)
+        assert "force=true" not in str(exc.value)
+    assert f.read_text() == "mine"
