@@ -328,28 +328,19 @@ def _fmt(v: object) -> str:
 
 
 def to_text(cfg: DarknetCfg) -> str:
-    """The cfg as Darknet cfg text: every modelled field that differs from its default (plus the
-    fields Darknet needs to see), then the section's unmodelled keys."""
-    always = {
-        NetSection: ("width", "height", "channels"),
-        ConvSection: ("batch_normalize", "filters", "size", "stride", "pad", "activation"),
-        MaxpoolSection: ("size", "stride"),
-        RouteSection: ("layers",),
-        ReorgSection: ("stride",),
-        RegionSection: ("anchors", "classes", "coords", "num"),
-    }
+    """The cfg as Darknet cfg text: every modelled field, defaults included (Darknet's parser has
+    defaults of its own, e.g. ``decay`` 0.0001 where ours is 0.0005, so an omitted field would
+    change the recipe), then the section's unmodelled keys. Only unset values (None, an empty
+    list such as a constant policy's ``steps``) are left out."""
     out: list[str] = []
     for sec in (cfg.net, *cfg.layers):
         cls = type(sec)
         out.append(f"[{_NAMES[cls]}]")
-        defaults = cls()
         for f in dataclasses.fields(cls):
             if f.name == "extra":
                 continue
             v = getattr(sec, f.name)
-            if v is None or (f.name not in always[cls] and v == getattr(defaults, f.name)):
-                continue
-            if cls is ConvSection and f.name == "batch_normalize" and not v:
+            if v is None or v == ():
                 continue
             out.append(f"{f.name}={_fmt(v)}")
         out.extend(f"{k}={v}" for k, v in sec.extra)

@@ -142,3 +142,42 @@ def test_darknet_maxpool_padding() -> None:
     assert y.tolist() == [[[[4.0, 5.0, 5.0], [7.0, 8.0, 8.0], [7.0, 8.0, 8.0]]]]
     y = MaxPool(MaxpoolSection(size=2, stride=2))(-x)
     assert y.tolist() == [[[[-0.0, -2.0], [-6.0, -8.0]]]]
+
+
+def _darknet_sections(text: str) -> list[tuple[str, dict[str, str]]]:
+    """The cfg as Darknet's own ``read_cfg`` sees it: ``[section]`` lines, ``key=value`` lines,
+    ``#``/``;`` comments skipped."""
+    out: list[tuple[str, dict[str, str]]] = []
+    for raw in text.splitlines():
+        line = raw.strip().replace(" ", "")
+        if not line or line[0] in "#;":
+            continue
+        if line.startswith("["):
+            out.append((line.strip("[]"), {}))
+        else:
+            k, v = line.split("=", 1)
+            out[-1][1][k] = v
+    return out
+
+
+def test_exported_cfg_carries_the_recipe_and_the_projects_score_cut(tmp_path) -> None:
+    """Darknet's parser defaults decay to 0.0001 (ours 0.0005): an omitted field changed the
+    recipe; OpenCV's importer takes its score cut from [region] thresh (VOC's 0.6 kept 8 of 15
+    detections at the paper's 0.15)."""
+    from twopoint.models.yolov2.export import export_darknet
+
+    net = build_darknet("yolov2-tiny-voc", classes=1, width=128, height=96)
+    out = export_darknet(net, tmp_path / "car.weights")
+    sections = _darknet_sections(out.cfg.read_text())
+    net_opts = dict(sections[0][1])
+    assert sections[0][0] == "net"
+    for key, value in (("decay", "0.0005"), ("momentum", "0.9"), ("learning_rate", "0.001")):
+        assert net_opts.get(key) == value, (key, net_opts)
+    name, region = sections[-1]
+    assert name == "region" and float(region["thresh"]) == 0.15
+    assert "training used thresh=0.6" in out.cfg.read_text()
+    for _, opts in sections[1:-1]:
+        if "filters" in opts:  # every convolution says its activation and batch norm
+            assert "activation" in opts and "batch_normalize" in opts and "pad" in opts
+    back = load_cfg(out.cfg)
+    assert back.net == net.cfg.net and back.layers[:-1] == net.cfg.layers[:-1]
