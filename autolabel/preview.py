@@ -1,5 +1,5 @@
 """``twopoint autolabel preview``: frames beside their cost maps, with the box and the near and far
-points drawn, as one PNG: what a researcher looks at before training on a run."""
+points drawn, as one PNG (or JPEG): what a researcher looks at before training on a run."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ from twopoint.errors import TwopointError
 _ROWS = CostMapFeatureConfig()  # the rows the car-side controller reads (15 and 45 from the bottom)
 NEAR_ROWS_UP, FAR_ROWS_UP = _ROWS.near_row, _ROWS.far_row
 SCALE = 2  # cost maps drawn at 2x (320 x 256)
+_FORMATS = {".png": ".png", ".jpg": ".jpg", ".jpeg": ".jpg"}  # out's suffix -> the encoder's
 
 
 def _pick(images: list[dict[str, Any]], boxed: set[int], n: int) -> list[dict[str, Any]]:
@@ -72,8 +73,12 @@ def _frame_panel(path: Path, boxes: list[list[float]], height: int) -> np.ndarra
 
 
 def contact_sheet(cfg: PreviewConfig) -> Path:
-    """Write the contact sheet PNG of the run directory ``cfg.dir``; its path."""
+    """Write the contact sheet of the run directory ``cfg.dir`` (PNG, or JPEG for a ``.jpg`` /
+    ``.jpeg`` out); its path."""
     run = Path(cfg.dir)
+    out = Path(cfg.out)
+    if out.suffix.lower() not in _FORMATS:
+        raise TwopointError(f"out={out}: a contact sheet is a .png, .jpg or .jpeg file")
     if not (run / MANIFEST).is_file():
         raise TwopointError(f"{run}: not a finished autolabel run (no {MANIFEST})")
     if cfg.frames < 1 or cfg.columns < 1:
@@ -109,9 +114,8 @@ def contact_sheet(cfg: PreviewConfig) -> Path:
     while len(cells) % cfg.columns:
         cells.append(np.zeros_like(cells[0]))
     rows = [np.hstack(cells[i : i + cfg.columns]) for i in range(0, len(cells), cfg.columns)]
-    ok, buf = cv2.imencode(".png", np.vstack(rows))
+    ok, buf = cv2.imencode(_FORMATS[out.suffix.lower()], np.vstack(rows))
     if not ok:
         raise TwopointError("PNG encoding of the contact sheet failed")
-    out = Path(cfg.out)
     write_bytes(out, buf.tobytes())
     return out

@@ -29,6 +29,14 @@ def test_preview_sheet(field_follow: FollowRun, tmp_path: Path) -> None:
     img = cv2.imread(str(out))
     # 2 x 2 cells of (frame 320x256 + cost map 320x256) with a 3 px frame around each
     assert img.shape == (2 * 262, 2 * 646, 3)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    jpeg = tmp_path / "sheet.jpeg"  # wrote PNG bytes under a JPEG name
+    res = twopoint(None, "autolabel", "preview", f"dir={run}", f"out={jpeg}", "frames=4")
+    assert res.returncode == 0, res.stderr
+    assert jpeg.read_bytes()[:2] == b"\xff\xd8" and jpeg.read_bytes()[-2:] == b"\xff\xd9"
+    res = twopoint(None, "autolabel", "preview", f"dir={run}", f"out={tmp_path / 'sheet.gif'}")
+    assert "a contact sheet is a .png, .jpg or .jpeg" in error_line(res, "autolabel preview")
+    assert not (tmp_path / "sheet.gif").exists()
 
 
 def test_export_mppi_reads_as_autorally_does(tmp_path: Path) -> None:
@@ -54,8 +62,14 @@ def test_export_mppi_reads_as_autorally_does(tmp_path: Path) -> None:
     assert at(0.0, 10.0) < 0.01  # on the centerline (top of the circle)
     assert at(10.0, 0.0) < 0.01
     assert at(0.0, 10.75) == pytest.approx(0.25, abs=0.02)  # half-way to the edge: (2*0.75/3)^2
-    assert at(0.0, 0.0) == 1.0  # the infield
-    assert at(11.6, 0.0) == 1.0  # beyond the outer edge
+    # AutoRally's maps: 1.0 at the boundary, above 1.0 outside it (the quadratic goes on)
+    assert 0.9 < at(11.45, 0.0) < 1.0  # just inside the outer edge
+    assert at(11.6, 0.0) == pytest.approx((2 * 1.6 / 3) ** 2, abs=0.02)  # beyond it: 1.14
+    assert at(0.0, 0.0) == pytest.approx((2 * 10.0 / 3) ** 2, rel=0.01)  # the infield
+    res = twopoint(
+        None, "autolabel", "export-mppi", f"centerline={csv}", f"out={out}", "margin_m=-1"
+    )
+    assert "margin_m=-1.0: must be >= 0" in error_line(res, "autolabel export-mppi")
 
 
 def test_raw_image_topic_is_encoded_once(sim_bag, tmp_path: Path) -> None:  # noqa: ANN001
