@@ -23,6 +23,8 @@ def autolabel_main(cfg: AutolabelConfig) -> None:
         f"{res.out}: {c['labelled']} of {c['frames']} frames labelled, "
         f"{c['skipped_outside_poses']} outside the poses"
     )
+    if c.get("damaged_frames"):
+        line += f", {c['damaged_frames']} damaged (skipped)"
     if c["dropped_boxes"]:
         dropped = ", ".join(f"{k} {v}" for k, v in c["dropped_boxes"].items() if v)
         line += f"; {c['boxes']} boxes, dropped: {dropped or 'none'}"
