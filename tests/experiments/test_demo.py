@@ -2,11 +2,25 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 from pathlib import Path
 
+import numpy as np
+import pytest
 from cli_helpers import twopoint
+
+from twopoint.sim.tracks import load_track
+
+
+def _mean_abs_lateral_error(trace: Path) -> float:
+    """Mean |lateral offset| of base_link from paper_oval's true centerline over the driven ticks
+    of a drive's ``trace.csv``."""
+    with trace.open() as f:
+        rows = [r for r in csv.DictReader(f) if r["driving"] == "1"]
+    xy = np.array([[float(r["x_m"]), float(r["y_m"])] for r in rows])
+    return float(np.abs(load_track("paper_oval").project(xy).lateral_m).mean())
 
 
 def _demo(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess[str]:
@@ -17,11 +31,14 @@ def test_demo_runs_every_stage_and_writes_the_report(tmp_path: Path) -> None:
     r = _demo(tmp_path / "d", "laps=1", "baselines=[]", "vision=false")
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     last = r.stdout.strip().splitlines()[-1]
-    assert last.startswith("twopoint demo: ok") and "0.2429" in last
+    assert last.startswith("twopoint demo: ok")
     report = (tmp_path / "d" / "report.md").read_text()
-    assert "0.2429" in report and "0.1532" in report  # the paper's figure...
     metrics = json.loads((tmp_path / "d" / "drive_tpvdcm" / "metrics.json").read_text())
-    assert f"{metrics['mean_abs_lateral_error_m']:.4f}" in report  # ...beside ours
+    # our figure recomputed from the run's own per-tick log against the true track, not the
+    # paper's constants the report template prints: a wrong metric or a stale report fails
+    ours = _mean_abs_lateral_error(tmp_path / "d" / "drive_tpvdcm" / "trace.csv")
+    assert ours == pytest.approx(metrics["mean_abs_lateral_error_m"], abs=1e-5)
+    assert f"{ours:.4f}" in report and f"{ours:.4f}" in last
     assert metrics["centerline"].endswith("survey/centerline.csv")  # the surveyed one was used
     assert metrics["laps_completed"] == 1 and metrics["boundary_contacts"] == 0
     assert metrics["mean_abs_lateral_error_m"] < 0.3

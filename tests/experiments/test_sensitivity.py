@@ -33,5 +33,7 @@ def test_delay_study_runs_both_arms_and_reports(tmp_path: Path) -> None:
             > by[f"0.0/{arm}"]["mean_abs_lateral_error_m"]
         )
     report = (out / "report.md").read_text()
-    assert "0.2429" in report and "ideal world" in report and "without any compensation" in report
+    assert "ideal world" in report and "without any compensation" in report
+    for m in runs:  # every arm's own figure in its cell (not the paper's constant)
+        assert f"{m['mean_abs_lateral_error_m']:.4f}, lock" in report, m["label"]
     assert (out / "delay.png").stat().st_size > 5000
