@@ -2,7 +2,8 @@
 
 ``twopoint corpus track=paper_oval seeds=[1,2,3] val_seeds=[4] test_seeds=[5] scenarios=[solo,follow]``
 surveys the track once (a person's survey lap, ``twopoint survey``) and then runs one Hydra multirun
-of ``twopoint corpus run`` on the joblib launcher, one job per (seed, scenario): ``simulate`` ->
+of ``twopoint corpus run`` on the joblib launcher (or, with ``hydra/launcher=submitit_slurm``,
+through sbatch), one job per (seed, scenario): ``simulate`` ->
 ``localize`` (batch, each bag of the run) -> ``autolabel`` with the surveyed centerline. Each job
 is idempotent (finished stages are kept), writes its own log, and a failed run fails alone.
 
@@ -128,6 +129,20 @@ def _split_of(seed: int, cfg: CorpusConfig) -> str:
     return "val" if seed in cfg.val_seeds else "test" if seed in cfg.test_seeds else "train"
 
 
+def _launcher(n_jobs: int) -> list[str]:
+    """The runs' launcher: ``twopoint corpus hydra/launcher=submitit_slurm hydra.launcher.<key>=...``
+    sends them through sbatch with those settings; otherwise joblib with ``n_jobs`` processes."""
+    from hydra.core.hydra_config import HydraConfig
+
+    if HydraConfig.initialized():
+        hc = HydraConfig.get()
+        choice = hc.runtime.choices.get("hydra/launcher")
+        if choice and choice.startswith("submitit"):
+            given = [o for o in hc.overrides.hydra if o.startswith("hydra.launcher.")]
+            return [f"hydra/launcher={choice}", *given]
+    return ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={n_jobs}"]
+
+
 def make_corpus(cfg: CorpusConfig) -> list[Path]:
     """Survey the track, then label every (seed, scenario) run; the dataset directories."""
     bad = [s for s in cfg.scenarios if s not in SCENARIOS]
@@ -178,8 +193,7 @@ def make_corpus(cfg: CorpusConfig) -> list[Path]:
             f"centerline={centerline.resolve()}",
             f"out={Path(cfg.out).resolve()}",
             f"stride={cfg.stride}",
-            "hydra/launcher=joblib",
-            f"hydra.launcher.n_jobs={cfg.n_jobs}",
+            *_launcher(cfg.n_jobs),
             f"hydra.sweep.dir={root.resolve()}",  # its multirun.yaml beside the runs
             "hydra.sweep.subdir=.",
         ]

@@ -134,6 +134,10 @@ def main(argv: list[str] | None = None) -> None:
         print(f"twopoint: unknown command '{words}'\n\n{_usage()}", file=sys.stderr)
         raise SystemExit(2)
     main_fn = resolve(words)
+    if any("slurm" in a for a in rest):  # hydra/launcher=submitit_slurm, trainer=slurm
+        from twopoint.slurm import use_squeue_without_accounting
+
+        use_squeue_without_accounting()
     sys.argv = [f"twopoint {words}", *_renamed(words, rest)]
     main_fn()
 

@@ -12,7 +12,8 @@ Loss: L1 over every pixel of the cost map (the paper's). Logged, per stage (``tr
   diagnostic (a net that has the lane right but a flat trough shows small errors here only).
 
 The validation and test figures are over the whole split (every frame's errors gathered across
-processes), not averages of batch figures. The checkpoint's hyperparameters are plain values
+processes, one copy of each: ``twopoint.models.common.gathered``), not averages of batch figures,
+so a DDP run's validation score equals a one-process ``twopoint eval`` of its checkpoint. The checkpoint's hyperparameters are plain values
 (``model_name``, ``net``: the :class:`LaneCostConfig` as a dict), so it loads with
 ``torch.load(..., weights_only=True)``.
 """
@@ -28,6 +29,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from twopoint.models.common.gathered import gather_frames, log_gathered
 from twopoint.models.lanecost.features import point_errors
 from twopoint.models.lanecost.model import LaneCostConfig, LaneCostNet
 
@@ -70,8 +72,9 @@ class LaneCostModule(L.LightningModule):
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
         self._acc: dict[str, list[torch.Tensor]] = {}  # per-frame errors of the running epoch
-        self._l1: list[torch.Tensor] = []  # summed |error| of each batch
-        self._pixels = 0
+        self._l1: list[torch.Tensor] = []  # summed |error| of each frame
+        self._index: list[torch.Tensor] = []  # each frame's position in its dataset
+        self._pixels = 0  # pixels of a cost map
         self.last_metrics: dict[str, float] = {}  # of the last validation or test epoch
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -96,27 +99,23 @@ class LaneCostModule(L.LightningModule):
     # ----- validation and test: whole-split figures ------------------------------------------
     def _eval_step(self, batch: dict[str, torch.Tensor]) -> None:
         pred = self.net(batch["image"])
-        self._l1.append(F.l1_loss(pred, batch["cost"], reduction="sum").detach()[None])
+        self._index.append(batch["index"].detach())
+        self._l1.append(F.l1_loss(pred, batch["cost"], reduction="none").flatten(1).sum(1).detach())
         for k, v in point_errors(pred, batch["cost"]).items():
             self._acc.setdefault(k, []).append(v)
-        self._pixels += pred.numel()
+        self._pixels = pred[0].numel()
 
     def _eval_epoch_end(self, stage: str) -> dict[str, float]:
-        l1 = torch.cat(self._l1).sum() if self._l1 else torch.zeros((), device=self.device)
-        pixels = torch.tensor(float(self._pixels), device=self.device)
-        errors = {k: torch.cat(v) for k, v in self._acc.items()}
-        if self.trainer.world_size > 1:  # every rank's frames (DistributedSampler may repeat a few)
-            l1 = self.all_gather(l1).sum()
-            pixels = self.all_gather(pixels).sum()
-            errors = {k: self.all_gather(v).flatten() for k, v in errors.items()}
-        stats = summarize(
-            float(l1), int(pixels), {k: errors[k].cpu() for k in ERROR_KEYS if k in errors}
-        )
-        # every rank holds the gathered figures: log them as they are (no further reduction)
-        rest = {f"{stage}/{k}": v for k, v in stats.items() if k != "score"}
-        self.log_dict(rest, sync_dist=False)
-        self.log(f"{stage}/score", stats["score"], prog_bar=True, sync_dist=False)
-        self._acc, self._l1, self._pixels = {}, [], 0
+        frames = {"index": self._index, "l1": self._l1, **self._acc}
+        cat = {
+            k: torch.cat(v) if v else torch.zeros(0, device=self.device) for k, v in frames.items()
+        }
+        # every rank's frames, one copy of each (DistributedSampler repeats a few to even the ranks)
+        cat = gather_frames(self, cat)
+        errors = {k: cat[k].cpu() for k in ERROR_KEYS if k in cat}
+        stats = summarize(float(cat["l1"].double().sum()), len(cat["l1"]) * self._pixels, errors)
+        log_gathered(self, stage, stats, prog_bar=("score",))
+        self._acc, self._l1, self._index, self._pixels = {}, [], [], 0
         self.last_metrics = stats
         return stats
 

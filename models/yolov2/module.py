@@ -16,6 +16,7 @@ import torch
 import torch.nn.functional as F
 
 from twopoint.errors import TwopointError
+from twopoint.models.common.gathered import gather_objects, log_gathered
 
 from .darknet import Darknet, build_darknet
 from .data import truths_normalised
@@ -135,20 +136,23 @@ class YoloV2Module(L.LightningModule):
             image_size=sizes,  # type: ignore[arg-type]
         )
         for d, t, s in zip(dets, targets, sizes, strict=True):
-            self._val.append((_cpu(d), t["orig_boxes"].cpu(), s))  # type: ignore[arg-type]
+            self._val.append((_cpu(d), t["orig_boxes"].cpu(), s, str(t["path"])))  # type: ignore[arg-type]
 
     def _eval_end(self, prefix: str) -> None:
-        if not self._val:
+        # every rank's frames, one copy of each (DistributedSampler repeats a few), in split order
+        frames = {}
+        for item in gather_objects(self, self._val):
+            frames.setdefault(item[3], item[:3])
+        self._val = []
+        if not frames:
             return
-        dets, gts, sizes = zip(*self._val, strict=True)
+        dets, gts, sizes = zip(*frames.values(), strict=True)
         m = evaluate(
             list(dets), list(gts), list(sizes), self.hparams.conf_thresh, self.hparams.iou_tp
         )
         self.last_detection_metrics = m
         self.last_metrics = {k: float(getattr(m, k)) for k in METRIC_NAMES}
-        for k in METRIC_NAMES:
-            self.log(f"{prefix}/{k}", float(getattr(m, k)), prog_bar=k in ("recall", "precision"))
-        self._val = []
+        log_gathered(self, prefix, self.last_metrics, prog_bar=("recall", "precision"))
 
     def validation_step(self, batch: tuple[torch.Tensor, list[dict[str, Any]]], _: int) -> None:
         self._eval_step(batch)
