@@ -81,9 +81,15 @@ def dict_command(name: str) -> Any:
 @dict_command("train")
 def train_main(cfg: DictConfig) -> None:
     """Train a model (``model=lanecost``) on autolabel runs; print where it went."""
+    from twopoint.models.common.preempt import TrainingInterrupted
     from twopoint.models.common.run import table, train
 
-    summary = train(cfg)
+    try:
+        summary = train(cfg)
+    except TrainingInterrupted as exc:  # SIGTERM: a resumable checkpoint, exit 128 + 15
+        if exc.rank == 0:
+            print(f"twopoint train: {exc}", file=sys.stderr, flush=True)
+        raise SystemExit(143) from None
     if int(summary.get("global_rank", 0)) != 0:
         return
     data = summary.get("data") or {}

@@ -1,7 +1,8 @@
 # @package _global_
 # trainer=slurm: DDP on a SLURM cluster through Hydra's submitit launcher; run with -m
 # (`twopoint train -m trainer=slurm trainer.devices=4 trainer.num_nodes=2 data.dirs=[...]`).
-# submitit starts one task per GPU; Lightning reads the SLURM environment.
+# submitit starts one task per GPU; Lightning reads the SLURM environment (NCCL between the
+# GPUs; SIGUSR1 checkpoints and requeues). trainer=slurm_cpu is the CPU profile (gloo, no GPUs).
 defaults:
   - /trainer/ddp@trainer
   - override /hydra/launcher: submitit_slurm

@@ -19,11 +19,17 @@ import lightning as L
 import torch
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
+from lightning.pytorch.utilities.exceptions import SIGTERMException
 from omegaconf import DictConfig, OmegaConf
 
 from twopoint.atomic import write_json
 from twopoint.errors import TwopointError
 from twopoint.models.common.checkpoints import check_compatible, load_checkpoint
+from twopoint.models.common.preempt import (
+    CheckpointOnSigterm,
+    TrainingInterrupted,
+    deferred_sigterm,
+)
 
 
 def build(node: DictConfig | None, what: str, **kwargs: Any) -> Any:
@@ -61,7 +67,8 @@ def set_threads(cfg: DictConfig) -> None:
 
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit ``cfg.model`` on ``cfg.data`` (resuming ``cfg.ckpt_path``); the summary, also written
-    to ``<paths.output_dir>/train_summary.json``."""
+    to ``<paths.output_dir>/train_summary.json``. On SIGTERM: ``<out>/checkpoints/last.ckpt``
+    saved and :class:`TrainingInterrupted` raised (``twopoint.models.common.preempt``)."""
     out = Path(cfg.paths.output_dir)
     set_threads(cfg)
     if cfg.get("seed") is not None:
@@ -71,11 +78,18 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     if cfg.get("ckpt_path"):
         check_compatible(load_checkpoint(cfg.ckpt_path), model, cfg.ckpt_path)
     datamodule.setup("fit")  # a data mistake is reported before the Trainer starts (idempotent)
-    callbacks = build_all(cfg.get("callbacks"), "callbacks")
+    on_term = CheckpointOnSigterm(out / "checkpoints" / "last.ckpt")
+    callbacks = [*build_all(cfg.get("callbacks"), "callbacks"), on_term]
     loggers = build_all(cfg.get("logger"), "logger")
     trainer: L.Trainer = build(cfg.trainer, "trainer", callbacks=callbacks, logger=loggers or False)
     t0 = time.perf_counter()
-    trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"), weights_only=True)
+    try:
+        with deferred_sigterm():
+            trainer.fit(
+                model, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"), weights_only=True
+            )
+    except SIGTERMException:
+        raise TrainingInterrupted(trainer.global_step, on_term.saved, trainer.global_rank) from None
     fit_s = time.perf_counter() - t0
     summary: dict[str, Any] = {
         "model": model.hparams.get("model_name"),

@@ -1,0 +1,154 @@
+"""Training through a real SLURM: ``trainer=slurm_cpu`` submits a 2-task DDP job (gloo) whose
+losses and step count equal a local 2-process run's, and a job sent SIGUSR1 mid-run checkpoints,
+is requeued, resumes and ends at the same step count."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import slurm_cluster
+from cli_helpers import twopoint
+
+TINY = [
+    "model.net.channels=4",
+    "model.net.depth=3",
+    "data.batch_size=4",
+    "data.eval_batch_size=3",
+    "threads=1",
+    "trainer.log_every_n_steps=1",
+    "trainer.num_sanity_val_steps=0",
+    "+trainer.enable_progress_bar=false",
+    "+trainer.enable_model_summary=false",
+    "~callbacks.progress_bar",
+]
+
+
+def _write_run():
+    """tests/models/conftest.py's ``write_run`` (a synthetic lane run), loaded by path."""
+    path = Path(__file__).parents[1] / "models" / "conftest.py"
+    spec = importlib.util.spec_from_file_location("lane_runs", path)
+    assert spec and spec.loader
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.write_run
+
+
+@pytest.fixture(scope="module")
+def lane_runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("slurm_lane_runs")
+    write_run = _write_run()
+    write_run(root / "run_train", 12, 1, "train")
+    write_run(root / "run_val", 7, 2, "val")
+    return root
+
+
+def _losses(out: Path) -> list[tuple[int, float]]:
+    with open(out / "csv" / "metrics.csv") as f:
+        return [(int(r["step"]), float(r["train/l1"])) for r in csv.DictReader(f) if r["train/l1"]]
+
+
+def test_ddp_job_through_sbatch_equals_local_gloo_run(
+    slurm: slurm_cluster.Cluster, lane_runs: Path, tmp_path: Path
+) -> None:
+    steps = ["trainer.max_steps=6", "trainer.val_check_interval=6"]
+    local = twopoint(
+        tmp_path,
+        "train",
+        f"data.dirs=[{lane_runs}]",
+        f"out={tmp_path / 'local'}",
+        "trainer=ddp",
+        "trainer.accelerator=cpu",
+        "trainer.devices=2",
+        *steps,
+        *TINY,
+        timeout=600,
+    )
+    assert local.returncode == 0, local.stderr
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "twopoint.cli",
+            "train",
+            "-m",
+            "trainer=slurm_cpu",
+            "trainer.devices=2",
+            f"hydra.launcher.partition={slurm_cluster.PARTITION}",
+            f"data.dirs=[{lane_runs}]",
+            f"out={tmp_path / 'slurm'}",
+            *steps,
+            *TINY,
+        ],
+        env=slurm.env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert res.returncode == 0, res.stderr
+    got = json.loads((tmp_path / "slurm" / "0" / "train_summary.json").read_text())
+    want = json.loads((tmp_path / "local" / "train_summary.json").read_text())
+    assert got["world_size"] == 2 and got["global_step"] == want["global_step"] == 6
+    assert _losses(tmp_path / "slurm" / "0") == _losses(tmp_path / "local")
+    assert got["metrics"] == want["metrics"]
+    (job,) = (tmp_path / "slurm" / ".submitit").iterdir()
+    logs = sorted(p.name for p in job.glob("*_log.err"))
+    assert logs == [f"{job.name}_0_log.err", f"{job.name}_1_log.err"]  # one per task
+    assert not any("sync_dist=True" in (job / n).read_text() for n in logs)
+
+
+def test_sigusr1_checkpoints_requeues_and_resumes(
+    slurm: slurm_cluster.Cluster, lane_runs: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "rq"
+    launcher = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "twopoint.cli",
+            "train",
+            "-m",
+            "trainer=slurm_cpu",
+            "trainer.devices=1",
+            f"hydra.launcher.partition={slurm_cluster.PARTITION}",
+            f"data.dirs=[{lane_runs}]",
+            f"out={out}",
+            "trainer.max_steps=300",
+            "trainer.val_check_interval=20",
+            *TINY,
+        ],
+        env=slurm.env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        t0 = time.monotonic()
+        while not (out / "0" / "checkpoints" / "last.ckpt").exists():  # step 20 reached
+            assert launcher.poll() is None and time.monotonic() - t0 < 300
+            time.sleep(0.1)
+        (job,) = slurm.run("squeue", "--noheader", "--format=%i").split()
+        slurm.run("scancel", "--signal=USR1", job)  # what a preempting scheduler sends
+        t0 = time.monotonic()
+        while "PENDING" not in slurm.run("squeue", "--noheader", "--format=%T", "-j", job):
+            assert time.monotonic() - t0 < 120, "the job was not requeued"
+            time.sleep(0.2)
+        # a requeued job waits out SLURM's requeue delay (2 minutes): let it start now
+        slurm.run("scontrol", "update", f"JobId={job}", "StartTime=now")
+        _, err = launcher.communicate(timeout=600)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    assert launcher.returncode == 0, err
+    assert (out / "0" / "hpc_ckpt_1.ckpt").is_file()  # Lightning's preemption checkpoint
+    summary = json.loads((out / "0" / "train_summary.json").read_text())
+    assert summary["global_step"] == 300
+    log = (out / ".submitit" / job / f"{job}_0_log.err").read_text()
+    assert "Restored all states from the checkpoint" in log and "hpc_ckpt_1.ckpt" in log
+    assert "stopped by SIGTERM at step" in log  # the requeue's SIGTERM checkpointed too
