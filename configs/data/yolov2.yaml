@@ -7,6 +7,8 @@ width: ${model.width}
 height: ${model.height}
 batch_size: 8
 num_workers: 0
+pin_memory: false          # true on a GPU (trainer=gpu)
+persistent_workers: true   # the loader processes live across epochs (with num_workers > 0)
 seed: ${seed}
 jitter: 0.2
 hue: 0.1

@@ -13,3 +13,6 @@ num_sanity_val_steps: 1
 deterministic: true
 precision: 32-true
 gradient_clip_val: null
+# not Lightning's: how the net runs (twopoint.models.common.run.prepare_model)
+channels_last: false  # NHWC weights and inputs (faster convolutions on GPUs with tensor cores)
+compile: false        # torch.compile the net (in place: checkpoints keep their keys)

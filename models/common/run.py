@@ -20,7 +20,7 @@ import torch
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from lightning.pytorch.utilities.exceptions import SIGTERMException
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from twopoint.atomic import write_json
 from twopoint.errors import TwopointError
@@ -65,6 +65,41 @@ def set_threads(cfg: DictConfig) -> None:
         torch.set_num_threads(int(cfg.threads))
 
 
+NET_KEYS = ("channels_last", "compile")  # keys of the trainer configs that are not Lightning's
+
+
+def trainer_node(cfg: DictConfig) -> tuple[DictConfig, dict[str, Any]]:
+    """``cfg.trainer`` without :data:`NET_KEYS` (for ``lightning.Trainer``), and those keys."""
+    node = cfg.trainer.copy()
+    opts = {}
+    with open_dict(node):
+        for k in NET_KEYS:
+            if k in node:
+                opts[k] = node.pop(k)
+    return node, opts
+
+
+def prepare_model(model: L.LightningModule, opts: dict[str, Any]) -> L.LightningModule:
+    """``channels_last``: the net's weights and 4-d inputs in NHWC; ``compile``: the net
+    compiled in place (``nn.Module.compile``, so the state dict keeps its keys)."""
+    net = getattr(model, "net", model)
+    if opts.get("channels_last"):
+        net.to(memory_format=torch.channels_last)
+        net.register_forward_pre_hook(_channels_last_inputs)
+    if opts.get("compile"):
+        net.compile()
+    return model
+
+
+def _channels_last_inputs(_: torch.nn.Module, args: tuple[Any, ...]) -> tuple[Any, ...]:
+    return tuple(
+        a.contiguous(memory_format=torch.channels_last)
+        if torch.is_tensor(a) and a.dim() == 4
+        else a
+        for a in args
+    )
+
+
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit ``cfg.model`` on ``cfg.data`` (resuming ``cfg.ckpt_path``); the summary, also written
     to ``<paths.output_dir>/train_summary.json``. On SIGTERM: ``<out>/checkpoints/last.ckpt``
@@ -74,14 +109,15 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     if cfg.get("seed") is not None:
         L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     datamodule = build(cfg.data, "data")
-    model = build(cfg.model, "model")
+    trainer_cfg, net_opts = trainer_node(cfg)
+    model = prepare_model(build(cfg.model, "model"), net_opts)
     if cfg.get("ckpt_path"):
         check_compatible(load_checkpoint(cfg.ckpt_path), model, cfg.ckpt_path)
     datamodule.setup("fit")  # a data mistake is reported before the Trainer starts (idempotent)
     on_term = CheckpointOnSigterm(out / "checkpoints" / "last.ckpt")
     callbacks = [*build_all(cfg.get("callbacks"), "callbacks"), on_term]
     loggers = build_all(cfg.get("logger"), "logger")
-    trainer: L.Trainer = build(cfg.trainer, "trainer", callbacks=callbacks, logger=loggers or False)
+    trainer: L.Trainer = build(trainer_cfg, "trainer", callbacks=callbacks, logger=loggers or False)
     t0 = time.perf_counter()
     try:
         with deferred_sigterm():
@@ -132,7 +168,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         datamodule.use_for_test(cfg.split)
     datamodule.setup("test")
     trainer: L.Trainer = build(
-        cfg.trainer, "trainer", callbacks=[], logger=False, enable_checkpointing=False
+        trainer_node(cfg)[0], "trainer", callbacks=[], logger=False, enable_checkpointing=False
     )
     t0 = time.perf_counter()
     trainer.test(model, datamodule=datamodule, verbose=False)

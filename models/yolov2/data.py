@@ -260,7 +260,8 @@ class BoxDataModule(L.LightningDataModule):
     """Train / val / test loaders over the runs found in ``dirs`` (split by each run's manifest).
 
     ``width``, ``height``: network input in pixels (multiples of 32). ``batch_size`` images per
-    step; ``num_workers`` loader processes; ``seed`` fixes the augmentation and the shuffle order.
+    step; ``num_workers`` loader processes (``pin_memory`` for a GPU, ``persistent_workers`` kept
+    across epochs); ``seed`` fixes the augmentation and the shuffle order.
     """
 
     def __init__(
@@ -270,6 +271,8 @@ class BoxDataModule(L.LightningDataModule):
         height: int = 256,
         batch_size: int = 4,
         num_workers: int = 0,
+        pin_memory: bool = False,
+        persistent_workers: bool = True,
         seed: int = 0,
         jitter: float = 0.2,
         hue: float = 0.1,
@@ -285,6 +288,8 @@ class BoxDataModule(L.LightningDataModule):
         self.dirs = [str(d) for d in dirs]
         self.width, self.height = width, height
         self.batch_size, self.num_workers, self.seed = batch_size, num_workers, seed
+        self.pin_memory = pin_memory
+        self.persistent_workers = persistent_workers and num_workers > 0
         self.aug = Augment(jitter, hue, saturation, exposure, flip) if augment else None
         self.frames: dict[str, list[Frame]] = {}
         self.test_split = "test"  # what test_dataloader scores (use_for_test)
@@ -333,7 +338,8 @@ class BoxDataModule(L.LightningDataModule):
             num_workers=self.num_workers,
             collate_fn=collate,
             generator=g,
-            persistent_workers=self.num_workers > 0,
+            pin_memory=self.pin_memory,
+            persistent_workers=self.persistent_workers,
         )
 
     def use_for_test(self, split: str) -> None:

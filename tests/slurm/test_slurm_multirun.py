@@ -96,7 +96,7 @@ def test_localize_multirun_through_sbatch_equals_joblib(
     assert not list(tmp_path.glob("bad.bag_slurm*"))
     # three sbatch jobs, seen in squeue while they ran, each with its submitit logs
     logs = sorted((tmp_path / "sweep_slurm" / ".submitit").glob("*/*_log.out"))
-    job_ids = {p.parent.name.split("_")[0] for p in logs}
+    job_ids = {p.parent.name for p in logs}  # array tasks <job>_<index>
     assert len(logs) == 3 and job_ids <= seen, (logs, seen)
     err_logs = sorted((tmp_path / "sweep_slurm" / ".submitit").glob("*/*_log.err"))
     assert any("not a ROS1 bag" in p.read_text() for p in err_logs)
