@@ -12,11 +12,12 @@ exit 2, and under ``-m`` a failed job fails alone.
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass, field
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from twopoint.app import hydra_app
+from twopoint.app import hydra_app, hydra_command
 from twopoint.errors import TwopointError
 
 
@@ -132,3 +133,30 @@ def export_main(cfg: DictConfig) -> None:
 
     for path in export(cfg):
         print(path)
+
+
+@dataclass
+class PackConfig:
+    """``twopoint corpus pack``: autolabel runs -> WebDataset-style tar shards and a manifest."""
+
+    dirs: list[str] = field(default_factory=lambda: ["???"])  # runs or parents of runs
+    out: str = "???"  # the shard directory (must not exist)
+    shard_mb: float = 256.0  # a shard is closed past this size
+    shard_samples: int = 10_000  # or past this many frames
+
+
+@hydra_command("corpus_pack", PackConfig)
+def pack_main(cfg: PackConfig) -> None:
+    """Pack runs into shards; print the splits and where they went."""
+    from twopoint.models.common.shards import pack
+
+    if cfg.dirs == ["???"] or not cfg.dirs:
+        raise TwopointError("dirs=[<run or parent>, ...] is required")
+    if cfg.shard_mb <= 0 or cfg.shard_samples <= 0:
+        raise TwopointError("shard_mb and shard_samples must be positive")
+    m = pack(cfg.dirs, cfg.out, cfg.shard_mb, cfg.shard_samples)
+    for split, d in m["splits"].items():
+        print(
+            f"{split}: {d['frames']} frames of {len(d['runs'])} runs in {len(d['shards'])} shards"
+        )
+    print(f"-> {cfg.out}")

@@ -54,6 +54,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "twopoint.experiments.commands:corpus_main",
         "A labelled corpus from the simulator: survey, then simulate -> localize -> autolabel per seed",
     ),
+    "corpus pack": (
+        "twopoint.models.commands:pack_main",
+        "Autolabel runs as tar shards with a manifest, for data.dirs=[<shard dir>]",
+    ),
     "corpus run": (
         "twopoint.experiments.commands:corpus_run_main",
         "One corpus run: simulate -> localize -> autolabel",

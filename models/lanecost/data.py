@@ -286,15 +286,61 @@ class LaneCostDataModule(L.LightningDataModule):
     def runs_of(self, split: str) -> list[Run]:
         return [r for r in self.runs if r.split == split]
 
+    def _shards(self) -> Any:
+        """The shard corpus ``dirs`` names (``twopoint corpus pack``), or None for run directories."""
+        from twopoint.models.common.shards import ShardCorpus, is_shard_dir
+
+        if not hasattr(self, "_corpus"):
+            marked = [d for d in self.dirs if is_shard_dir(d)]
+            self._corpus = None
+            if marked:
+                if len(self.dirs) != 1 or any(self.lists.values()):
+                    raise TwopointError(
+                        f"data.dirs: {marked[0]} is a shard directory: name it alone, without "
+                        "data.*_runs (the splits were fixed when it was packed)"
+                    )
+                self._corpus = ShardCorpus(marked[0])
+                self.runs = [
+                    Run(self._corpus.root / r["name"], r["split"], r.get("manifest", {}))
+                    for r in self._corpus.runs()
+                ]
+        return self._corpus
+
+    def _setup_shards(self, corpus: Any, need: tuple[str, ...]) -> None:
+        from twopoint.models.lanecost.shard_data import LaneCostShardStream, load_split
+
+        for split in need:
+            if split in self.datasets:
+                continue
+            runs = {r.name for r in self.runs_of(split)}
+            if not runs:
+                raise TwopointError(f"no {split} run in the shard directory {corpus.root}")
+            if split == "train":
+                frames = sum(r["frames"] for r in corpus.runs() if r["split"] == "train")
+                self.datasets[split] = LaneCostShardStream(  # type: ignore[assignment]
+                    corpus.root, self.seed, self.batch_size, frames
+                )
+            else:  # val/test (or the split use_for_test chose): decoded into memory
+                packed = {
+                    r["name"]: r["split"] for r in corpus.runs()
+                }  # where each run's shards are
+                arrays = [
+                    load_split(corpus, s, runs) for s in SPLITS if s in {packed[n] for n in runs}
+                ]
+                self.datasets[split] = LaneCostDataset(arrays)
+
     def setup(self, stage: str | None = None) -> None:
         """Find the runs, assign splits, load (decode or read the cache) the splits ``stage`` needs."""
+        need = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)}.get(
+            stage or "fit", SPLITS
+        )
+        corpus = self._shards()
+        if corpus is not None:
+            return self._setup_shards(corpus, need)
         if not self.runs:
             self.runs = assign_splits(
                 find_runs(self.dirs), **{f"{k}_runs": v for k, v in self.lists.items()}
             )
-        need = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)}.get(
-            stage or "fit", SPLITS
-        )
         for split in need:
             if split in self.datasets:
                 continue
@@ -313,7 +359,7 @@ class LaneCostDataModule(L.LightningDataModule):
         """Evaluate on ``split`` (train, val, test) or ``all`` runs: those become the test split."""
         if split not in (*SPLITS, "all"):
             raise TwopointError(f"split={split}: expected one of {', '.join(SPLITS)}, all")
-        if not self.runs:
+        if self._shards() is None and not self.runs:
             self.runs = assign_splits(
                 find_runs(self.dirs), **{f"{k}_runs": v for k, v in self.lists.items()}
             )
@@ -329,12 +375,31 @@ class LaneCostDataModule(L.LightningDataModule):
         return {
             s: {
                 "runs": [r.name for r in self.runs_of(s)],
-                "frames": len(self.datasets[s]) if s in self.datasets else None,
+                "frames": (
+                    getattr(self.datasets[s], "frames", None)
+                    if isinstance(self.datasets.get(s), torch.utils.data.IterableDataset)
+                    else len(self.datasets[s])
+                )
+                if s in self.datasets
+                else None,
             }
             for s in SPLITS
         }
 
     def _loader(self, split: str, shuffle: bool, batch_size: int) -> DataLoader[Any]:
+        data = self.datasets[split]
+        if isinstance(data, torch.utils.data.IterableDataset):  # a shard stream: shuffles itself
+            trainer = self.trainer
+            if trainer is not None:
+                data.rank, data.world = trainer.global_rank, trainer.world_size  # type: ignore[attr-defined]
+                data.start_step = trainer.global_step  # type: ignore[attr-defined]
+            return DataLoader(
+                data,
+                batch_size=batch_size,
+                num_workers=self.num_workers,
+                pin_memory=self.pin_memory,
+                persistent_workers=self.num_workers > 0,  # each worker keeps its place
+            )
         g = torch.Generator()
         g.manual_seed(self.seed)
         return DataLoader(
