@@ -156,8 +156,10 @@ class BoxDataset(Dataset[tuple[torch.Tensor, dict[str, Any]]]):
         augment: Augment | None = None,
         seed: int = 0,
         min_box_px: float = 2.0,
+        images: dict[Path, bytes] | None = None,
     ) -> None:
         self.frames = frames
+        self.images = images  # JPEG bytes by frame path (a shard corpus), else read from disk
         self.width, self.height = width, height
         self.augment = augment
         self.seed = seed
@@ -175,7 +177,12 @@ class BoxDataset(Dataset[tuple[torch.Tensor, dict[str, Any]]]):
 
     def __getitem__(self, index: int) -> tuple[torch.Tensor, dict[str, Any]]:
         fr = self.frames[index]
-        img = read_rgb(fr.path)
+        if self.images is None:
+            img = read_rgb(fr.path)
+        else:
+            from twopoint.models.yolov2.shard_data import decode_rgb
+
+            img = decode_rgb(self.images[fr.path], fr.path)
         h0, w0 = img.shape[-2:]
         orig = torch.tensor(fr.boxes, dtype=torch.float32).reshape(-1, 4)
         if (w0, h0) != (fr.width, fr.height):  # the label's frame size rules; rescale if needed
@@ -292,10 +299,18 @@ class BoxDataModule(L.LightningDataModule):
         self.persistent_workers = persistent_workers and num_workers > 0
         self.aug = Augment(jitter, hue, saturation, exposure, flip) if augment else None
         self.frames: dict[str, list[Frame]] = {}
+        self.images: dict[Path, bytes] | None = None  # a shard corpus's JPEGs (shard_data)
         self.test_split = "test"  # what test_dataloader scores (use_for_test)
 
     def setup(self, stage: str | None = None) -> None:
         """Read the runs' manifests and boxes (once); ``fit`` needs a train run."""
+        if not self.frames and len(self.dirs) == 1:
+            from twopoint.models.common.shards import ShardCorpus, is_shard_dir
+
+            if is_shard_dir(self.dirs[0]):  # twopoint corpus pack
+                from twopoint.models.yolov2.shard_data import load_frames
+
+                self.frames, self.images = load_frames(ShardCorpus(self.dirs[0]))
         if not self.frames:
             if not self.dirs:
                 raise TwopointError("data: no dirs given (data.dirs=[<run or parent>, ...])")
@@ -317,7 +332,7 @@ class BoxDataModule(L.LightningDataModule):
             [f for s in SPLITS for f in self.frames[s]] if split == "all" else self.frames[split]
         )
         aug = self.aug if (split == "train" if train is None else train) else None
-        return BoxDataset(frames, self.width, self.height, aug, self.seed)
+        return BoxDataset(frames, self.width, self.height, aug, self.seed, images=self.images)
 
     def loader(self, split: str) -> DataLoader[Any]:
         """An unshuffled, unaugmented loader of ``split`` (as :meth:`dataset`), for evaluation."""
