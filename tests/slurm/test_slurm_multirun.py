@@ -100,3 +100,47 @@ def test_localize_multirun_through_sbatch_equals_joblib(
     assert len(logs) == 3 and job_ids <= seen, (logs, seen)
     err_logs = sorted((tmp_path / "sweep_slurm" / ".submitit").glob("*/*_log.err"))
     assert any("not a ROS1 bag" in p.read_text() for p in err_logs)
+
+
+def test_corpus_runs_through_sbatch_equal_joblib(
+    slurm: slurm_cluster.Cluster, tmp_path: Path
+) -> None:
+    args = [
+        "seeds=[3]",
+        "val_seeds=[4]",
+        "scenarios=[solo]",
+        "laps=0.25",
+        "sim_world=ideal",
+        "survey_laps=1",
+    ]
+    joblib = twopoint(tmp_path, "corpus", f"out={tmp_path / 'joblib'}", *args, timeout=900)
+    assert joblib.returncode == 0, joblib.stderr
+    # the same survey (surveying is not what is compared): the runs alone go through sbatch
+    shutil.copytree(
+        tmp_path / "joblib" / "paper_oval" / "survey", tmp_path / "slurm" / "paper_oval" / "survey"
+    )
+    rc, err, seen = _multirun(
+        slurm,
+        tmp_path,
+        "corpus",
+        f"out={tmp_path / 'slurm'}",
+        *args,
+        "hydra/launcher=submitit_slurm",
+        f"hydra.launcher.partition={slurm_cluster.PARTITION}",
+    )
+    assert rc == 0, err
+    root = {k: tmp_path / k / "paper_oval" for k in ("joblib", "slurm")}
+    logs = sorted((root["slurm"] / ".submitit").glob("*/*_log.out"))
+    assert len(logs) == 2 and {p.parent.name for p in logs} <= seen, (logs, seen)  # train and val
+    for run in ("solo_s3", "solo_s4"):
+        a, b = root["joblib"] / "data" / run, root["slurm"] / "data" / run
+        files = sorted(
+            p.relative_to(a) for p in a.rglob("*") if p.is_file() and p.suffix in (".jpg", ".png")
+        )
+        assert len(files) > 100
+        for f in files:
+            assert (a / f).read_bytes() == (b / f).read_bytes(), f
+        for name in ("boxes.json",):
+            assert (a / name).read_bytes() == (b / name).read_bytes()
+        ma, mb = (json.loads((d / "manifest.json").read_text()) for d in (a, b))
+        assert ma["counts"] == mb["counts"] and ma["split"] == mb["split"]

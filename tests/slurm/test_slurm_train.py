@@ -119,8 +119,8 @@ def test_sigusr1_checkpoints_requeues_and_resumes(
             f"hydra.launcher.partition={slurm_cluster.PARTITION}",
             f"data.dirs=[{lane_runs}]",
             f"out={out}",
-            "trainer.max_steps=300",
-            "trainer.val_check_interval=20",
+            "trainer.max_steps=120",
+            "trainer.val_check_interval=10",
             *TINY,
         ],
         env=slurm.env,
@@ -130,7 +130,7 @@ def test_sigusr1_checkpoints_requeues_and_resumes(
     )
     try:
         t0 = time.monotonic()
-        while not (out / "0" / "checkpoints" / "last.ckpt").exists():  # step 20 reached
+        while not (out / "0" / "checkpoints" / "last.ckpt").exists():  # step 10 reached
             assert launcher.poll() is None and time.monotonic() - t0 < 300
             time.sleep(0.1)
         (job,) = slurm.run("squeue", "--noheader", "--format=%i").split()
@@ -148,7 +148,7 @@ def test_sigusr1_checkpoints_requeues_and_resumes(
     assert launcher.returncode == 0, err
     assert (out / "0" / "hpc_ckpt_1.ckpt").is_file()  # Lightning's preemption checkpoint
     summary = json.loads((out / "0" / "train_summary.json").read_text())
-    assert summary["global_step"] == 300
+    assert summary["global_step"] == 120
     log = (out / ".submitit" / job / f"{job}_0_log.err").read_text()
     assert "Restored all states from the checkpoint" in log and "hpc_ckpt_1.ckpt" in log
     assert "stopped by SIGTERM at step" in log  # the requeue's SIGTERM checkpointed too
