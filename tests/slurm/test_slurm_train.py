@@ -97,7 +97,7 @@ def test_ddp_job_through_sbatch_equals_local_gloo_run(
     assert got["world_size"] == 2 and got["global_step"] == want["global_step"] == 6
     assert _losses(tmp_path / "slurm" / "0") == _losses(tmp_path / "local")
     assert got["metrics"] == want["metrics"]
-    (job,) = (tmp_path / "slurm" / ".submitit").iterdir()
+    (job,) = [p for p in (tmp_path / "slurm" / ".submitit").iterdir() if p.is_dir()]
     logs = sorted(p.name for p in job.glob("*_log.err"))
     assert logs == [f"{job.name}_0_log.err", f"{job.name}_1_log.err"]  # one per task
     assert not any("sync_dist=True" in (job / n).read_text() for n in logs)
