@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import shutil
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from twopoint.app import hydra_app
+from twopoint.app import hydra_app, hydra_command
 from twopoint.errors import TwopointError
 
 
@@ -215,9 +216,15 @@ _OUTPUTS = {"train": _train_outputs, "eval": _eval_outputs, "export": _export_ou
 @dict_command("train")
 def train_main(cfg: DictConfig) -> None:
     """Train a model (``model=lanecost``) on autolabel runs; print where it went."""
+    from twopoint.models.common.preempt import TrainingInterrupted
     from twopoint.models.common.run import table, train
 
-    summary = train(cfg)
+    try:
+        summary = train(cfg)
+    except TrainingInterrupted as exc:  # SIGTERM: a resumable checkpoint, exit 128 + 15
+        if exc.rank == 0:
+            print(f"twopoint train: {exc}", file=sys.stderr, flush=True)
+        raise SystemExit(143) from None
     if int(summary.get("global_rank", 0)) != 0:
         return
     data = summary.get("data") or {}
@@ -264,3 +271,30 @@ def export_main(cfg: DictConfig) -> None:
 
     for path in export(cfg):
         print(path)
+
+
+@dataclass
+class PackConfig:
+    """``twopoint corpus pack``: autolabel runs -> WebDataset-style tar shards and a manifest."""
+
+    dirs: list[str] = field(default_factory=lambda: ["???"])  # runs or parents of runs
+    out: str = "???"  # the shard directory (must not exist)
+    shard_mb: float = 256.0  # a shard is closed past this size
+    shard_samples: int = 10_000  # or past this many frames
+
+
+@hydra_command("corpus_pack", PackConfig)
+def pack_main(cfg: PackConfig) -> None:
+    """Pack runs into shards; print the splits and where they went."""
+    from twopoint.models.common.shards import pack
+
+    if cfg.dirs == ["???"] or not cfg.dirs:
+        raise TwopointError("dirs=[<run or parent>, ...] is required")
+    if cfg.shard_mb <= 0 or cfg.shard_samples <= 0:
+        raise TwopointError("shard_mb and shard_samples must be positive")
+    m = pack(cfg.dirs, cfg.out, cfg.shard_mb, cfg.shard_samples)
+    for split, d in m["splits"].items():
+        print(
+            f"{split}: {d['frames']} frames of {len(d['runs'])} runs in {len(d['shards'])} shards"
+        )
+    print(f"-> {cfg.out}")

@@ -58,6 +58,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "twopoint.experiments.commands:corpus_main",
         "A labelled corpus from the simulator: survey, then simulate -> localize -> autolabel per seed",
     ),
+    "corpus pack": (
+        "twopoint.models.commands:pack_main",
+        "Autolabel runs as tar shards with a manifest, for data.dirs=[<shard dir>]",
+    ),
     "corpus run": (
         "twopoint.experiments.commands:corpus_run_main",
         "One corpus run: simulate -> localize -> autolabel",
@@ -144,6 +148,10 @@ def main(argv: list[str] | None = None) -> None:
     signals.install()
     try:
         main_fn = resolve(words)
+        if any("slurm" in a for a in rest):  # hydra/launcher=submitit_slurm, trainer=slurm
+            from twopoint.slurm import use_squeue_without_accounting
+
+            use_squeue_without_accounting()
         sys.argv = [f"twopoint {words}", *_renamed(words, rest)]
         main_fn()
     except (KeyboardInterrupt, signals.Terminated) as exc:  # a signal before the app's boundary
