@@ -26,7 +26,7 @@ from rosbags.typesys.store import Typestore
 from twopoint.atomic import ensure_parent, partial_path
 from twopoint.errors import TwopointError
 
-AUTORALLY_MSGS = ("wheelSpeeds", "chassisCommand", "chassisState")
+AUTORALLY_MSGS = ("wheelSpeeds", "chassisCommand", "chassisState", "runstop")
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
 
 # Message type names as the typestore spells them.

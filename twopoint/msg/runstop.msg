@@ -1,0 +1,4 @@
+Header header
+
+string sender
+bool motionEnabled
