@@ -30,6 +30,11 @@ class RuntimeConfig:
     # the angles are rotated by the yaw the car turns from the frame's exposure to when the command
     # acts (the gyro and the controller's lag model), so late frames steer as if they were fresh
     compensate_latency: bool = True
+    # the motion that compensation predicts with: ``commands`` (the runtime's own, on the car),
+    # ``recorded`` (the wheel speeds, gyro and /chassisState steering of a replayed bag, where the
+    # commands do not act: deploy/motion.py) or ``auto`` (recorded while /chassisState names
+    # another steering commander than this controller, commands otherwise)
+    motion: str = "auto"
     costmap: CostMapFeatureConfig = field(default_factory=CostMapFeatureConfig)
     detection: DetectionFeatureConfig = field(default_factory=DetectionFeatureConfig)
     nms_iou: float = 0.3  # the detector's NMS IoU (one car per frame)

@@ -9,7 +9,11 @@ Writes ``<out>/replay.bag`` (the commands, ``/<sender>/chassisCommand``) and ``<
 one row per frame: the exposure stamp, the angles and the far point's source of the first command
 that used the frame, the detector's box (px) when it gave theta_far, that command's steering and
 the frame-to-command compute latency (decode + lane net + features + detector when inline + the
-control step, ms; the wait for the next tick is not in it).
+control step, ms; the wait for the next tick is not in it), and the angles the frame itself gives
+(``theta_near_frame_rad``, ``theta_far_frame_rad``: the cost map's rows or the detector's box,
+before latency compensation), which score the networks on their own. The runtime's commands act on
+no chassis here, so its latency compensation predicts with the motion the bag records
+(``/chassisState`` steering, wheel speeds, gyro; ``motion=recorded``, :mod:`twopoint.deploy.motion`).
 """
 
 from __future__ import annotations
@@ -26,7 +30,13 @@ from typing import Any
 from omegaconf import MISSING
 
 from twopoint.atomic import atomic_path, write_json
-from twopoint.autorally import TOPIC_IMAGE_COMPRESSED, TOPIC_IMU, TOPIC_WHEELS, command_topic
+from twopoint.autorally import (
+    TOPIC_CHASSIS_STATE,
+    TOPIC_IMAGE_COMPRESSED,
+    TOPIC_IMU,
+    TOPIC_WHEELS,
+    command_topic,
+)
 from twopoint.bags import AtomicBagWriter, BagMessage, chassis_command, read_messages
 from twopoint.deploy.runtime import FrameLog, VisionRuntime, frame_summary
 from twopoint.errors import TwopointError
@@ -42,6 +52,8 @@ CSV_COLUMNS = (
     "box_y1",
     "steering",
     "latency_ms",
+    "theta_near_frame_rad",
+    "theta_far_frame_rad",
 )
 
 
@@ -57,6 +69,9 @@ class ReplayConfig:
     realtime: bool = False  # true: pace the ticks at the recorded speed
     threads: int = 1  # onnxruntime threads per network
     detector_inline: bool = True  # the detector inline on its rate (repeatable), not on a thread
+    # latency compensation with the motion the bag records (the commands reach no chassis);
+    # ``commands``: with the runtime's own commands, as on the car (deploy/motion.py)
+    motion: str = "recorded"
     progress: bool = True
 
 
@@ -80,11 +95,13 @@ def write_frames_csv(path: str | os.PathLike[str], rows: Iterable[FrameLog]) -> 
                     *box,
                     _fmt(r.steering),
                     _fmt(r.latency_ms),
+                    _fmt(r.theta_near_frame_rad),
+                    _fmt(r.theta_far_frame_rad),
                 ]
             )
 
 
-REPLAYED_TOPICS = (TOPIC_IMAGE_COMPRESSED, TOPIC_IMU, TOPIC_WHEELS)
+REPLAYED_TOPICS = (TOPIC_IMAGE_COMPRESSED, TOPIC_IMU, TOPIC_WHEELS, TOPIC_CHASSIS_STATE)
 
 
 def replay_messages(
@@ -140,7 +157,9 @@ def replay(cfg: ReplayConfig) -> dict[str, Any]:
     out = Path(cfg.out)
     if out.exists() and not out.is_dir():
         raise TwopointError(f"out={out}: exists and is not a directory")
-    runtime = runtime_from_bundle(cfg.bundle, cfg.mode, cfg.speed, cfg.threads, cfg.detector_inline)
+    runtime = runtime_from_bundle(
+        cfg.bundle, cfg.mode, cfg.speed, cfg.threads, cfg.detector_inline, cfg.motion
+    )
     t0 = time.perf_counter()
     try:
         commands = replay_bag(runtime, cfg.bag, cfg.realtime, cfg.progress)
@@ -158,6 +177,7 @@ def replay(cfg: ReplayConfig) -> dict[str, Any]:
         "bag": cfg.bag,
         "bundle": cfg.bundle,
         "mode": cfg.mode,
+        "motion": cfg.motion,
         "commands": len(commands),
         "recorded_s": span_s,
         "wall_s": wall,

@@ -13,7 +13,9 @@ the speed PID, the actuation-delay fit) with a vision feature source, :class:`Vi
   motion over that interval (wheel speed, gyro, the controller's yaw model:
   :meth:`CarStack.relative_motion`) moves the lane centre seen into the predicted base_link frame,
   where theta_near / theta_far are the angles to its points ``l_n`` / ``l_f`` ahead (the same
-  construction as the centerline mode); the detector's angle is turned by the predicted yaw;
+  construction as the centerline mode); the detector's angle is turned by the predicted yaw. In an
+  open-loop replay the commands do not act, and the motion is the one the bag records instead
+  (``runtime.motion``, :mod:`twopoint.deploy.motion`);
 - a watchdog sends zero throttle and full brake when the newest frame is older than
   ``watchdog_s`` (exposure stamp to tick).
 
@@ -55,6 +57,7 @@ from twopoint.control.features import (
 from twopoint.control.prediction import PoseReading
 from twopoint.control.stack import CarStack, Tick
 from twopoint.deploy.config import MODES, VehicleConfig
+from twopoint.deploy.motion import MOTION_SOURCES, RecordedMotion
 from twopoint.errors import TwopointError
 from twopoint.images import decode_image
 
@@ -113,6 +116,10 @@ class FrameLog:
     detector_ms: float = math.nan
     control_ms: float = math.nan
     watchdog: bool = False
+    # the angles the frame itself gives (cost-map rows, or the inline detector's box for
+    # theta_far), before any latency compensation: a replay scores the networks with them
+    theta_near_frame_rad: float = math.nan
+    theta_far_frame_rad: float = math.nan
 
 
 TRACE_WINDOW_PX = 8  # a row's trough is searched within this many columns of the row below's
@@ -315,6 +322,8 @@ class VisionSource:
         t2 = time.perf_counter()
         log = FrameLog(exposure_ns, decode_ms=decode_ms, lane_ms=(t1 - t0) * 1e3)
         log.features_ms = (t2 - t1) * 1e3
+        log.theta_near_frame_rad = near.theta_rad if near.valid else math.nan
+        log.theta_far_frame_rad = far.theta_rad if far.valid else math.nan
         res = FrameResult(exposure_ns, received_ns, path, near, far)
         if (
             self.detector is not None
@@ -324,7 +333,10 @@ class VisionSource:
             if self._worker is not None:
                 self._worker.submit(exposure_ns, rgb)
             else:
-                log.detector_ms = self._detect(exposure_ns, rgb).detector_ms
+                det = self._detect(exposure_ns, rgb)
+                log.detector_ms = det.detector_ms
+                if det.box_xyxy_px is not None:
+                    log.theta_far_frame_rad = det.theta_rad
         with self._lock:
             self.frame = res
             self.logs.append(log)
@@ -454,15 +466,37 @@ class VisionRuntime:
     ) -> None:
         if not vehicle.runtime.watchdog_s > 0:
             raise TwopointError(f"runtime.watchdog_s={vehicle.runtime.watchdog_s}: must be > 0")
+        if vehicle.runtime.motion not in MOTION_SOURCES:
+            raise TwopointError(
+                f"runtime.motion={vehicle.runtime.motion}: expected one of {', '.join(MOTION_SOURCES)}"
+            )
         self.cfg = vehicle.runtime
         self.source = VisionSource(vehicle, lane_net, camera, detector)
         self.stack = CarStack(vehicle.car, controller, self.source, None)
-        self.source.motion = self.stack.relative_motion
+        self.recorded = RecordedMotion(vehicle.car.vehicle)
+        self.source.motion = self.relative_motion
         self.last: RuntimeTick | None = None
+
+    # ----- the motion latency compensation predicts with -------------------------------------------
+    @property
+    def motion_source(self) -> str:
+        """``commands`` or ``recorded`` (what ``runtime.motion`` resolves to now)."""
+        m = self.cfg.motion
+        if m == "auto":
+            other = self.recorded.steering_commander not in ("", self.controller.name)
+            return "recorded" if other else "commands"
+        return m
+
+    def relative_motion(self, from_ns: int, t_ns: int) -> tuple[float, float, float]:
+        """The car's motion from ``from_ns`` to when a command issued at ``t_ns`` acts."""
+        if self.motion_source == "recorded":
+            return self.recorded.relative_motion(from_ns, t_ns, self.stack.horizon_s)
+        return self.stack.relative_motion(from_ns, t_ns)
 
     # ----- ROS messages ------------------------------------------------------------------------------
     def receive(self, topic: str, t_ns: int, msg: Any) -> None:
         """One message as the car's node receives it (record time ``t_ns``)."""
+        self.recorded.receive(topic, t_ns, msg)
         self.stack.receive(topic, t_ns, msg)
 
     # ----- the callback API --------------------------------------------------------------------------
@@ -473,12 +507,16 @@ class VisionRuntime:
     def on_imu(self, t_ns: int, gyro_z_rps: float) -> None:
         """The IMU's yaw rate (rad/s, z up)."""
         msg = SimpleNamespace(angular_velocity=SimpleNamespace(z=gyro_z_rps))
-        self.stack.receive(TOPIC_IMU, t_ns, msg)
+        self.receive(TOPIC_IMU, t_ns, msg)
 
     def on_wheel_speeds(self, t_ns: int, lf: float, rf: float, lb: float, rb: float) -> None:
         """The four wheel speeds (m/s)."""
         msg = SimpleNamespace(lfSpeed=lf, rfSpeed=rf, lbSpeed=lb, rbSpeed=rb)
-        self.stack.receive(TOPIC_WHEELS, t_ns, msg)
+        self.receive(TOPIC_WHEELS, t_ns, msg)
+
+    def on_chassis_state(self, t_ns: int, steering: float, steering_commander: str) -> None:
+        """The chassis' report (/chassisState): the steering it applies and who commands it."""
+        self.recorded.on_chassis_state(steering, steering_commander)
 
     def step(self, t_ns: int) -> ChassisCommand:
         """One control step at ``t_ns``: the command to publish."""
@@ -553,6 +591,7 @@ class VisionRuntime:
         return {
             **self.stack.info(),
             "runtime_mode": self.cfg.mode,
+            "motion_source": self.motion_source,
             **latency_summary(self.source.done),
         }
 

@@ -11,12 +11,18 @@ from twopoint.errors import TwopointError
 
 
 def runtime_from_bundle(
-    bundle: str, mode: str, speed_mps: float, threads: int = 1, detector_inline: bool = True
+    bundle: str,
+    mode: str,
+    speed_mps: float,
+    threads: int = 1,
+    detector_inline: bool = True,
+    motion: str | None = None,
 ) -> VisionRuntime:
     """The on-vehicle runtime of ``bundle`` (verified first) in ``mode`` at ``speed_mps``.
 
     The car runs what the bundle's vehicle.yaml says (controller, car stack, runtime); only the
-    mode, the speed target, the thread count and inline detection are the caller's.
+    mode, the speed target, the thread count, inline detection and (if given) the motion source
+    of the latency compensation (``runtime.motion``) are the caller's.
     """
     if mode not in MODES:
         raise TwopointError(f"mode={mode}: expected one of {', '.join(MODES)}")
@@ -29,6 +35,8 @@ def runtime_from_bundle(
         threads,
         not detector_inline,
     )
+    if motion is not None:
+        rt.motion = motion
     if mode == "follow" and b.detector_onnx is None:
         raise TwopointError(f"bundle={bundle}: mode=follow needs a detector.onnx in the bundle")
     lane = LaneCostOnnx(b.lanecost_onnx, threads=threads)

@@ -13,6 +13,7 @@ from twopoint.control.controllers import (
 from twopoint.experiments.corpus import CorpusConfig, CorpusRunConfig, corpus_run, make_corpus
 from twopoint.experiments.demo import PAPER_MEAN_M, PAPER_STD_M, DemoConfig, run_demo
 from twopoint.experiments.drive import DriveConfig, drive
+from twopoint.experiments.ros_sim import RosSimConfig, ros_sim
 from twopoint.experiments.sensitivity import SensitivityConfig, run_sensitivity
 
 # the controller group's schemas (configs/controller/<name>.yaml lists <name>_schema first)
@@ -81,3 +82,14 @@ def corpus_main(cfg: CorpusConfig) -> None:
 def corpus_run_main(cfg: CorpusRunConfig) -> None:
     """simulate -> localize -> autolabel of one run."""
     print(corpus_run(cfg))
+
+
+@hydra_command("ros_sim", RosSimConfig)
+def ros_sim_main(cfg: RosSimConfig) -> None:
+    """The simulated car as a ROS robot driven by chassis commands; print the run's figures."""
+    m = ros_sim(cfg)
+    print(
+        f"ros sim {cfg.scenario} on {cfg.track}: {m['laps_completed']} laps, mean |e| "
+        f"{m['mean_abs_lateral_error_m']:.3f} m, {m['boundary_contacts']} contacts, clock "
+        f"{m['clock_rate_achieved']:.2f}x real time -> {cfg.out}/metrics.json"
+    )

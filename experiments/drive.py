@@ -167,20 +167,23 @@ def build_stack(cfg: DriveConfig, centerline: Track) -> CarStack:
     return CarStack(cfg.car, drive_controller(cfg), source, estimator)  # type: ignore[arg-type]
 
 
-def drive(cfg: DriveConfig) -> DriveOutcome:
+def drive(cfg: DriveConfig, remote: Any = None, scene: str = "") -> DriveOutcome:
     """Run the drive and write its outputs; returns the metrics and the trace.
 
     The output directory is created only once the inputs are accepted, and a run that leaves
     the track (a boundary contact) ends with TwopointError after its outputs are written.
+    ``remote``: a stand-in for the car-side stack that drives from elsewhere (the ROS link of
+    ``twopoint ros sim``), with the camera scene ``scene``; its caller checks ``cfg``.
     """
-    check_drive_config(cfg)
+    if remote is None:
+        check_drive_config(cfg)
     out = Path(cfg.out)
     if out.exists() and not out.is_dir():
         raise TwopointError(f"out={out}: exists and is not a directory")
     true_track = load_track(cfg.track)
     created = not out.exists()
     try:
-        outcome = _drive(cfg, out, true_track)
+        outcome = _drive(cfg, out, true_track, remote, scene)
     except BaseException:
         if created and out.is_dir() and not any(out.iterdir()):
             out.rmdir()
@@ -188,23 +191,27 @@ def drive(cfg: DriveConfig) -> DriveOutcome:
     m = outcome.metrics
     if m.boundary_contacts and cfg.fail_on_contact:
         raise TwopointError(
-            f"drive {cfg.controller.name}: the car left the track: {m.boundary_contacts} boundary "
+            f"drive {outcome.result.stats.get('controller', cfg.controller.name)}: the car left the track: {m.boundary_contacts} boundary "
             f"contact(s), min clearance {m.min_clearance_m:.2f} m (outputs in {out})"
         )
     return outcome
 
 
-def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
-    vision = cfg.mode in VISION_MODES
-    if vision and not cfg.centerline:  # the car needs none; the paper's measure is then skipped
-        centerline, source = true_track, ""
+def _drive(
+    cfg: DriveConfig, out: Path, true_track: Track, remote: Any = None, scene: str = ""
+) -> DriveOutcome:
+    vision = cfg.mode in VISION_MODES and remote is None
+    if (vision or remote is not None) and not cfg.centerline:
+        centerline, source = true_track, ""  # the car needs none; the paper's measure is skipped
     else:
         centerline, source = resolve_centerline(cfg, true_track, out)
-    scene = ""
-    if vision:
+    if remote is not None:
+        stack: Any = remote
+        cfg.camera.enabled = bool(scene)
+    elif vision:
         from twopoint.deploy.vehicle import runtime_from_bundle
 
-        stack: Any = runtime_from_bundle(
+        stack = runtime_from_bundle(
             cfg.bundle, cfg.mode, cfg.speed, cfg.threads, cfg.detector_inline
         )
         cfg.camera.enabled = True
@@ -222,7 +229,7 @@ def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
         else:
             result = run_loop(true_track, stack, cfg, cfg, cfg.seed, scene=scene)
     finally:
-        if vision:
+        if vision or remote is not None:
             stack.close()
     metrics, drv = score(result, true_track)
     tr = result.trace

@@ -17,6 +17,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "twopoint.deploy.replay_command:replay_main",
         "The on-vehicle runtime over a recorded bag: replay.bag (commands), replay.csv",
     ),
+    "ros car": (
+        "twopoint.deploy.ros.commands:ros_car_main",
+        "The on-vehicle runtime as a ROS1 node: camera, IMU, wheel speeds in, chassisCommand out",
+    ),
+    "ros sim": (
+        "twopoint.experiments.commands:ros_sim_main",
+        "The simulated AutoRally as a ROS1 robot (/clock, every sensor topic) driven by chassisCommand",
+    ),
     "simulate": (
         "twopoint.sim.commands:simulate_main",
         "Record a simulated AutoRally run as ROS1 bags",

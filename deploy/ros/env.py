@@ -46,7 +46,9 @@ def import_rospy() -> ModuleType:
             try:
                 return importlib.import_module("rospy")
             except ImportError as exc:
-                raise TwopointError(f"rospy in {d} does not import ({exc}); {INSTALL_HINT}") from None
+                raise TwopointError(
+                    f"rospy in {d} does not import ({exc}); {INSTALL_HINT}"
+                ) from None
     raise TwopointError(INSTALL_HINT)
 
 

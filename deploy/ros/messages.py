@@ -66,4 +66,6 @@ def autorally_msgs() -> AutorallyMsgs:
         from autorally_msgs import msg as m  # type: ignore[import-not-found]
     except ImportError:
         return generated_msgs()
-    return AutorallyMsgs(m.chassisCommand, m.chassisState, m.wheelSpeeds, m.runstop, "autorally_msgs")
+    return AutorallyMsgs(
+        m.chassisCommand, m.chassisState, m.wheelSpeeds, m.runstop, "autorally_msgs"
+    )
