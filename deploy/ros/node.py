@@ -51,6 +51,9 @@ LOG_COLUMNS = (
     "watchdog",
 )
 WARN_PERIOD_S = 5.0  # the undecodable-frame warning at most this often
+# rospy reads a connection in chunks of buff_size: smaller than a frame, old frames pile up in the
+# socket and queue_size=1 drops nothing (the node then works on seconds-old frames)
+IMAGE_BUFF = 1 << 24
 
 
 @dataclass
@@ -107,7 +110,13 @@ class CarNode:
         self.lock = threading.Lock()  # IMU, wheels, chassis state and the timer
         self.arrivals: dict[int, tuple[int, float]] = {}  # exposure -> (ROS receipt ns, wall s)
         self.rows: list[tuple[Any, ...]] = []
-        self.skipped = 0
+        self.skipped = 0  # frames that did not decode
+        self.dropped = 0  # frames replaced by a newer one before the worker took them
+        self.frame_cv = threading.Condition()
+        self.pending: tuple[Any, int, float] | None = None
+        self.stopping = False
+        self.worker = threading.Thread(target=self.frame_worker, name="frames", daemon=True)
+        self.worker.start()
         self.t0_ns: int | None = None
         self.pub = rospy.Publisher(
             command_topic(self.sender), msgs.chassisCommand, queue_size=1, tcp_nodelay=True
@@ -115,8 +124,27 @@ class CarNode:
 
     # ----- subscriptions ------------------------------------------------------------------------
     def on_image(self, msg: Any) -> None:
-        received = _ns(self.rospy.get_rostime())
-        wall = time.perf_counter()
+        """Keep the newest frame for the frame worker (an older one waiting is dropped)."""
+        item = (msg, _ns(self.rospy.get_rostime()), time.perf_counter())
+        with self.frame_cv:
+            if self.pending is not None:
+                self.dropped += 1
+            self.pending = item
+            self.frame_cv.notify()
+
+    def frame_worker(self) -> None:
+        """Decode and run the nets on the newest frame, one at a time, until shutdown."""
+        while True:
+            with self.frame_cv:
+                while self.pending is None and not self.stopping:
+                    self.frame_cv.wait(0.1)
+                if self.stopping:
+                    return
+                item, self.pending = self.pending, None
+            assert item is not None
+            self.process_frame(*item)
+
+    def process_frame(self, msg: Any, received: int, wall: float) -> None:
         try:
             bgr = decode_image(msg)
         except TwopointError as exc:
@@ -129,7 +157,7 @@ class CarNode:
         exposure = _ns(msg.header.stamp)
         with self.lock:
             self.arrivals[exposure] = (received, wall)
-        # the lane net runs here, on the subscriber's thread, outside the control lock
+        # the lane net runs on the frame worker, outside the control lock
         self.runtime.source.on_frame(exposure, received, rgb, (time.perf_counter() - wall) * 1e3)
 
     def on_imu(self, msg: Any) -> None:
@@ -184,6 +212,10 @@ class CarNode:
             self.rospy.signal_shutdown("duration_s reached")
 
     def close(self) -> None:
+        with self.frame_cv:
+            self.stopping = True
+            self.frame_cv.notify()
+        self.worker.join(timeout=5.0)
         self.runtime.close()
         if self.cfg.log:
             write_log(self.cfg.log, self.rows)
@@ -214,8 +246,14 @@ def run_car(cfg: RosCarConfig) -> int:
         f"messages from {msgs.origin}, motion {cfg.motion}"
     )
     subs = [
-        rospy.Subscriber(TOPIC_IMAGE_COMPRESSED, CompressedImage, node.on_image, queue_size=1),
-        rospy.Subscriber(TOPIC_IMAGE_RAW, Image, node.on_image, queue_size=1),
+        rospy.Subscriber(
+            TOPIC_IMAGE_COMPRESSED,
+            CompressedImage,
+            node.on_image,
+            queue_size=1,
+            buff_size=IMAGE_BUFF,
+        ),
+        rospy.Subscriber(TOPIC_IMAGE_RAW, Image, node.on_image, queue_size=1, buff_size=IMAGE_BUFF),
         rospy.Subscriber(TOPIC_IMU, Imu, node.on_imu, queue_size=50, tcp_nodelay=True),
         rospy.Subscriber(TOPIC_WHEELS, msgs.wheelSpeeds, node.on_wheels, queue_size=20),
         rospy.Subscriber(
@@ -234,7 +272,8 @@ def run_car(cfg: RosCarConfig) -> int:
         node.close()
         info = node.runtime.info()
         rospy.loginfo(
-            f"twopoint car: {len(node.rows)} frames, {node.skipped} skipped, compute p50 "
+            f"twopoint car: {len(node.rows)} frames, {node.skipped} undecodable, {node.dropped} "
+            f"dropped for a newer one, compute p50 "
             f"{info.get('latency_ms_p50', math.nan):.1f} ms p99 {info.get('latency_ms_p99', math.nan):.1f} ms"
         )
     return len(node.rows)

@@ -1,0 +1,253 @@
+"""The car node over a real ROS1 master: open loop against ``twopoint replay``, closed loop with
+the simulator as a ROS robot, and the node's latency.
+
+``python benchmarks/bench_ros.py open --bundle <dir> --bag <run.bag> --mode lanecost [--rate 1.0]``:
+``rosbag play --clock`` of the bag into ``twopoint ros car``, the commands taken with
+``rosbag record``, against ``twopoint replay`` of the same bag; the steering |difference| (median,
+p99, max) over the commands aligned on their stamps.
+
+``python benchmarks/bench_ros.py closed --bundle <dir> --mode lanecost --track paper_oval
+[--laps 5] [--world field]``: ``twopoint ros sim`` and ``twopoint ros car`` as two processes on
+one master; the run's metrics and the node's per-frame latency (exposure stamp -> command
+publish, and receipt -> publish, p50 / p99).
+
+Each run starts its own roscore on a free port. Prints a table; writes
+``benchmarks/results/ros_<open|closed>_<mode>[_<track>].json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twopoint.autorally import command_topic
+from twopoint.experiments.ros_procs import (
+    Roscore,
+    commands,
+    start,
+    steering_agreement,
+    stop,
+    wait_for_topic,
+)
+
+RESULTS = Path(__file__).parent / "results"
+SENDER = "tpvdcm"  # the bundle's controller (configs/controller/tpvdcm.yaml)
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "twopoint.cli", *args]
+
+
+def _pct(v: np.ndarray) -> dict[str, float]:
+    if v.size == 0:
+        return {"n": 0}
+    return {
+        "n": int(v.size),
+        "median": float(np.median(v)),
+        "p99": float(np.percentile(v, 99)),
+        "max": float(v.max()),
+    }
+
+
+def open_loop(bundle: str, bag: str, mode: str, out: Path, rate: float = 1.0) -> dict[str, Any]:
+    """The node over a played bag against ``twopoint replay`` of it (see the module docstring)."""
+    out.mkdir(parents=True, exist_ok=True)
+    topic = command_topic(SENDER)
+    rep = subprocess.run(
+        _cli(
+            "replay",
+            f"bag={bag}",
+            f"bundle={bundle}",
+            f"mode={mode}",
+            f"out={out / 'replay'}",
+            "progress=false",
+        ),
+        capture_output=True,
+        text=True,
+    )
+    if rep.returncode:
+        raise SystemExit(f"twopoint replay failed: {rep.stderr}")
+    with Roscore(out) as core:
+        env = core.env()
+        subprocess.run(["rosparam", "set", "/use_sim_time", "true"], env=env, check=True)
+        car = start(
+            _cli(
+                "ros",
+                "car",
+                f"bundle={bundle}",
+                f"mode={mode}",
+                "motion=recorded",
+                f"log={out / 'car.csv'}",
+            ),
+            env,
+            out / "car.log",
+        )
+        rec = None
+        try:
+            wait_for_topic(env, topic)
+            rec = start(
+                ["rosbag", "record", "-O", str(out / "ros.bag"), topic], env, out / "record.log"
+            )
+            time.sleep(3.0)  # rosbag record subscribes
+            subprocess.run(
+                ["rosbag", "play", "--clock", "-q", "-r", str(rate), "-d", "1", bag],
+                env=env,
+                check=True,
+                stdout=subprocess.DEVNULL,
+            )
+            time.sleep(2.0)
+        finally:
+            stop(car)
+            if rec is not None:
+                stop(rec)
+    ref = commands(out / "replay" / "replay.bag", topic)
+    got = commands(out / "ros.bag", topic)
+    diff = steering_agreement(ref, got)
+    return {
+        "bag": bag,
+        "bundle": bundle,
+        "mode": mode,
+        "rate": rate,
+        "replay_commands": len(ref[0]),
+        "ros_commands": len(got[0]),
+        "aligned_commands": int(diff.size),
+        "steering_abs_diff": _pct(diff),
+    }
+
+
+def node_latency(car_csv: Path) -> dict[str, Any]:
+    """p50 / p99 of the node's per-frame log (ms)."""
+    with car_csv.open() as fh:
+        rows = list(csv.DictReader(fh))
+    out: dict[str, Any] = {"frames": len(rows)}
+    for k in ("exposure_to_publish_ms", "receive_to_publish_ms", "compute_ms"):
+        v = np.array([float(r[k]) for r in rows if r[k] not in ("", "nan")])
+        out[k] = _pct(v[np.isfinite(v)]) | ({"p50": float(np.percentile(v, 50))} if v.size else {})
+    return out
+
+
+def closed_loop(
+    bundle: str, mode: str, track: str, out: Path, laps: int, world: str, seed: int
+) -> dict[str, Any]:
+    """``twopoint ros sim`` + ``twopoint ros car`` on one master (see the module docstring)."""
+    out.mkdir(parents=True, exist_ok=True)
+    scenario = "follow" if mode == "follow" else "solo"
+    with Roscore(out) as core:
+        env = core.env()
+        sim = start(
+            _cli(
+                "ros",
+                "sim",
+                f"world={world}",
+                f"track={track}",
+                f"scenario={scenario}",
+                f"laps={laps}",
+                f"seed={seed}",
+                f"out={out / 'sim'}",
+                "progress=false",
+                "fail_on_contact=false",
+            ),
+            env,
+            out / "sim.log",
+        )
+        t_end = time.monotonic() + 120
+        while subprocess.run(
+            ["rosparam", "get", "/use_sim_time"], env=env, capture_output=True
+        ).returncode:
+            if sim.poll() is not None or time.monotonic() > t_end:
+                raise SystemExit(
+                    f"ros sim did not come up: {(out / 'sim.log').read_text()[-2000:]}"
+                )
+            time.sleep(0.5)
+        car = start(
+            _cli("ros", "car", f"bundle={bundle}", f"mode={mode}", f"log={out / 'car.csv'}"),
+            env,
+            out / "car.log",
+        )
+        try:
+            sim.wait()
+        finally:
+            stop(car)
+            stop(sim)
+    m = json.loads((out / "sim" / "metrics.json").read_text())
+    keep = (
+        "mean_abs_lateral_error_m",
+        "std_abs_lateral_error_m",
+        "max_abs_lateral_error_m",
+        "boundary_contacts",
+        "laps_completed",
+        "clock_rate_achieved",
+        "stale_ticks",
+        "ticks",
+        "commands_received",
+        "full_lock_fraction",
+        "mean_abs_error_from_lead_path_m",
+    )
+    return {
+        "bundle": bundle,
+        "mode": mode,
+        "track": track,
+        "world": world,
+        "seed": seed,
+        **{k: m[k] for k in keep if k in m},
+        "latency": node_latency(out / "car.csv"),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("kind", choices=["open", "closed"])
+    ap.add_argument("--bundle", required=True)
+    ap.add_argument("--mode", default="lanecost")
+    ap.add_argument("--bag", default="")
+    ap.add_argument("--rate", type=float, default=1.0)
+    ap.add_argument("--track", default="paper_oval")
+    ap.add_argument("--laps", type=int, default=5)
+    ap.add_argument("--world", default="field")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="/tmp/bench_ros")
+    a = ap.parse_args()
+    out = Path(a.out)
+    if a.kind == "open":
+        r = open_loop(a.bundle, a.bag, a.mode, out, a.rate)
+        name = f"ros_open_{a.mode}"
+        d = r["steering_abs_diff"]
+        print("| mode | commands (replay / ROS / aligned) | steering |diff| median | p99 | max |")
+        print(
+            f"| {a.mode} | {r['replay_commands']} / {r['ros_commands']} / {r['aligned_commands']} | "
+            f"{d.get('median', float('nan')):.4f} | {d.get('p99', float('nan')):.4f} | {d.get('max', float('nan')):.4f} |"
+        )
+    else:
+        r = closed_loop(a.bundle, a.mode, a.track, out, a.laps, a.world, a.seed)
+        name = f"ros_closed_{a.mode}_{a.track}"
+        lat = r["latency"]
+        print(
+            "| mode | track | mean |e| m | contacts | clock x real | exposure->publish p50 / p99 ms | receipt->publish p50 / p99 ms |"
+        )
+        e, rx = lat["exposure_to_publish_ms"], lat["receive_to_publish_ms"]
+        print(
+            f"| {a.mode} | {a.track} | {r['mean_abs_lateral_error_m']:.3f} | {r['boundary_contacts']} | "
+            f"{r['clock_rate_achieved']:.2f} | {e.get('median', float('nan')):.1f} / {e.get('p99', float('nan')):.1f} | "
+            f"{rx.get('median', float('nan')):.1f} / {rx.get('p99', float('nan')):.1f} |"
+        )
+    r["machine"] = {
+        "cpus": os.cpu_count(),
+        "platform": platform.platform(),
+        "load_1min": os.getloadavg()[0],
+    }
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / f"{name}.json").write_text(json.dumps(r, indent=2))
+
+
+if __name__ == "__main__":
+    main()

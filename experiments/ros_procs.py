@@ -1,0 +1,141 @@
+"""ROS processes for the tests and benchmarks: a roscore of one's own, the nodes as subprocesses,
+and the agreement of two command streams.
+
+:class:`Roscore` starts ``roscore`` on a free port in its own process group and stops that group
+only (never a process it did not start); :func:`ros_env` is the environment a child needs to reach
+it (``ROS_MASTER_URI``). :func:`steering_agreement` aligns two ``/<sender>/chassisCommand`` streams
+on their header stamps (the tick times) and gives the |difference| of their steering.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from twopoint.bags import read_messages, stamp_ns
+from twopoint.errors import TwopointError
+
+
+def free_port() -> int:
+    """A TCP port nobody listens on now."""
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return int(s.getsockname()[1])
+
+
+def ros_env(master_uri: str, extra: dict[str, str] | None = None) -> dict[str, str]:
+    """This process's environment pointed at ``master_uri``, ROS logs kept out of $HOME."""
+    env = dict(os.environ)
+    env["ROS_MASTER_URI"] = master_uri
+    env.setdefault("ROS_HOME", "/tmp/twopoint-ros-home")
+    env.update(extra or {})
+    return env
+
+
+def start(cmd: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[bytes]:
+    """``cmd`` in a process group of its own, stdout and stderr to ``log``."""
+    fh: IO[bytes] = log.open("ab")
+    return subprocess.Popen(
+        cmd, env=env, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True
+    )
+
+
+def stop(proc: subprocess.Popen[Any], timeout_s: float = 20.0) -> int:
+    """SIGINT to ``proc``'s own group (the node shuts down cleanly), then SIGKILL after a wait."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5.0)
+    return int(proc.returncode)
+
+
+@dataclass
+class Roscore:
+    """``with Roscore(log_dir) as core:`` a master at ``core.uri`` for the block's duration."""
+
+    log_dir: Path
+    port: int = 0
+    proc: subprocess.Popen[bytes] | None = None
+
+    @property
+    def uri(self) -> str:
+        return f"http://localhost:{self.port}"
+
+    def env(self, extra: dict[str, str] | None = None) -> dict[str, str]:
+        return ros_env(self.uri, extra)
+
+    def __enter__(self) -> Roscore:
+        self.port = self.port or free_port()
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.proc = start(
+            ["roscore", "-p", str(self.port)], self.env(), self.log_dir / "roscore.log"
+        )
+        t_end = time.monotonic() + 60.0
+        while True:
+            with socket.socket() as s:
+                if s.connect_ex(("localhost", self.port)) == 0:
+                    break
+            if self.proc.poll() is not None or time.monotonic() > t_end:
+                raise TwopointError(f"roscore on port {self.port} did not start ({self.log_dir})")
+            time.sleep(0.2)
+        # the master answers before its parameter server is filled in; wait for rosparam too
+        while subprocess.run(
+            ["rosparam", "get", "/run_id"], env=self.env(), capture_output=True
+        ).returncode:
+            if time.monotonic() > t_end:
+                raise TwopointError(f"roscore on port {self.port}: no /run_id")
+            time.sleep(0.2)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.proc is not None:
+            stop(self.proc)
+
+
+def wait_for_topic(env: dict[str, str], topic: str, timeout_s: float = 120.0) -> None:
+    """Until a publisher of ``topic`` is registered with the master."""
+    t_end = time.monotonic() + timeout_s
+    while True:
+        res = subprocess.run(["rostopic", "list", "-p"], env=env, capture_output=True, text=True)
+        if topic in res.stdout.split():
+            return
+        if time.monotonic() > t_end:
+            raise TwopointError(f"no publisher of {topic} within {timeout_s} s")
+        time.sleep(0.5)
+
+
+def commands(bag: str | Path, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(header stamp ns, steering, front brake) of the commands on ``topic`` in ``bag``."""
+    msgs = [m.msg for m in read_messages(bag, [topic])]
+    t = np.array([stamp_ns(m.header) for m in msgs], dtype=np.int64)
+    order = np.argsort(t, kind="stable")
+    steer = np.array([m.steering for m in msgs], dtype=float)
+    brake = np.array([m.frontBrake for m in msgs], dtype=float)
+    return t[order], steer[order], brake[order]
+
+
+def steering_agreement(
+    ref: tuple[np.ndarray, np.ndarray, np.ndarray],
+    other: tuple[np.ndarray, np.ndarray, np.ndarray],
+    tol_ns: int = 12_500_000,
+) -> np.ndarray:
+    """|steering difference| at each ``ref`` command that ``other`` has one within ``tol_ns`` of,
+    both driving (not braked)."""
+    t_o = other[0]
+    if len(t_o) == 0:
+        return np.zeros(0)
+    j = np.clip(np.searchsorted(t_o, ref[0]), 1, len(t_o) - 1)
+    j = np.where(np.abs(t_o[j - 1] - ref[0]) <= np.abs(t_o[j] - ref[0]), j - 1, j)
+    ok = (np.abs(t_o[j] - ref[0]) <= tol_ns) & (ref[2] < 1.0) & (other[2][j] < 1.0)
+    return np.abs(ref[1][ok] - other[1][j][ok])
