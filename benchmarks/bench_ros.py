@@ -37,7 +37,7 @@ from twopoint.experiments.ros_procs import (
     start,
     steering_agreement,
     stop,
-    wait_for_topic,
+    wait_for_line,
 )
 
 RESULTS = Path(__file__).parent / "results"
@@ -94,7 +94,7 @@ def open_loop(bundle: str, bag: str, mode: str, out: Path, rate: float = 1.0) ->
         )
         rec = None
         try:
-            wait_for_topic(env, topic)
+            wait_for_line(out / "car.log", "twopoint car: ready", car)
             rec = start(
                 ["rosbag", "record", "-O", str(out / "ros.bag"), topic], env, out / "record.log"
             )

@@ -43,12 +43,26 @@ def ros_env(master_uri: str, extra: dict[str, str] | None = None) -> dict[str, s
 def start(cmd: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[bytes]:
     """``cmd`` in a process group of its own, stdout and stderr to ``log``."""
     fh: IO[bytes] = log.open("ab")
+    env = {**env, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(
         cmd, env=env, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True
     )
 
 
-def stop(proc: subprocess.Popen[Any], timeout_s: float = 20.0) -> int:
+def wait_for_line(
+    log: Path, text: str, proc: subprocess.Popen[Any], timeout_s: float = 300.0
+) -> None:
+    """Until ``text`` appears in ``log`` (written by ``proc``, which must not end first)."""
+    t_end = time.monotonic() + timeout_s
+    while not (log.is_file() and text in log.read_text(errors="replace")):
+        if proc.poll() is not None or time.monotonic() > t_end:
+            raise TwopointError(
+                f"{log}: no '{text}' ({'ended' if proc.poll() is not None else 'timeout'})"
+            )
+        time.sleep(0.5)
+
+
+def stop(proc: subprocess.Popen[Any], timeout_s: float = 60.0) -> int:
     """SIGINT to ``proc``'s own group (the node shuts down cleanly), then SIGKILL after a wait."""
     if proc.poll() is None:
         os.killpg(proc.pid, signal.SIGINT)

@@ -240,11 +240,6 @@ def run_car(cfg: RosCarConfig) -> int:
     rospy.init_node(cfg.name, anonymous=False)
     cfg = with_ros_params(cfg, rospy.get_param, rospy.has_param)
     node = CarNode(cfg, rospy, msgs)
-    rospy.loginfo(
-        f"twopoint car: bundle {cfg.bundle}, mode {cfg.mode}, {cfg.speed} m/s, "
-        f"{command_topic(node.sender)} at {1.0 / node.runtime.dt_s:.0f} Hz, "
-        f"messages from {msgs.origin}, motion {cfg.motion}"
-    )
     subs = [
         rospy.Subscriber(
             TOPIC_IMAGE_COMPRESSED,
@@ -260,6 +255,11 @@ def run_car(cfg: RosCarConfig) -> int:
             TOPIC_CHASSIS_STATE, msgs.chassisState, node.on_chassis_state, queue_size=20
         ),
     ]
+    rospy.loginfo(
+        f"twopoint car: ready: bundle {cfg.bundle}, mode {cfg.mode}, {cfg.speed} m/s, "
+        f"{command_topic(node.sender)} at {1.0 / node.runtime.dt_s:.0f} Hz, "
+        f"messages from {msgs.origin}, motion {cfg.motion}"
+    )
     while rospy.get_rostime().is_zero() and not rospy.is_shutdown():  # /use_sim_time: no /clock yet
         time.sleep(0.005)
     timer = rospy.Timer(rospy.Duration(node.runtime.dt_s), node.on_timer)

@@ -26,7 +26,7 @@ from twopoint.bags import COMPRESSED_IMAGE, AtomicBagWriter, msg, read_messages,
 from twopoint.camera import CameraModel
 from twopoint.deploy.bundle import build_bundle
 from twopoint.deploy.config import VehicleConfig
-from twopoint.experiments.ros_procs import commands, start, stop, wait_for_topic
+from twopoint.experiments.ros_procs import commands, start, stop, wait_for_line
 from twopoint.models.common.onnx_export import export_onnx
 from twopoint.models.lanecost.module import LaneCostModule
 
@@ -126,7 +126,7 @@ def test_faults_over_ros(
     )
     rec = None
     try:
-        wait_for_topic(env, topic)
+        wait_for_line(tmp_path / "car.log", "twopoint car: ready", car)
         rec = start(
             ["rosbag", "record", "-O", str(tmp_path / "cmd.bag"), topic], env, tmp_path / "rec.log"
         )
