@@ -21,7 +21,7 @@ the speed PID, the actuation-delay fit) with a vision feature source, :class:`Vi
 
 Frames come from the simulator or a bag (``receive(topic, t_ns, msg)``, the ROS messages) or from
 plain arrays through the callback API (:meth:`VisionRuntime.on_image`, ``on_imu``,
-``on_wheel_speeds``, ``step``) that ``deploy/ros_node.py`` wraps. Per-stage wall-clock latency
+``on_wheel_speeds``, ``on_chassis_state``, ``step``) that ``deploy/ros/node.py`` wraps. Per-stage wall-clock latency
 (decode, lane net, features, detector, control) is kept for every frame.
 """
 
