@@ -273,6 +273,8 @@ def test_replay_writes_commands_and_one_row_per_frame(
         "box_y1",
         "steering",
         "latency_ms",
+        "theta_near_frame_rad",
+        "theta_far_frame_rad",
     ]
     stamps = [int(r["stamp_ns"]) for r in rows]
     assert stamps == sorted(stamps)
