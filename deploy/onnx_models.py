@@ -9,7 +9,8 @@ input), so the runtime sees what the evaluation saw.
 The detector's raw head is decoded by ``twopoint.models.yolov2.decode.decode`` (torch, NMS by
 ``torchvision.ops.batched_nms``) with the head's parameters from the file's ``region`` metadata
 (no ``.cfg``): the same code as evaluation, so the runtime's boxes are the evaluated ones (a numpy
-re-implementation would have to be kept identical by hand); torch is already a dependency and the
+re-implementation would have to be kept identical by hand); torch is imported only when a detector
+decodes (following mode), so the lane-cost runtime needs numpy, opencv and onnxruntime only; the
 decode is about 1 ms a frame. Sessions: ``threads`` intra-op threads, one inter-op, sequential,
 all graph optimisations, CPU.
 """
@@ -22,18 +23,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from twopoint.errors import TwopointError
-from twopoint.models.common.onnx_export import (
-    INPUT,
-    check_metadata,
-    open_session,
-    prepare,
-    read_metadata,
-)
+from twopoint.models.common.onnx_runtime import INPUT, check_metadata, open_session, prepare
 from twopoint.models.yolov2.cfg import RegionSection
-from twopoint.models.yolov2.decode import CONF_THRESH, decode
+
+CONF_THRESH = 0.15  # the paper's confidence threshold (twopoint.models.yolov2.decode.CONF_THRESH)
 
 Box = tuple[float, float, float, float]  # x0, y0, x1, y1, pixels of the original frame
 
@@ -120,6 +115,10 @@ class DetectorOnnx:
 
     def detect_batch(self, frames: Sequence[np.ndarray]) -> list[list[tuple[Box, float]]]:
         """:meth:`detect` of each of N frames (one session run)."""
+        import torch  # the evaluation's decode and NMS (module docstring): following mode only
+
+        from twopoint.models.yolov2.decode import decode
+
         sizes = [(int(f.shape[1]), int(f.shape[0])) for f in frames]
         out = torch.from_numpy(self.raw(frames))
         dets = decode(out, self.region, self.conf_thresh, self.nms_iou, image_size=sizes)
@@ -131,6 +130,14 @@ class DetectorOnnx:
     def detect(self, rgb: np.ndarray) -> list[tuple[Box, float]]:
         """Boxes (x0, y0, x1, y1) in pixels of ``rgb`` (uint8 (H, W, 3)) and scores, best first."""
         return self.detect_batch([rgb])[0]
+
+
+def read_metadata(path: str | Path, model_name: str | None = None) -> dict[str, str]:
+    """:func:`twopoint.models.common.onnx_export.read_metadata` (imported when called: it needs
+    the ``onnx`` package, which the car does not)."""
+    from twopoint.models.common.onnx_export import read_metadata as read
+
+    return read(path, model_name)
 
 
 __all__ = ["Box", "DetectorOnnx", "LaneCostOnnx", "read_metadata"]

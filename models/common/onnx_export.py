@@ -43,14 +43,20 @@ from torch import nn
 
 from twopoint.atomic import write_bytes
 from twopoint.errors import TwopointError
+from twopoint.models.common.onnx_runtime import (  # noqa: F401 (re-exported: the contract's names)
+    INPUT,
+    LANE_HW,
+    MODEL_NAMES,
+    OUTPUTS,
+    check_metadata,
+    open_session,
+    prepare,
+    session_options,
+)
 from twopoint.provenance import git_commit, package_version
 
 OPSET = 17
-INPUT = "image"
-OUTPUTS = {"lanecost": "cost", "yolov2": "region"}
-MODEL_NAMES = tuple(OUTPUTS)
 TOL = 1e-4  # max |onnxruntime - torch| allowed at export
-LANE_HW = (128, 160)  # rows, columns of the lane net's input and output
 
 
 # ----- what the file says about itself --------------------------------------------------------------
@@ -100,26 +106,6 @@ def region_params(region: Any, width: int, height: int) -> dict[str, Any]:
     }
 
 
-# ----- frames -> the input -------------------------------------------------------------------------
-def prepare(model_name: str, rgb: np.ndarray, height: int, width: int) -> np.ndarray:
-    """float32 (3, height, width) RGB in [0, 1] of a uint8 (H, W, 3) RGB frame of any size,
-    resized as ``model_name`` was trained (module docstring)."""
-    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
-        raise TwopointError(f"expected a uint8 (H, W, 3) RGB frame, got {rgb.dtype} {rgb.shape}")
-    if model_name == "lanecost":
-        img = rgb
-        if img.shape[:2] != (height, width):
-            img = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
-        return np.ascontiguousarray(img.transpose(2, 0, 1), dtype=np.float32) / np.float32(255.0)
-    if model_name == "yolov2":
-        from torchvision.transforms.v2 import functional as TF
-
-        chw = torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1)))
-        chw = TF.resize(chw, [height, width], antialias=True)
-        return TF.to_dtype(chw, torch.float32, scale=True).numpy()
-    raise TwopointError(f"model_name={model_name!r}: expected one of {', '.join(MODEL_NAMES)}")
-
-
 def read_run_frames(run: str | Path, count: int = 16) -> list[np.ndarray]:
     """Up to ``count`` frames of an autolabel run directory (``frames/<stamp_ns>.jpg``), evenly
     spaced over the run, as uint8 (H, W, 3) RGB at the camera's size."""
@@ -141,31 +127,6 @@ def random_frames(height: int, width: int, count: int = 4, seed: int = 0) -> lis
     """``count`` seeded uint8 RGB noise frames at twice the net's size (the resize is exercised)."""
     rng = np.random.default_rng(seed)
     return [rng.integers(0, 256, (2 * height, 2 * width, 3), dtype=np.uint8) for _ in range(count)]
-
-
-# ----- onnxruntime --------------------------------------------------------------------------------
-def session_options(threads: int = 1) -> Any:
-    """The runtime's onnxruntime options: ``threads`` intra-op, one inter-op, sequential, all
-    graph optimisations."""
-    import onnxruntime as ort
-
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = int(threads)
-    so.inter_op_num_threads = 1
-    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    so.log_severity_level = 3  # errors only
-    return so
-
-
-def open_session(model: str | Path | bytes, threads: int = 1) -> Any:
-    """An onnxruntime CPU session of a path or serialised model with :func:`session_options`."""
-    import onnxruntime as ort
-
-    src = model if isinstance(model, bytes) else str(model)
-    return ort.InferenceSession(
-        src, sess_options=session_options(threads), providers=["CPUExecutionProvider"]
-    )
 
 
 # ----- export -------------------------------------------------------------------------------------
@@ -244,16 +205,6 @@ def parity(net: nn.Module, session: Any, batch: np.ndarray, chunk: int = 8) -> f
                     raise TwopointError(f"onnxruntime gives {got.shape}, torch {want.shape}")
                 worst = max(worst, float(np.abs(got - want).max()))
     return worst
-
-
-def check_metadata(path: Path, meta: dict[str, str], want: str | None) -> dict[str, str]:
-    """``meta`` if it is an export of ours (of model ``want`` when given); else TwopointError."""
-    name = meta.get("model_name")
-    if name not in MODEL_NAMES:
-        raise TwopointError(f"{path}: not a twopoint ONNX export (no model_name lanecost|yolov2)")
-    if want is not None and name != want:
-        raise TwopointError(f"{path}: a {name} ONNX model, not {want}")
-    return meta
 
 
 def read_metadata(path: str | Path, model_name: str | None = None) -> dict[str, str]:

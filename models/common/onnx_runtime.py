@@ -1,0 +1,77 @@
+"""The runtime's side of the ONNX contract (``onnx_export``'s docstring): the input's name and
+sizes, a frame made into the input, the onnxruntime session, the metadata check.
+
+Imports numpy, opencv and onnxruntime only (torch and torchvision for the detector's resize, when
+it is used), so the lane-cost runtime runs on a car without the training stack.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from twopoint.errors import TwopointError
+
+INPUT = "image"
+OUTPUTS = {"lanecost": "cost", "yolov2": "region"}
+MODEL_NAMES = tuple(OUTPUTS)
+LANE_HW = (128, 160)  # rows, columns of the lane net's input and output
+
+
+# ----- frames -> the input -------------------------------------------------------------------------
+def prepare(model_name: str, rgb: np.ndarray, height: int, width: int) -> np.ndarray:
+    """float32 (3, height, width) RGB in [0, 1] of a uint8 (H, W, 3) RGB frame of any size,
+    resized as ``model_name`` was trained (module docstring)."""
+    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise TwopointError(f"expected a uint8 (H, W, 3) RGB frame, got {rgb.dtype} {rgb.shape}")
+    if model_name == "lanecost":
+        img = rgb
+        if img.shape[:2] != (height, width):
+            img = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
+        return np.ascontiguousarray(img.transpose(2, 0, 1), dtype=np.float32) / np.float32(255.0)
+    if model_name == "yolov2":
+        import torch  # the detector's resize is torchvision's, as in training
+        from torchvision.transforms.v2 import functional as TF
+
+        chw = torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1)))
+        chw = TF.resize(chw, [height, width], antialias=True)
+        return TF.to_dtype(chw, torch.float32, scale=True).numpy()
+    raise TwopointError(f"model_name={model_name!r}: expected one of {', '.join(MODEL_NAMES)}")
+
+
+# ----- onnxruntime --------------------------------------------------------------------------------
+def session_options(threads: int = 1) -> Any:
+    """The runtime's onnxruntime options: ``threads`` intra-op, one inter-op, sequential, all
+    graph optimisations."""
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = int(threads)
+    so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    so.log_severity_level = 3  # errors only
+    return so
+
+
+def open_session(model: str | Path | bytes, threads: int = 1) -> Any:
+    """An onnxruntime CPU session of a path or serialised model with :func:`session_options`."""
+    import onnxruntime as ort
+
+    src = model if isinstance(model, bytes) else str(model)
+    return ort.InferenceSession(
+        src, sess_options=session_options(threads), providers=["CPUExecutionProvider"]
+    )
+
+
+def check_metadata(path: Path, meta: dict[str, str], want: str | None) -> dict[str, str]:
+    """``meta`` if it is an export of ours (of model ``want`` when given); else TwopointError."""
+    name = meta.get("model_name")
+    if name not in MODEL_NAMES:
+        raise TwopointError(f"{path}: not a twopoint ONNX export (no model_name lanecost|yolov2)")
+    if want is not None and name != want:
+        raise TwopointError(f"{path}: a {name} ONNX model, not {want}")
+    return meta
