@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from twopoint.control.controllers import TpvdcmControllerConfig
 from twopoint.control.features import CostMapFeatureConfig, DetectionFeatureConfig
 from twopoint.control.stack import CarConfig
+from twopoint.deploy.tracking import FeatureFilterConfig
 
 MODES = ("lanecost", "follow")
 
@@ -31,6 +32,8 @@ class RuntimeConfig:
     # acts (the gyro and the controller's lag model), so late frames steer as if they were fresh
     compensate_latency: bool = True
     costmap: CostMapFeatureConfig = field(default_factory=CostMapFeatureConfig)
+    # which angles steer: the lane and lead tracks (track) or each frame's own (none, the paper)
+    features: FeatureFilterConfig = field(default_factory=FeatureFilterConfig)
     detection: DetectionFeatureConfig = field(default_factory=DetectionFeatureConfig)
     nms_iou: float = 0.3  # the detector's NMS IoU (one car per frame)
     # following: the speed target is speed_mps + gap_kp (range - gap_m), in [0, gap_max_factor *

@@ -9,7 +9,10 @@ Writes ``<out>/replay.bag`` (the commands, ``/<sender>/chassisCommand``) and ``<
 one row per frame: the exposure stamp, the angles and the far point's source of the first command
 that used the frame, the detector's box (px) when it gave theta_far, that command's steering and
 the frame-to-command compute latency (decode + lane net + features + detector when inline + the
-control step, ms; the wait for the next tick is not in it).
+control step, ms; the wait for the next tick is not in it), and both feature sources' angles at
+that tick - each frame's own (``*_raw_rad``) and the tracks' (``*_track_rad``), one of which is
+the pair above as ``runtime.features.filter`` says - with whether the lane tracker refused the
+frame (``lane_gated``).
 """
 
 from __future__ import annotations
@@ -42,6 +45,12 @@ CSV_COLUMNS = (
     "box_y1",
     "steering",
     "latency_ms",
+    # both feature sources at that tick (runtime.features.filter picks the one that steered)
+    "theta_near_raw_rad",
+    "theta_far_raw_rad",
+    "theta_near_track_rad",
+    "theta_far_track_rad",
+    "lane_gated",
 )
 
 
@@ -80,6 +89,11 @@ def write_frames_csv(path: str | os.PathLike[str], rows: Iterable[FrameLog]) -> 
                     *box,
                     _fmt(r.steering),
                     _fmt(r.latency_ms),
+                    _fmt(r.theta_near_raw_rad),
+                    _fmt(r.theta_far_raw_rad),
+                    _fmt(r.theta_near_track_rad),
+                    _fmt(r.theta_far_track_rad),
+                    int(r.lane_gated),
                 ]
             )
 

@@ -52,9 +52,11 @@ from twopoint.control.features import (
     costmap_features,
     detection_feature,
 )
+from twopoint.control.lane_tracker import LaneMeasurement
 from twopoint.control.prediction import PoseReading
 from twopoint.control.stack import CarStack, Tick
 from twopoint.deploy.config import MODES, VehicleConfig
+from twopoint.deploy.tracking import FILTERS, FeatureTracks
 from twopoint.errors import TwopointError
 from twopoint.images import decode_image
 
@@ -113,6 +115,13 @@ class FrameLog:
     detector_ms: float = math.nan
     control_ms: float = math.nan
     watchdog: bool = False
+    # the angles of both feature sources at that tick (features.filter picks which steered):
+    # each frame's own (raw) and the tracks' (track); whether the lane tracker refused the frame
+    theta_near_raw_rad: float = math.nan
+    theta_far_raw_rad: float = math.nan
+    theta_near_track_rad: float = math.nan
+    theta_far_track_rad: float = math.nan
+    lane_gated: bool = False
 
 
 TRACE_WINDOW_PX = 8  # a row's trough is searched within this many columns of the row below's
@@ -122,6 +131,11 @@ MAX_TROUGH_PX = 30  # wider than this (2 m): no clear lane in the row
 
 
 def lane_path(cost: np.ndarray, cfg: CostMapFeatureConfig) -> np.ndarray:
+    """Lane-centre points (x forward, y left, m) in base_link; :func:`lane_points`' path."""
+    return lane_points(cost, cfg).path_m
+
+
+def lane_points(cost: np.ndarray, cfg: CostMapFeatureConfig) -> LaneMeasurement:
     """Lane-centre points (x forward, y left, m) in base_link from a cost map's row troughs.
 
     Traced from the bottom up: the lowest row with a clear trough within ``START_WINDOW_PX`` of
@@ -134,19 +148,22 @@ def lane_path(cost: np.ndarray, cfg: CostMapFeatureConfig) -> np.ndarray:
     """
     h, w = cost.shape
     pts: list[tuple[float, float]] = []
+    shape: list[tuple[float, float]] = []  # each point's trough: width (px), contrast
     prev: float | None = None
     for r in PATH_ROWS:
         if r >= h:
             break
         row = cost[h - 1 - r]
         if prev is None:
-            col = trough_centre(row, (w - 1) / 2.0, START_WINDOW_PX, cfg)
+            col, width, contrast = trough(row, (w - 1) / 2.0, START_WINDOW_PX, cfg)
         else:
-            col = trough_centre(row, prev, TRACE_WINDOW_PX, cfg)
+            col, width, contrast = trough(row, prev, TRACE_WINDOW_PX, cfg)
         if math.isfinite(col):
             pts.append(((r + 0.5) / PX_PER_M, ((w - 1) / 2.0 - col) / PX_PER_M))
+            shape.append((width, contrast))
             prev = col
-    return np.array(pts, dtype=float).reshape(-1, 2)
+    sh = np.array(shape, dtype=float).reshape(-1, 2)
+    return LaneMeasurement(np.array(pts, dtype=float).reshape(-1, 2), sh[:, 0], sh[:, 1])
 
 
 def trough_centre(
@@ -155,15 +172,25 @@ def trough_centre(
     """Sub-pixel centre of the trough of ``row`` whose minimum lies within ``window_px`` of
     ``near_col``; nan without one (a contrast below ``min_contrast``, a trough at the image edge
     or wider than MAX_TROUGH_PX)."""
+    return trough(row, near_col, window_px, cfg)[0]
+
+
+def trough(
+    row: np.ndarray, near_col: float, window_px: int, cfg: CostMapFeatureConfig
+) -> tuple[float, float, float]:
+    """:func:`trough_centre` with the trough's width (px) and contrast (median - minimum), the
+    shape the lane tracker's measurement noise comes from; (nan, nan, nan) without one."""
+    none = (math.nan, math.nan, math.nan)
     n = len(row)
     lo = max(int(math.floor(near_col)) - window_px, 0)
     hi = min(int(math.ceil(near_col)) + window_px + 1, n)
     if hi - lo < 3 or not np.all(np.isfinite(row)):
-        return math.nan
+        return none
     j = lo + int(np.argmin(row[lo:hi]))
     low = float(row[j])
-    if float(np.median(row)) - low < cfg.min_contrast:
-        return math.nan
+    contrast = float(np.median(row)) - low
+    if contrast < cfg.min_contrast:
+        return none
     level = low + TROUGH_DELTA
     a = j
     while a > 0 and row[a - 1] <= level:
@@ -173,9 +200,9 @@ def trough_centre(
         b += 1
     margin = max(1, cfg.edge_margin_px)
     if a < margin or b > n - 1 - margin or b - a + 1 > MAX_TROUGH_PX:
-        return math.nan
+        return none
     weights = level - row[a : b + 1]
-    return float(np.dot(np.arange(a, b + 1), weights) / weights.sum())
+    return float(np.dot(np.arange(a, b + 1), weights) / weights.sum()), float(b - a + 1), contrast
 
 
 def lookahead_angle(path_m: np.ndarray, ahead_m: float, max_offset_m: float = 4.0) -> Feature:
@@ -270,10 +297,18 @@ class VisionSource:
             raise TwopointError(f"runtime.mode={rt.mode}: expected lanecost or follow")
         if rt.mode == "follow" and detector is None:
             raise TwopointError("runtime.mode=follow needs a detector (the bundle's detector.onnx)")
+        if rt.features.filter not in FILTERS:
+            raise TwopointError(
+                f"runtime.features.filter={rt.features.filter}: expected track or none"
+            )
         self.cfg = rt
         self.ahead = vehicle.car.features  # l_n, l_f and the validity gate (m)
         self.lane_net, self.detector, self.camera = lane_net, detector, camera
         self.motion: Any = None  # CarStack.relative_motion, set by VisionRuntime
+        self.horizon: Any = lambda: 0.0  # CarStack.horizon_s (s past the tick the command acts)
+        stations = np.array([(r + 0.5) / PX_PER_M for r in PATH_ROWS])
+        self.tracks = FeatureTracks(rt.features, stations, camera, rt.lead_timeout_s)
+        self.angles = (math.nan,) * 4  # the last tick's raw near/far, track near/far (rad)
         self.far_source = ""  # where the last features' theta_far came from
         self.frame: FrameResult | None = None  # the newest processed frame
         self._lock = threading.Lock()
@@ -290,6 +325,7 @@ class VisionSource:
     # ----- frames ----------------------------------------------------------------------------------
     def receive(self, topic: str, t_ns: int, msg: Any) -> None:
         if topic != TOPIC_IMAGE_COMPRESSED:
+            self.tracks.receive(topic, t_ns, msg)
             return
         t0 = time.perf_counter()
         try:
@@ -311,9 +347,12 @@ class VisionSource:
         cost = np.asarray(self.lane_net.predict(rgb), dtype=np.float32)
         t1 = time.perf_counter()
         near, far = costmap_features(cost, self.cfg.costmap)
-        path = lane_path(cost, self.cfg.costmap)
+        meas = lane_points(cost, self.cfg.costmap)
+        path = meas.path_m
+        gated = self.tracks.on_lane(exposure_ns, meas)
         t2 = time.perf_counter()
         log = FrameLog(exposure_ns, decode_ms=decode_ms, lane_ms=(t1 - t0) * 1e3)
+        log.lane_gated = gated
         log.features_ms = (t2 - t1) * 1e3
         res = FrameResult(exposure_ns, received_ns, path, near, far)
         if (
@@ -355,6 +394,7 @@ class VisionSource:
                 box = None
         res = DetectionResult(exposure_ns, box, score, theta, ms)
         if box is not None:
+            self.tracks.on_detection(exposure_ns, box)
             with self._lock:
                 self.seen = res
         return res
@@ -383,7 +423,25 @@ class VisionSource:
             dyaw = self.motion(seen.exposure_ns, t_ns)[2] if self.cfg.compensate_latency else 0.0
             far = Feature(seen.theta_rad - dyaw, True)
             self.far_source = "detector"
+        t_near, t_far, t_source = self._tracked(t_ns)
+        self.angles = (near.theta_rad, far.theta_rad, t_near.theta_rad, t_far.theta_rad)
+        if self.cfg.features.filter == "track":
+            self.far_source = t_source
+            return Features(t_near, t_far)
         return Features(near, far)
+
+    def _tracked(self, t_ns: int) -> tuple[Feature, Feature, str]:
+        """theta_near / theta_far from the tracks (runtime/tracking.py) and the far point's source."""
+        motion = self.motion if self.motion is not None else (lambda a, b: (0.0, 0.0, 0.0))
+        a = self.ahead
+        path = self.tracks.lane_path(t_ns, motion)
+        near = lookahead_angle(path, a.near_m, a.max_offset_m)
+        far = lookahead_angle(path, a.far_m, a.max_offset_m)
+        if self.cfg.mode == "follow":
+            p = self.tracks.lead_point(t_ns, self.horizon(), motion)
+            if p is not None and p[0] > 0:
+                return near, Feature(math.atan2(float(p[1]), float(p[0])), True), "lead_track"
+        return near, far, "lane_track"
 
     def pop_pending(self) -> list[FrameLog]:
         """The frames processed since the last call (their first command is being sent)."""
@@ -408,6 +466,7 @@ class RuntimeTick:
     far_source: str
 
 
+LEAD_SOURCES = ("detector", "lead_track")  # far_source values that mean the leading car
 LATENCY_STAGES = ("decode_ms", "lane_ms", "features_ms", "detector_ms", "control_ms", "latency_ms")
 
 
@@ -429,7 +488,8 @@ def frame_summary(rows: list[FrameLog]) -> dict[str, Any]:
     n = max(len(rows), 1)
     return {
         "frames": len(rows),
-        "far_from_detector_fraction": sum(r.far_source == "detector" for r in rows) / n,
+        "far_from_detector_fraction": sum(r.far_source in LEAD_SOURCES for r in rows) / n,
+        "lane_gated_frames": int(sum(r.lane_gated for r in rows)),
         "watchdog_frames": int(sum(r.watchdog for r in rows)),
         "near_valid_fraction": sum(math.isfinite(r.theta_near_rad) for r in rows) / n,
         "latency": latency_summary(rows),
@@ -458,6 +518,7 @@ class VisionRuntime:
         self.source = VisionSource(vehicle, lane_net, camera, detector)
         self.stack = CarStack(vehicle.car, controller, self.source, None)
         self.source.motion = self.stack.relative_motion
+        self.source.horizon = lambda: self.stack.horizon_s
         self.last: RuntimeTick | None = None
 
     # ----- ROS messages ------------------------------------------------------------------------------
@@ -522,8 +583,14 @@ class VisionRuntime:
             if f is not None:
                 log.theta_near_rad, log.theta_far_rad = f.near.theta_rad, f.far.theta_rad
             log.far_source = src.far_source
+            (
+                log.theta_near_raw_rad,
+                log.theta_far_raw_rad,
+                log.theta_near_track_rad,
+                log.theta_far_track_rad,
+            ) = src.angles
             seen = src.seen
-            if src.far_source == "detector" and seen is not None:
+            if src.far_source in LEAD_SOURCES and seen is not None:
                 log.box = seen.box_xyxy_px
             log.latency_ms = (
                 log.decode_ms
@@ -543,7 +610,10 @@ class VisionRuntime:
             return rt.speed_mps
         if (t_ns - seen.exposure_ns) * 1e-9 > rt.lead_timeout_s:
             return rt.speed_mps
-        rng = ground_range_m(seen.box_xyxy_px, self.source.camera)
+        if rt.features.filter == "track":
+            rng = self.source.tracks.lead_range_m(t_ns)
+        else:
+            rng = ground_range_m(seen.box_xyxy_px, self.source.camera)
         if not math.isfinite(rng):
             return rt.speed_mps
         v = rt.speed_mps + rt.gap_kp * (rng - rt.gap_m)
@@ -553,6 +623,7 @@ class VisionRuntime:
         return {
             **self.stack.info(),
             "runtime_mode": self.cfg.mode,
+            **self.source.tracks.summary(),
             **latency_summary(self.source.done),
         }
 

@@ -7,22 +7,33 @@ from twopoint.deploy.bundle import load_bundle
 from twopoint.deploy.config import MODES
 from twopoint.deploy.onnx_models import DetectorOnnx, LaneCostOnnx
 from twopoint.deploy.runtime import VisionRuntime
+from twopoint.deploy.tracking import FILTERS
 from twopoint.errors import TwopointError
 
 
 def runtime_from_bundle(
-    bundle: str, mode: str, speed_mps: float, threads: int = 1, detector_inline: bool = True
+    bundle: str,
+    mode: str,
+    speed_mps: float,
+    threads: int = 1,
+    detector_inline: bool = True,
+    feature_filter: str = "",
 ) -> VisionRuntime:
     """The on-vehicle runtime of ``bundle`` (verified first) in ``mode`` at ``speed_mps``.
 
     The car runs what the bundle's vehicle.yaml says (controller, car stack, runtime); only the
-    mode, the speed target, the thread count and inline detection are the caller's.
+    mode, the speed target, the thread count, inline detection and, where ``feature_filter`` is
+    not empty, ``runtime.features.filter`` (track | none) are the caller's.
     """
     if mode not in MODES:
         raise TwopointError(f"mode={mode}: expected one of {', '.join(MODES)}")
     b = load_bundle(bundle)
     veh = b.vehicle
     rt = veh.runtime
+    if feature_filter:
+        if feature_filter not in FILTERS:
+            raise TwopointError(f"filter={feature_filter}: expected one of {', '.join(FILTERS)}")
+        rt.features.filter = feature_filter
     rt.mode, rt.speed_mps, rt.threads, rt.detector_async = (
         mode,
         speed_mps,

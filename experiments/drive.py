@@ -49,6 +49,8 @@ class DriveConfig(LoopConfig, WorldConfig):
     threads: int = 1  # vision modes: onnxruntime threads per network
     # vision modes: the detector inline on its rate (repeatable) instead of on a worker thread
     detector_inline: bool = True
+    # vision modes: runtime.features.filter for this drive (track | none); "" = the bundle's
+    filter: str = ""
     track: str = "paper_oval"  # the TRUE track (built-in name or CSV): scores the run
     centerline: str = ""  # surveyed CSV the features use; "" = survey first; "truth" = debug
     seed: int = 0
@@ -72,6 +74,10 @@ def check_drive_config(cfg: DriveConfig) -> None:
         raise TwopointError(f"mode={cfg.mode} needs bundle=<dir> (twopoint bundle build)")
     if cfg.mode in VISION_MODES and (cfg.perturb.noise_deg > 0 or cfg.perturb.drop_fraction > 0):
         raise TwopointError(f"perturb.*: applies to mode=centerline only, not mode={cfg.mode}")
+    if cfg.mode not in VISION_MODES and cfg.perturb.frame_drop_fraction > 0:
+        raise TwopointError("perturb.frame_drop_fraction: applies to mode=lanecost|follow only")
+    if cfg.filter and cfg.mode not in VISION_MODES:
+        raise TwopointError(f"filter={cfg.filter}: applies to mode=lanecost|follow only")
     if not isinstance(cfg.controller, ControllerConfig):
         raise TwopointError("controller=: choose one of tpvdcm, pure_pursuit, stanley")
     if cfg.laps < 1 and cfg.duration_s <= 0:
@@ -205,7 +211,7 @@ def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
         from twopoint.deploy.vehicle import runtime_from_bundle
 
         stack: Any = runtime_from_bundle(
-            cfg.bundle, cfg.mode, cfg.speed, cfg.threads, cfg.detector_inline
+            cfg.bundle, cfg.mode, cfg.speed, cfg.threads, cfg.detector_inline, cfg.filter
         )
         cfg.camera.enabled = True
         scene = "follow" if cfg.mode == "follow" else "solo"
@@ -243,6 +249,20 @@ def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
         title=title,
         lead=lead_xy[drv] if has_lead else None,
     )
+    frame_angles = None
+    if vision and stack.stack.t0_ns is not None:  # each frame's own angles and the tracks'
+        rows = stack.source.done
+        ft = np.array([(r.stamp_ns - stack.stack.t0_ns) * 1e-9 for r in rows])
+        keep = ft >= t[0]
+
+        def col(name: str) -> np.ndarray:
+            return np.array([getattr(r, name) for r in rows], dtype=float)[keep]
+
+        frame_angles = {
+            "t_s": ft[keep],
+            "raw": (col("theta_near_raw_rad"), col("theta_far_raw_rad")),
+            "track": (col("theta_near_track_rad"), col("theta_far_track_rad")),
+        }
     plot_signals(
         out / "signals.png",
         t,
@@ -250,6 +270,7 @@ def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
         tr.array("theta_far_rad")[drv],
         tr.array("steering")[drv],
         lat,
+        frame_angles,
     )
     _write_trace(out / "trace.csv", result)
     files = {
@@ -275,6 +296,7 @@ def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
     xy = np.c_[tr.array("x_m")[drv], tr.array("y_m")[drv]]
     surveyed_abs = np.abs(centerline.project(xy).lateral_m) if source else np.full(1, np.nan)
     steer = np.abs(tr.array("steering")[drv])
+    rate = np.diff(tr.array("steering")[drv]) * cfg.car.rate_hz  # command units per second
     est_err = tr.array("pose_err_m")[drv]  # estimate vs truth at the estimate's stamp
     yaw_err = tr.array("yaw_err_rad")[drv]
     report = {
@@ -302,6 +324,11 @@ def _drive(cfg: DriveConfig, out: Path, true_track: Track) -> DriveOutcome:
         "std_abs_lateral_error_surveyed_m": float(surveyed_abs.std()),
         "max_abs_lateral_error_surveyed_m": float(surveyed_abs.max()),
         "full_lock_fraction": float(np.mean(steer >= FULL_LOCK)),
+        "steering_rate_rms_per_s": float(np.sqrt(np.mean(rate**2))) if rate.size else math.nan,
+        "steering_mean_abs_change": float(np.mean(np.abs(rate))) / cfg.car.rate_hz
+        if rate.size
+        else math.nan,
+        "features_filter": stack.cfg.features.filter if vision else "",
         **extra,
         "files": files,
     }

@@ -31,6 +31,7 @@ from tqdm import tqdm
 from twopoint.autorally import (
     AXLE_HEIGHT_M,
     TOPIC_GROUND_TRUTH,
+    TOPIC_IMAGE_COMPRESSED,
     TOPIC_POSE_ESTIMATE,
     ChassisCommand,
 )
@@ -55,6 +56,9 @@ class PerturbConfig:
 
     noise_deg: float = 0.0  # sigma of white noise added to theta_near and theta_far
     drop_fraction: float = 0.0  # fraction of control frames whose features are lost
+    # vision modes: fraction of camera frames lost on the way to the car's node (drawn per frame
+    # from the run's seed; a lost frame is neither seen by the runtime nor written to the bag)
+    frame_drop_fraction: float = 0.0
 
 
 @dataclass
@@ -200,6 +204,10 @@ def run_loop(
     root = np.random.default_rng(seed)
     g_sim, g_noise = root.spawn(2)
     (g_ground,) = root.spawn(1)  # after the above, which it leaves as they were
+    (g_drop,) = root.spawn(1)  # likewise
+    drop = cfg.perturb.frame_drop_fraction
+    if not 0.0 <= drop < 1.0:
+        raise TwopointError(f"perturb.frame_drop_fraction={drop}: must be in [0, 1)")
     if cfg.perturb.noise_deg > 0 or cfg.perturb.drop_fraction > 0:
         stack.source = PerturbedSource(stack.source, cfg.perturb, g_noise)
     s0 = straightest_s(true_track) if cfg.start_s_m < 0 else float(cfg.start_s_m)
@@ -251,6 +259,8 @@ def run_loop(
             lead.rig.step(lead.driver.command(lead.rig.state, dt), dt)
         # the rig's actuator delays the command by the world's actuation delay
         msgs = rig.step(cmd, dt, [lead.rig] if lead is not None else ())
+        if drop > 0:
+            msgs = [m for m in msgs if m[0] != TOPIC_IMAGE_COMPRESSED or g_drop.random() >= drop]
         for topic, tm, m in msgs:
             if topic != TOPIC_GROUND_TRUTH or gt_to_car:
                 stack.receive(topic, tm, m)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -67,13 +68,26 @@ def plot_signals(
     theta_far_rad: np.ndarray,
     steering: np.ndarray,
     lateral_m: np.ndarray | None = None,
+    frame_angles: dict[str, Any] | None = None,
 ) -> None:
-    """theta_near, theta_far (deg) and the steering command over time (and the lateral error)."""
+    """theta_near, theta_far (deg) and the steering command over time (and the lateral error).
+
+    ``frame_angles`` (vision drives): ``{"t_s", "raw": (near, far), "track": (near, far)}`` per
+    frame, each frame's own angles and the tracks', drawn in place of the per-tick ones."""
     rows = 3 if lateral_m is None else 4
     fig, axes = plt.subplots(rows, 1, figsize=(8.0, 1.9 * rows + 0.6), sharex=True)
-    axes[0].plot(t_s, np.degrees(theta_near_rad), lw=0.8)
+    if frame_angles is None:
+        axes[0].plot(t_s, np.degrees(theta_near_rad), lw=0.8)
+        axes[1].plot(t_s, np.degrees(theta_far_rad), lw=0.8, color="tab:orange")
+    else:
+        ft = frame_angles["t_s"]
+        for i, colour in ((0, "tab:blue"), (1, "tab:orange")):
+            axes[i].plot(ft, np.degrees(frame_angles["raw"][i]), lw=0.6, color="0.6", label="raw")
+            axes[i].plot(
+                ft, np.degrees(frame_angles["track"][i]), lw=0.9, color=colour, label="track"
+            )
+            axes[i].legend(loc="upper right", fontsize=7, ncol=2)
     axes[0].set_ylabel("θ_near [deg]")
-    axes[1].plot(t_s, np.degrees(theta_far_rad), lw=0.8, color="tab:orange")
     axes[1].set_ylabel("θ_far [deg]")
     axes[2].plot(t_s, steering, lw=0.8, color="tab:green")
     axes[2].set_ylabel("steering [-1, 1]\n(+1 right)")

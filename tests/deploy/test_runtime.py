@@ -213,10 +213,22 @@ def _oracle_detector(run: FollowRun, tmp: Path):  # noqa: ANN202
     return Oracle()
 
 
+@pytest.mark.parametrize(
+    ("feature_filter", "lead", "lane"),
+    [("none", "detector", "lanecost"), ("track", "lead_track", "lane_track")],
+)
 def test_lost_leading_car_falls_back_to_the_lane_net(
-    nets: tuple[Path, Path], field_follow: FollowRun, tmp_path: Path
+    nets: tuple[Path, Path],
+    field_follow: FollowRun,
+    tmp_path: Path,
+    feature_filter: str,
+    lead: str,
+    lane: str,
 ) -> None:
+    """The newest box (or the lead track) steers until lead_timeout_s after the car was last
+    seen, the lane (each frame's, or the lane track) after it."""
     veh = VehicleConfig()
+    veh.runtime.features.filter = feature_filter
     veh.runtime.mode, veh.runtime.detector_async = "follow", False
     veh.runtime.detector_rate_hz = 0.0  # every frame: the oracle is asked once per frame
     oracle = _oracle_detector(field_follow, tmp_path)
@@ -231,12 +243,12 @@ def test_lost_leading_car_falls_back_to_the_lane_net(
     ticks = _drive_over(rt, msgs)
     srcs = [(t, last.far_source) for t, _, last in ticks if last.tick.driving]
     seen_phase = [s for t, s in srcs if last_seen - 3e9 < t <= last_seen]
-    assert seen_phase.count("detector") >= 0.95 * len(seen_phase)
-    # within the 0.5 s timeout the last box still steers; after it the cost map's far point
+    assert seen_phase.count(lead) >= 0.95 * len(seen_phase)
+    # within the 0.5 s timeout the last box (the track) still steers; after it the lane's far point
     hold = [s for t, s in srcs if last_seen + 0.1e9 < t <= last_seen + 0.45e9]
     lost = [s for t, s in srcs if t > last_seen + 0.55e9]
-    assert hold and set(hold) == {"detector"}
-    assert lost and set(lost) == {"lanecost"}
+    assert hold and set(hold) == {lead}
+    assert lost and set(lost) == {lane}
     rows = rt.source.done
     assert len(rows) == len(frames)
     assert all(r.box is None for r in rows if r.stamp_ns > last_seen + 0.6e9)
@@ -273,7 +285,15 @@ def test_replay_writes_commands_and_one_row_per_frame(
         "box_y1",
         "steering",
         "latency_ms",
+        "theta_near_raw_rad",
+        "theta_far_raw_rad",
+        "theta_near_track_rad",
+        "theta_far_track_rad",
+        "lane_gated",
     ]
+    # the bundle's default filter is the tracks: theirs are the angles that steered
+    steered = [r for r in rows if r["theta_near_rad"]]
+    assert steered and all(r["theta_near_rad"] == r["theta_near_track_rad"] for r in steered)
     stamps = [int(r["stamp_ns"]) for r in rows]
     assert stamps == sorted(stamps)
     assert all(float(r["latency_ms"]) > 0 for r in rows)
