@@ -47,7 +47,7 @@ class LaneTrackerConfig:
     process_offset_m: float = 0.02  # lateral random walk per sqrt(m) driven
     process_heading_rad: float = 0.01  # heading random walk per sqrt(m) driven (times x ahead)
     extrapolation_rad: float = 0.3  # sigma per m of lane extrapolated beyond the last station
-    gate_sigma: float = 4.0  # a point this many sigmas off the predicted lane is refused
+    gate_sigma: float = 5.0  # a point this many sigmas off the predicted lane is refused
     min_points: int = 3  # fewer points accepted than this: the frame is refused
     reset_after: int = 8  # this many frames refused in a row: the next frame restarts the track
     max_sigma_m: float = 0.4  # stations less certain than this are left out of the angles
@@ -174,14 +174,15 @@ class LaneTracker:
             n_ok = len(xs)
         else:
             nu = ys - H @ self.y
-            s_ii = np.einsum("ij,jk,ik->i", H, self.P, H) + sig**2
+            s_ii = np.sum((H @ self.P) * H, axis=1) + sig**2
             out = np.flatnonzero(np.abs(nu) > cfg.gate_sigma * np.sqrt(s_ii))
             n_ok = int(out[0]) if out.size else len(xs)
             if n_ok < cfg.min_points:
                 return self._refuse(len(xs))
             H, R, xs, ys = H[:n_ok], R[:n_ok, :n_ok], xs[:n_ok], ys[:n_ok]
-        S = H @ self.P @ H.T + R
-        G = np.linalg.solve(S, H @ self.P).T  # gain P H^T S^-1 (S, P symmetric)
+        HP = H @ self.P
+        S = HP @ H.T + R
+        G = np.linalg.solve(S, HP).T  # gain P H^T S^-1 (S, P symmetric)
         self.y = self.y + G @ (ys - H @ self.y)
         I_GH = np.eye(len(self.x)) - G @ H
         P = I_GH @ self.P @ I_GH.T + G @ R @ G.T  # Joseph form

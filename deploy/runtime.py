@@ -16,6 +16,11 @@ the speed PID, the actuation-delay fit) with a vision feature source, :class:`Vi
   construction as the centerline mode); the detector's angle is turned by the predicted yaw;
 - a watchdog sends zero throttle and full brake when the newest frame is older than
   ``watchdog_s`` (exposure stamp to tick).
+- ``features.filter=track`` (the default): the angles come from tracks instead of the newest
+  frame alone (:mod:`twopoint.deploy.tracking`): the lane centre filtered over frames with the
+  car's dead reckoning, outliers gated, and the leading car filtered in the ground plane and
+  carried through missed detections; ``features.filter=none`` is the paper's per-frame angles.
+  Both are computed and logged at every tick.
 
 Frames come from the simulator or a bag (``receive(topic, t_ns, msg)``, the ROS messages) or from
 plain arrays through the callback API (:meth:`VisionRuntime.on_image`, ``on_imu``,
