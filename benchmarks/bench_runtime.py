@@ -1,12 +1,15 @@
 """Frame-to-command latency of the on-vehicle runtime (onnxruntime), lane-cost and following mode.
 
-``python benchmarks/bench_runtime.py --bundle <dir> --bag <run.bag> [--frames 1200] [--threads 1 2]``
+``python benchmarks/bench_runtime.py --bundle <dir> --bag <run.bag> [--frames 1200] [--threads 1 2]
+[--filters track none]``
 
 Replays the first ``--frames`` camera frames of a recorded run (with its IMU and wheel speeds)
 through :class:`twopoint.deploy.runtime.VisionRuntime` as fast as it can, ticking at 40 Hz on the
 bag clock, and reports per stage (JPEG decode, lane net, features, detector, control step) and in
 all (decode + lane net + features + detector when inline + control) the p50 / p99 / max in ms,
-and the frames per second the runtime sustains. Prints a table; writes
+and the frames per second the runtime sustains, for each ``runtime.features.filter`` (the lane and
+lead tracks, or the paper's per-frame angles; both run at every tick, so the difference is small:
+the tracks' cost is in both). Prints a table; writes
 ``benchmarks/results/runtime.json``.
 """
 
@@ -28,8 +31,8 @@ from twopoint.deploy.vehicle import runtime_from_bundle
 OUT = Path(__file__).parent / "results" / "runtime.json"
 
 
-def run(bundle: str, msgs: list, mode: str, threads: int) -> dict[str, float]:
-    rt = runtime_from_bundle(bundle, mode, 4.0, threads=threads, detector_inline=True)
+def run(bundle: str, msgs: list, mode: str, threads: int, filt: str) -> dict[str, float]:
+    rt = runtime_from_bundle(bundle, mode, 4.0, threads, True, filt)
     t0 = time.perf_counter()
     replay_messages(rt, msgs)
     wall = time.perf_counter() - t0
@@ -47,6 +50,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=1200)
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--modes", nargs="+", default=["lanecost", "follow"])
+    ap.add_argument("--filters", nargs="+", default=["track", "none"])
     a = ap.parse_args()
     msgs, n = [], 0
     for m in read_messages(a.bag, list(REPLAYED_TOPICS)):
@@ -56,20 +60,27 @@ def main() -> None:
         msgs.append(m)
     rows = []
     for mode in a.modes:
-        for th in a.threads:
-            s = run(a.bundle, msgs, mode, th)
-            rows.append({"mode": mode, "threads": th, **s})
+        for filt in a.filters:
+            for th in a.threads:
+                s = run(a.bundle, msgs, mode, th, filt)
+                rows.append({"mode": mode, "filter": filt, "threads": th, **s})
     cols = ["decode_ms", "lane_ms", "features_ms", "detector_ms", "control_ms", "latency_ms"]
     print(f"load average {os.getloadavg()[0]:.2f}; {a.frames} frames of {a.bag}")
     print(
-        f"{'mode':<9} {'thr':>3} " + " ".join(f"{c[:-3] + ' p50/p99':>17}" for c in cols) + "   fps"
+        f"{'mode':<9} {'filter':<6} {'thr':>3} "
+        + " ".join(f"{c[:-3] + ' p50/p99':>17}" for c in cols)
+        + "   fps"
     )
     for r in rows:
         cells = []
         for c in cols:
             p50, p99 = r.get(f"{c}_p50"), r.get(f"{c}_p99")
             cells.append(f"{p50:7.2f}/{p99:7.2f}  " if p50 is not None else f"{'-':>17}")
-        print(f"{r['mode']:<9} {r['threads']:>3} " + " ".join(cells) + f" {r['frames_per_s']:5.0f}")
+        print(
+            f"{r['mode']:<9} {r['filter']:<6} {r['threads']:>3} "
+            + " ".join(cells)
+            + f" {r['frames_per_s']:5.0f}"
+        )
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(
         json.dumps(

@@ -68,6 +68,8 @@ def drive(
         "progress=false",
         *VARIANTS[variant],
     ]
+    if a.duration > 0:
+        args.append(f"duration_s={a.duration}")
     if mode != "centerline":
         args += [f"bundle={a.bundle}", f"filter={filt}"]
     t0 = time.perf_counter()
@@ -119,6 +121,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--laps", type=int, default=5)
+    ap.add_argument("--duration", type=float, default=0.0, help="> 0: s per drive (smoke runs)")
     ap.add_argument("--speed", type=float, default=4.0)
     ap.add_argument("--work", default="steering_sweep_work")
     ap.add_argument("--centerline", nargs="*", default=[], help="TRACK=CSV, a surveyed centerline")
