@@ -51,6 +51,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--modes", nargs="+", default=["lanecost", "follow"])
     ap.add_argument("--filters", nargs="+", default=["track", "none"])
+    ap.add_argument("--out", default=str(OUT), help="the JSON written")
     a = ap.parse_args()
     msgs, n = [], 0
     for m in read_messages(a.bag, list(REPLAYED_TOPICS)):
@@ -81,8 +82,9 @@ def main() -> None:
             + " ".join(cells)
             + f" {r['frames_per_s']:5.0f}"
         )
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(
         json.dumps(
             {
                 "machine": platform.processor() or platform.machine(),
@@ -95,7 +97,7 @@ def main() -> None:
             indent=2,
         )
     )
-    print(f"-> {OUT}")
+    print(f"-> {out}")
 
 
 if __name__ == "__main__":
