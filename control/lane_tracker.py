@@ -21,7 +21,8 @@ points are measurements of the stations themselves - with a full covariance ``P`
   its standard deviation, ``gate_sigma``); the first one out of the gate and every point beyond it
   (the map's trace continues from there: another stretch of track in view, a blot the net got
   wrong) are refused; with fewer than ``min_points`` left the whole frame is refused. Refused
-  points and frames are counted. After ``reset_after`` refused frames in a row (the track itself
+  points and frames are counted (a frame with fewer than ``min_points`` points to begin with shows
+  no lane: counted apart, as empty). After ``reset_after`` refused frames in a row (the track itself
   is wrong, e.g. the car was put down by hand), the next frame restarts it.
 """
 
@@ -100,6 +101,7 @@ class LaneTracker:
         self.initialised = False
         self.refused_in_row = 0
         self.frames = self.gated_frames = self.refused_points = self.resets = 0
+        self.empty_frames = 0  # frames with fewer than min_points points (no lane seen)
 
     def _prior(self) -> np.ndarray:
         n = len(self.x)
@@ -163,8 +165,9 @@ class LaneTracker:
         order = np.argsort(pts[keep, 0])
         xs, ys = pts[keep, 0][order], pts[keep, 1][order]
         sig = point_sigma_m(meas.width_px, meas.contrast, cfg)[keep][order]
-        if len(xs) < cfg.min_points:
-            return self._refuse(0)
+        if len(xs) < cfg.min_points:  # no lane in view: nothing to correct, nothing refused
+            self.empty_frames += 1
+            return LaneUpdate(0, 0, False, False)
         restart = not self.initialised or self.refused_in_row >= cfg.reset_after
         H = self._design(xs)
         R = self._noise(xs, sig)
@@ -217,6 +220,7 @@ class LaneTracker:
             "lane_track_frames": self.frames,
             "lane_gated_frames": self.gated_frames,
             "lane_gated_fraction": self.gated_frames / n,
+            "lane_empty_frames": self.empty_frames,
             "lane_refused_points": self.refused_points,
             "lane_track_resets": self.resets,
         }

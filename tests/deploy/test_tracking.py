@@ -111,6 +111,10 @@ def test_lane_track_restarts_after_frames_refused_in_a_row(circle_field: Centerl
     tracker = LaneTracker(STATIONS)
     tracker.update(lane_points(circle_field.cost(planar_matrix(*_pose(0))), cfg))
     moved = lane_points(circle_field.cost(planar_matrix(*_pose(0, offset_m=2.3))), cfg)
+    # a frame without a lane (a flat map) is empty, not refused: it does not count to the reset
+    flat = lane_points(np.ones((128, 160), np.float32), cfg)
+    assert len(flat.path_m) == 0 and not tracker.update(flat).gated
+    assert tracker.empty_frames == 1 and tracker.gated_frames == 0
     n = tracker.cfg.reset_after
     assert all(tracker.update(moved).gated for _ in range(n))
     up = tracker.update(moved)
