@@ -185,9 +185,37 @@ def test_watchdog_brakes_within_one_control_period(
     assert all(c.front_brake == 1.0 and c.throttle == 0.0 for _, c in after)
 
 
-def _oracle_detector(run: FollowRun, tmp: Path):  # noqa: ANN202
+@pytest.fixture(scope="module")
+def follow_labels(field_follow: FollowRun, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """autolabel's ground-truth labels of the following run (boxes and cost maps)."""
+    out = tmp_path_factory.mktemp("labels") / "gt_labels"
+    return label(field_follow, out, field_follow.gt, field_follow.lead_gt)
+
+
+def _pixels_key(rgb: np.ndarray) -> str:
+    return hashlib.sha1(np.ascontiguousarray(rgb).tobytes()).hexdigest()
+
+
+def _oracle_lane_net(d: Path):  # noqa: ANN202
+    """Lane net from the run's ground-truth labels: the cost map of the frame with these pixels."""
+    from twopoint.autolabel.costmap import decode_png16
+
+    coco = json.loads((d / "boxes.json").read_text())
+    cost_of = {}
+    for im in coco["images"]:
+        bgr = cv2.imread(str(d / im["file_name"]))
+        png = d / "costmaps" / f"{im['stamp_ns']}.png"
+        cost_of[_pixels_key(bgr[..., ::-1])] = decode_png16(png.read_bytes())
+
+    class Oracle:
+        def predict(self, rgb: np.ndarray) -> np.ndarray:
+            return cost_of[_pixels_key(rgb)]
+
+    return Oracle()
+
+
+def _oracle_detector(run: FollowRun, d: Path):  # noqa: ANN202
     """Detector from the run's ground-truth labels: the box of the frame with these pixels."""
-    d = label(run, tmp / "gt_labels", run.gt, run.lead_gt)
     coco = json.loads((d / "boxes.json").read_text())
     box_of = {}
     for a in coco["annotations"]:
@@ -220,7 +248,7 @@ def _oracle_detector(run: FollowRun, tmp: Path):  # noqa: ANN202
 def test_lost_leading_car_falls_back_to_the_lane_net(
     nets: tuple[Path, Path],
     field_follow: FollowRun,
-    tmp_path: Path,
+    follow_labels: Path,
     feature_filter: str,
     lead: str,
     lane: str,
@@ -231,7 +259,7 @@ def test_lost_leading_car_falls_back_to_the_lane_net(
     veh.runtime.features.filter = feature_filter
     veh.runtime.mode, veh.runtime.detector_async = "follow", False
     veh.runtime.detector_rate_hz = 0.0  # every frame: the oracle is asked once per frame
-    oracle = _oracle_detector(field_follow, tmp_path)
+    oracle = _oracle_detector(field_follow, follow_labels)
     rt = VisionRuntime(
         veh, _controller(veh), LaneCostOnnx(nets[0]), CameraModel.autorally(), oracle
     )
@@ -252,6 +280,31 @@ def test_lost_leading_car_falls_back_to_the_lane_net(
     rows = rt.source.done
     assert len(rows) == len(frames)
     assert all(r.box is None for r in rows if r.stamp_ns > last_seen + 0.6e9)
+
+
+def test_lane_track_on_a_field_run_agrees_with_each_frame_and_refuses_none(
+    field_follow: FollowRun, follow_labels: Path
+) -> None:
+    """The runtime over a field-world run (its IMU, wheel speeds and frames) with the run's own
+    cost-map labels as the lane net: the lane track, carried by the car's measured motion from
+    frame to frame, reads the angles each correct frame gives (median within 0.3 deg near, 0.6
+    deg far), refuses no correct frame, and is what steers (features.filter=track)."""
+    veh = VehicleConfig()
+    rt = VisionRuntime(
+        veh, _controller(veh), _oracle_lane_net(follow_labels), CameraModel.autorally()
+    )
+    _drive_over(rt, _messages(field_follow.bag))
+    rows = [r for r in rt.source.done if math.isfinite(r.theta_near_rad)]
+    assert len(rows) > 400
+    near = np.array([(r.theta_near_track_rad, r.theta_near_raw_rad) for r in rows])
+    far = np.array([(r.theta_far_track_rad, r.theta_far_raw_rad) for r in rows])
+    for pair, tol in ((near, 0.3), (far, 0.6)):
+        ok = np.isfinite(pair).all(axis=1)
+        assert ok.mean() > 0.95
+        assert np.degrees(np.median(np.abs(pair[ok, 0] - pair[ok, 1]))) < tol
+    assert all(r.theta_near_rad == r.theta_near_track_rad for r in rows)
+    assert rt.source.tracks.lane.gated_frames == 0
+    assert rt.source.tracks.lane.resets == 0
 
 
 # ----- the commands ----------------------------------------------------------------------------------
