@@ -180,7 +180,8 @@ def checks(row: dict[str, Any]) -> dict[str, Any]:
             "error_within_line": err <= ERROR_LINE_M[mode],
             "no_contact": trk["boundary_contacts"] == 0,
         }
-        c["all"] = all(v for k, v in c.items() if k.endswith(("_ok", "_raw", "_line", "contact")))
+        lines = ("rate_ok", "error_no_worse_than_raw", "error_within_line", "no_contact")
+        c["all"] = all(bool(c[k]) for k in lines)
         out[mode] = c
     return out
 
