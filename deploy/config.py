@@ -15,6 +15,7 @@ from twopoint.control.controllers import TpvdcmControllerConfig
 from twopoint.control.features import CostMapFeatureConfig, DetectionFeatureConfig
 from twopoint.control.stack import CarConfig
 from twopoint.errors import TwopointError
+from twopoint.deploy.tracking import FeatureFilterConfig
 
 MODES = ("lanecost", "follow")
 
@@ -39,6 +40,8 @@ class RuntimeConfig:
     # another steering commander than this controller, commands otherwise)
     motion: str = "auto"
     costmap: CostMapFeatureConfig = field(default_factory=CostMapFeatureConfig)
+    # which angles steer: the lane and lead tracks (track) or each frame's own (none, the paper)
+    features: FeatureFilterConfig = field(default_factory=FeatureFilterConfig)
     detection: DetectionFeatureConfig = field(default_factory=DetectionFeatureConfig)
     nms_iou: float = 0.3  # the detector's NMS IoU (one car per frame)
     # following: the speed target is speed_mps + gap_kp (range - gap_m), in [0, gap_max_factor *

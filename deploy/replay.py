@@ -14,6 +14,10 @@ control step, ms; the wait for the next tick is not in it), and the angles the f
 before latency compensation), which score the networks on their own. The runtime's commands act on
 no chassis here, so its latency compensation predicts with the motion the bag records
 (``/chassisState`` steering, wheel speeds, gyro; ``motion=recorded``, :mod:`twopoint.deploy.motion`).
+The row also holds both feature sources' angles at that tick - each frame's own, compensated
+(``*_raw_rad``), and the tracks' (``*_track_rad``), one of which is the pair above as
+``runtime.features.filter`` says - with whether the lane tracker refused the frame
+(``lane_gated``).
 """
 
 from __future__ import annotations
@@ -54,6 +58,12 @@ CSV_COLUMNS = (
     "latency_ms",
     "theta_near_frame_rad",
     "theta_far_frame_rad",
+    # both feature sources at that tick (runtime.features.filter picks the one that steered)
+    "theta_near_raw_rad",
+    "theta_far_raw_rad",
+    "theta_near_track_rad",
+    "theta_far_track_rad",
+    "lane_gated",
 )
 
 
@@ -97,6 +107,11 @@ def write_frames_csv(path: str | os.PathLike[str], rows: Iterable[FrameLog]) -> 
                     _fmt(r.latency_ms),
                     _fmt(r.theta_near_frame_rad),
                     _fmt(r.theta_far_frame_rad),
+                    _fmt(r.theta_near_raw_rad),
+                    _fmt(r.theta_far_raw_rad),
+                    _fmt(r.theta_near_track_rad),
+                    _fmt(r.theta_far_track_rad),
+                    int(r.lane_gated),
                 ]
             )
 
@@ -158,7 +173,7 @@ def replay(cfg: ReplayConfig) -> dict[str, Any]:
     if out.exists() and not out.is_dir():
         raise TwopointError(f"out={out}: exists and is not a directory")
     runtime = runtime_from_bundle(
-        cfg.bundle, cfg.mode, cfg.speed, cfg.threads, cfg.detector_inline, cfg.motion
+        cfg.bundle, cfg.mode, cfg.speed, cfg.threads, cfg.detector_inline, motion=cfg.motion
     )
     t0 = time.perf_counter()
     try:

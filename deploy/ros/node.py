@@ -104,7 +104,7 @@ class CarNode:
         self.cfg, self.rospy, self.msgs = cfg, rospy, msgs
         # on the car the detector runs on its own thread
         self.runtime = runtime_from_bundle(
-            cfg.bundle, cfg.mode, cfg.speed, cfg.threads, False, cfg.motion
+            cfg.bundle, cfg.mode, cfg.speed, cfg.threads, False, motion=cfg.motion
         )
         self.sender = self.runtime.controller.name
         self.lock = threading.Lock()  # IMU, wheels, chassis state and the timer

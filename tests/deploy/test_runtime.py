@@ -185,9 +185,37 @@ def test_watchdog_brakes_within_one_control_period(
     assert all(c.front_brake == 1.0 and c.throttle == 0.0 for _, c in after)
 
 
-def _oracle_detector(run: FollowRun, tmp: Path):  # noqa: ANN202
+@pytest.fixture(scope="module")
+def follow_labels(field_follow: FollowRun, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """autolabel's ground-truth labels of the following run (boxes and cost maps)."""
+    out = tmp_path_factory.mktemp("labels") / "gt_labels"
+    return label(field_follow, out, field_follow.gt, field_follow.lead_gt)
+
+
+def _pixels_key(rgb: np.ndarray) -> str:
+    return hashlib.sha1(np.ascontiguousarray(rgb).tobytes()).hexdigest()
+
+
+def _oracle_lane_net(d: Path):  # noqa: ANN202
+    """Lane net from the run's ground-truth labels: the cost map of the frame with these pixels."""
+    from twopoint.autolabel.costmap import decode_png16
+
+    coco = json.loads((d / "boxes.json").read_text())
+    cost_of = {}
+    for im in coco["images"]:
+        bgr = cv2.imread(str(d / im["file_name"]))
+        png = d / "costmaps" / f"{im['stamp_ns']}.png"
+        cost_of[_pixels_key(bgr[..., ::-1])] = decode_png16(png.read_bytes())
+
+    class Oracle:
+        def predict(self, rgb: np.ndarray) -> np.ndarray:
+            return cost_of[_pixels_key(rgb)]
+
+    return Oracle()
+
+
+def _oracle_detector(run: FollowRun, d: Path):  # noqa: ANN202
     """Detector from the run's ground-truth labels: the box of the frame with these pixels."""
-    d = label(run, tmp / "gt_labels", run.gt, run.lead_gt)
     coco = json.loads((d / "boxes.json").read_text())
     box_of = {}
     for a in coco["annotations"]:
@@ -213,13 +241,25 @@ def _oracle_detector(run: FollowRun, tmp: Path):  # noqa: ANN202
     return Oracle()
 
 
+@pytest.mark.parametrize(
+    ("feature_filter", "lead", "lane"),
+    [("none", "detector", "lanecost"), ("track", "lead_track", "lane_track")],
+)
 def test_lost_leading_car_falls_back_to_the_lane_net(
-    nets: tuple[Path, Path], field_follow: FollowRun, tmp_path: Path
+    nets: tuple[Path, Path],
+    field_follow: FollowRun,
+    follow_labels: Path,
+    feature_filter: str,
+    lead: str,
+    lane: str,
 ) -> None:
+    """The newest box (or the lead track) steers until lead_timeout_s after the car was last
+    seen, the lane (each frame's, or the lane track) after it."""
     veh = VehicleConfig()
+    veh.runtime.features.filter = feature_filter
     veh.runtime.mode, veh.runtime.detector_async = "follow", False
     veh.runtime.detector_rate_hz = 0.0  # every frame: the oracle is asked once per frame
-    oracle = _oracle_detector(field_follow, tmp_path)
+    oracle = _oracle_detector(field_follow, follow_labels)
     rt = VisionRuntime(
         veh, _controller(veh), LaneCostOnnx(nets[0]), CameraModel.autorally(), oracle
     )
@@ -231,15 +271,40 @@ def test_lost_leading_car_falls_back_to_the_lane_net(
     ticks = _drive_over(rt, msgs)
     srcs = [(t, last.far_source) for t, _, last in ticks if last.tick.driving]
     seen_phase = [s for t, s in srcs if last_seen - 3e9 < t <= last_seen]
-    assert seen_phase.count("detector") >= 0.95 * len(seen_phase)
-    # within the 0.5 s timeout the last box still steers; after it the cost map's far point
+    assert seen_phase.count(lead) >= 0.95 * len(seen_phase)
+    # within the 0.5 s timeout the last box (the track) still steers; after it the lane's far point
     hold = [s for t, s in srcs if last_seen + 0.1e9 < t <= last_seen + 0.45e9]
     lost = [s for t, s in srcs if t > last_seen + 0.55e9]
-    assert hold and set(hold) == {"detector"}
-    assert lost and set(lost) == {"lanecost"}
+    assert hold and set(hold) == {lead}
+    assert lost and set(lost) == {lane}
     rows = rt.source.done
     assert len(rows) == len(frames)
     assert all(r.box is None for r in rows if r.stamp_ns > last_seen + 0.6e9)
+
+
+def test_lane_track_on_a_field_run_agrees_with_each_frame_and_refuses_none(
+    field_follow: FollowRun, follow_labels: Path
+) -> None:
+    """The runtime over a field-world run (its IMU, wheel speeds and frames) with the run's own
+    cost-map labels as the lane net: the lane track, carried by the car's measured motion from
+    frame to frame, reads the angles each correct frame gives (median within 0.3 deg near, 0.6
+    deg far), refuses no correct frame, and is what steers (features.filter=track)."""
+    veh = VehicleConfig()
+    rt = VisionRuntime(
+        veh, _controller(veh), _oracle_lane_net(follow_labels), CameraModel.autorally()
+    )
+    _drive_over(rt, _messages(field_follow.bag))
+    rows = [r for r in rt.source.done if math.isfinite(r.theta_near_rad)]
+    assert len(rows) > 400
+    near = np.array([(r.theta_near_track_rad, r.theta_near_raw_rad) for r in rows])
+    far = np.array([(r.theta_far_track_rad, r.theta_far_raw_rad) for r in rows])
+    for pair, tol in ((near, 0.3), (far, 0.6)):
+        ok = np.isfinite(pair).all(axis=1)
+        assert ok.mean() > 0.95
+        assert np.degrees(np.median(np.abs(pair[ok, 0] - pair[ok, 1]))) < tol
+    assert all(r.theta_near_rad == r.theta_near_track_rad for r in rows)
+    assert rt.source.tracks.lane.gated_frames == 0
+    assert rt.source.tracks.lane.resets == 0
 
 
 # ----- the commands ----------------------------------------------------------------------------------
@@ -275,7 +340,15 @@ def test_replay_writes_commands_and_one_row_per_frame(
         "latency_ms",
         "theta_near_frame_rad",
         "theta_far_frame_rad",
+        "theta_near_raw_rad",
+        "theta_far_raw_rad",
+        "theta_near_track_rad",
+        "theta_far_track_rad",
+        "lane_gated",
     ]
+    # the bundle's default filter is the tracks: theirs are the angles that steered
+    steered = [r for r in rows if r["theta_near_rad"]]
+    assert steered and all(r["theta_near_rad"] == r["theta_near_track_rad"] for r in steered)
     stamps = [int(r["stamp_ns"]) for r in rows]
     assert stamps == sorted(stamps)
     assert all(float(r["latency_ms"]) > 0 for r in rows)
