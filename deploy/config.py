@@ -14,8 +14,8 @@ from typing import Any
 from twopoint.control.controllers import TpvdcmControllerConfig
 from twopoint.control.features import CostMapFeatureConfig, DetectionFeatureConfig
 from twopoint.control.stack import CarConfig
-from twopoint.errors import TwopointError
 from twopoint.deploy.tracking import FeatureFilterConfig
+from twopoint.errors import TwopointError
 
 MODES = ("lanecost", "follow")
 
