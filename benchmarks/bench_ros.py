@@ -23,106 +23,15 @@ import json
 import os
 import platform
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from twopoint.autorally import command_topic
-from twopoint.experiments.ros_procs import (
-    Roscore,
-    commands,
-    start,
-    steering_agreement,
-    stop,
-    wait_for_line,
-)
+from twopoint.experiments.ros_procs import Roscore, cli, open_loop, percentiles, start, stop
 
 RESULTS = Path(__file__).parent / "results"
-SENDER = "tpvdcm"  # the bundle's controller (configs/controller/tpvdcm.yaml)
-
-
-def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "twopoint.cli", *args]
-
-
-def _pct(v: np.ndarray) -> dict[str, float]:
-    if v.size == 0:
-        return {"n": 0}
-    return {
-        "n": int(v.size),
-        "median": float(np.median(v)),
-        "p99": float(np.percentile(v, 99)),
-        "max": float(v.max()),
-    }
-
-
-def open_loop(bundle: str, bag: str, mode: str, out: Path, rate: float = 1.0) -> dict[str, Any]:
-    """The node over a played bag against ``twopoint replay`` of it (see the module docstring)."""
-    out.mkdir(parents=True, exist_ok=True)
-    topic = command_topic(SENDER)
-    rep = subprocess.run(
-        _cli(
-            "replay",
-            f"bag={bag}",
-            f"bundle={bundle}",
-            f"mode={mode}",
-            f"out={out / 'replay'}",
-            "progress=false",
-        ),
-        capture_output=True,
-        text=True,
-    )
-    if rep.returncode:
-        raise SystemExit(f"twopoint replay failed: {rep.stderr}")
-    with Roscore(out) as core:
-        env = core.env()
-        subprocess.run(["rosparam", "set", "/use_sim_time", "true"], env=env, check=True)
-        car = start(
-            _cli(
-                "ros",
-                "car",
-                f"bundle={bundle}",
-                f"mode={mode}",
-                "motion=recorded",
-                f"log={out / 'car.csv'}",
-            ),
-            env,
-            out / "car.log",
-        )
-        rec = None
-        try:
-            wait_for_line(out / "car.log", "twopoint car: ready", car)
-            rec = start(
-                ["rosbag", "record", "-O", str(out / "ros.bag"), topic], env, out / "record.log"
-            )
-            time.sleep(3.0)  # rosbag record subscribes
-            subprocess.run(
-                ["rosbag", "play", "--clock", "-q", "-r", str(rate), "-d", "1", bag],
-                env=env,
-                check=True,
-                stdout=subprocess.DEVNULL,
-            )
-            time.sleep(2.0)
-        finally:
-            stop(car)
-            if rec is not None:
-                stop(rec)
-    ref = commands(out / "replay" / "replay.bag", topic)
-    got = commands(out / "ros.bag", topic)
-    diff = steering_agreement(ref, got)
-    return {
-        "bag": bag,
-        "bundle": bundle,
-        "mode": mode,
-        "rate": rate,
-        "replay_commands": len(ref[0]),
-        "ros_commands": len(got[0]),
-        "aligned_commands": int(diff.size),
-        "steering_abs_diff": _pct(diff),
-    }
 
 
 def node_latency(car_csv: Path) -> dict[str, Any]:
@@ -132,7 +41,9 @@ def node_latency(car_csv: Path) -> dict[str, Any]:
     out: dict[str, Any] = {"frames": len(rows)}
     for k in ("exposure_to_publish_ms", "receive_to_publish_ms", "compute_ms"):
         v = np.array([float(r[k]) for r in rows if r[k] not in ("", "nan")])
-        out[k] = _pct(v[np.isfinite(v)]) | ({"p50": float(np.percentile(v, 50))} if v.size else {})
+        out[k] = percentiles(v[np.isfinite(v)]) | (
+            {"p50": float(np.percentile(v, 50))} if v.size else {}
+        )
     return out
 
 
@@ -145,7 +56,7 @@ def closed_loop(
     with Roscore(out) as core:
         env = core.env()
         sim = start(
-            _cli(
+            cli(
                 "ros",
                 "sim",
                 f"world={world}",
@@ -170,7 +81,7 @@ def closed_loop(
                 )
             time.sleep(0.5)
         car = start(
-            _cli("ros", "car", f"bundle={bundle}", f"mode={mode}", f"log={out / 'car.csv'}"),
+            cli("ros", "car", f"bundle={bundle}", f"mode={mode}", f"log={out / 'car.csv'}"),
             env,
             out / "car.log",
         )

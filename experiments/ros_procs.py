@@ -13,6 +13,7 @@ import os
 import signal
 import socket
 import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +21,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from twopoint.autorally import command_topic
 from twopoint.bags import read_messages, stamp_ns
 from twopoint.errors import TwopointError
 
@@ -153,3 +155,89 @@ def steering_agreement(
     j = np.where(np.abs(t_o[j - 1] - ref[0]) <= np.abs(t_o[j] - ref[0]), j - 1, j)
     ok = (np.abs(t_o[j] - ref[0]) <= tol_ns) & (ref[2] < 1.0) & (other[2][j] < 1.0)
     return np.abs(ref[1][ok] - other[1][j][ok])
+
+
+def cli(*args: str) -> list[str]:
+    """``twopoint <args>`` as a command line of this interpreter."""
+    return [sys.executable, "-m", "twopoint.cli", *args]
+
+
+def percentiles(v: np.ndarray) -> dict[str, float]:
+    """n, median, p99, max of ``v`` (just n when empty)."""
+    if v.size == 0:
+        return {"n": 0}
+    return {
+        "n": int(v.size),
+        "median": float(np.median(v)),
+        "p99": float(np.percentile(v, 99)),
+        "max": float(v.max()),
+    }
+
+
+SENDER = "tpvdcm"  # the bundles' controller (configs/controller/tpvdcm.yaml)
+
+
+def open_loop(bundle: str, bag: str, mode: str, out: Path, rate: float = 1.0) -> dict[str, Any]:
+    """The node over a played bag against ``twopoint replay`` of it (see the module docstring)."""
+    out.mkdir(parents=True, exist_ok=True)
+    topic = command_topic(SENDER)
+    rep = subprocess.run(
+        cli(
+            "replay",
+            f"bag={bag}",
+            f"bundle={bundle}",
+            f"mode={mode}",
+            f"out={out / 'replay'}",
+            "progress=false",
+        ),
+        capture_output=True,
+        text=True,
+    )
+    if rep.returncode:
+        raise TwopointError(f"twopoint replay failed: {rep.stderr.strip()[-500:]}")
+    with Roscore(out) as core:
+        env = core.env()
+        subprocess.run(["rosparam", "set", "/use_sim_time", "true"], env=env, check=True)
+        car = start(
+            cli(
+                "ros",
+                "car",
+                f"bundle={bundle}",
+                f"mode={mode}",
+                "motion=recorded",
+                f"log={out / 'car.csv'}",
+            ),
+            env,
+            out / "car.log",
+        )
+        rec = None
+        try:
+            wait_for_line(out / "car.log", "twopoint car: ready", car)
+            rec = start(
+                ["rosbag", "record", "-O", str(out / "ros.bag"), topic], env, out / "record.log"
+            )
+            time.sleep(3.0)  # rosbag record subscribes
+            subprocess.run(
+                ["rosbag", "play", "--clock", "-q", "-r", str(rate), "-d", "1", bag],
+                env=env,
+                check=True,
+                stdout=subprocess.DEVNULL,
+            )
+            time.sleep(2.0)
+        finally:
+            stop(car)
+            if rec is not None:
+                stop(rec)
+    ref = commands(out / "replay" / "replay.bag", topic)
+    got = commands(out / "ros.bag", topic)
+    diff = steering_agreement(ref, got)
+    return {
+        "bag": bag,
+        "bundle": bundle,
+        "mode": mode,
+        "rate": rate,
+        "replay_commands": len(ref[0]),
+        "ros_commands": len(got[0]),
+        "aligned_commands": int(diff.size),
+        "steering_abs_diff": percentiles(diff),
+    }
