@@ -48,12 +48,24 @@ def test_bad_depth_is_refused() -> None:
         LaneCostNet(LaneCostConfig(depth=6))
 
 
-def test_geometry_of_the_rows() -> None:
-    assert features.image_row(features.NEAR_ROWS_UP) == 112
-    assert features.image_row(features.FAR_ROWS_UP) == 82
-    assert features.pixel_forward_m(112) == pytest.approx(15.5 / 15)
-    assert features.pixel_forward_m(82) == pytest.approx(45.5 / 15)
-    assert features.pixel_left_m(79.5) == 0.0
+def test_the_rows_read_lie_at_the_cars_look_ahead_distances() -> None:
+    """The map rows the lane-net features read must be the car's own look-ahead points l_n and
+    l_f (the centerline stack's CenterlineFeatureConfig) to within one pixel (1/15 m); and a cost
+    minimum drawn at a known pixel is found at that distance."""
+    from twopoint.control.features import CenterlineFeatureConfig
+
+    look = CenterlineFeatureConfig()
+    for rows_up, want_m in (
+        (features.NEAR_ROWS_UP, look.near_m),
+        (features.FAR_ROWS_UP, look.far_m),
+    ):
+        got = features.pixel_forward_m(features.image_row(rows_up))
+        assert abs(got - want_m) <= 1.0 / 15.0, (rows_up, got, want_m)
+    cost = np.ones((1, 128, 160), np.float32)
+    cost[0, :, 100] = 0.0  # a straight trough 20.5 px (1.367 m) right of the centre column 79.5
+    p = features.points(torch.from_numpy(cost))
+    assert float(p["near_col"][0]) == pytest.approx(100.0, abs=0.5)
+    assert features.pixel_left_m(100.0) == pytest.approx(-20.5 / 15.0)
 
 
 @pytest.mark.parametrize("a,b", [(0.0, 0.0), (0.3, 0.0), (-0.2, 0.1), (0.5, -0.12)])

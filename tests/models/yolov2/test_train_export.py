@@ -116,8 +116,28 @@ def test_evaluate_loader_table_and_png(
     dm = BoxDataModule([str(box_runs)], 160, 128, batch_size=4)
     metrics, rows = evaluate_loader(module, dm.loader("test"))
     assert metrics.images == 3 == len(rows) and metrics.truths == 2
-    assert 0.0 <= metrics.recall <= 1.0 and metrics.conf_thresh == 0.15
-    assert "| recall |" in metrics.table() and "| 0.97 |" in metrics.table()
+    assert metrics.conf_thresh == 0.15
+    # recall and precision recounted from the rows by an independent greedy match (torchvision's
+    # box_iou, best score first, one detection per truth, IoU > 0.5 as Darknet, scores above the cut)
+    from torchvision.ops import box_iou
+
+    tps = n_det = 0
+    for _, d, truths in rows:
+        keep = d.scores > 0.15
+        boxes = d.boxes[keep][torch.argsort(d.scores[keep], descending=True)]
+        n_det += len(boxes)
+        free = torch.ones(len(truths), dtype=torch.bool)
+        for b in boxes:
+            if not free.any():
+                break
+            iou = box_iou(b[None], truths)[0].masked_fill(~free, -1.0)
+            j = int(iou.argmax())
+            if iou[j] > 0.5:
+                free[j] = False
+                tps += 1
+    assert metrics.true_positives == tps and metrics.detections == n_det
+    assert metrics.recall == pytest.approx(tps / 2)
+    assert f"| recall | {metrics.recall:.3f} |" in metrics.table()
     metrics, rows = evaluate_loader(module, dm.loader("all"))
     assert metrics.images == 18 and metrics.truths == 12
     png = detections_png(rows, tmp_path / "dets.png", max_frames=6, columns=3, tile_width=160)
