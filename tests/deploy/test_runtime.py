@@ -339,3 +339,58 @@ def test_drive_in_lanecost_mode_runs_the_bundle(bundle: Path, tmp_path: Path) ->
 def test_drive_vision_mode_needs_a_bundle(tmp_path: Path) -> None:
     r = twopoint(None, "drive", "mode=follow", f"out={tmp_path / 'd'}")
     assert "bundle=" in error_line(r, "drive")
+
+
+# ----- what the vision runtime may know ----------------------------------------------------------
+def _vision_run(nets: tuple[Path, Path], msgs: list) -> tuple[VisionRuntime, list]:
+    """A follow-mode runtime (lane net and detector inline, so repeatable) over ``msgs``."""
+    from twopoint.deploy.onnx_models import DetectorOnnx
+
+    veh = VehicleConfig()
+    veh.runtime.mode, veh.runtime.detector_async = "follow", False
+    rt = VisionRuntime(
+        veh,
+        _controller(veh),
+        LaneCostOnnx(nets[0]),
+        CameraModel.autorally(),
+        DetectorOnnx(nets[1], conf_thresh=0.0),  # untrained: every frame yields a box
+    )
+    return rt, [(t, c) for t, c, _ in _drive_over(rt, msgs)]
+
+
+def test_vision_runtime_commands_do_not_depend_on_ground_truth(
+    nets: tuple[Path, Path], field_follow: FollowRun
+) -> None:
+    """The bag's /ground_truth/state given to the runtime or withheld: the same commands, and
+    nothing reachable from the runtime is an object of twopoint.sim."""
+    import gc
+
+    from twopoint.autorally import TOPIC_GROUND_TRUTH
+
+    topics = [TOPIC_IMAGE_COMPRESSED, TOPIC_IMU, TOPIC_WHEELS, TOPIC_GROUND_TRUTH]
+    every = list(read_messages(field_follow.bag, topics))
+    stop = every[0].t_ns + 4_000_000_000  # 4 s: past the rest, driving on the nets
+    every = [m for m in every if m.t_ns <= stop]
+    assert sum(m.topic == TOPIC_GROUND_TRUTH for m in every) > 100
+    rt, with_gt = _vision_run(nets, every)
+    _, without = _vision_run(nets, [m for m in every if m.topic != TOPIC_GROUND_TRUTH])
+    assert len(with_gt) > 100 and any(c.steering != 0.0 for _, c in with_gt)
+    assert with_gt == without
+
+    seen: set[int] = set()
+    todo: list[object] = [rt]
+    sim_objects = []
+    while todo:
+        o = todo.pop()
+        if id(o) in seen or isinstance(o, (type, type(gc))):
+            continue
+        seen.add(id(o))
+        mod = type(o).__module__ or ""
+        if mod.startswith("twopoint.sim"):
+            sim_objects.append(type(o).__qualname__)
+        if mod.startswith(("twopoint", "builtins", "collections")) or isinstance(
+            o, (dict, list, tuple, set)
+        ):
+            todo.extend(gc.get_referents(o))
+    assert len(seen) > 50  # the walk reached into the runtime (source, stack, controller, nets)
+    assert sim_objects == []

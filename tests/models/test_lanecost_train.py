@@ -65,11 +65,12 @@ def logged(out: Path, key: str) -> list[tuple[int, float]]:
 def test_datamodule_splits_by_manifest_and_caches(lanecost_runs: Path) -> None:
     dm = LaneCostDataModule(dirs=[str(lanecost_runs)], cache_dir=None)
     dm.setup("fit")
-    assert {s: d["runs"] for s, d in dm.summary().items()} == {
+    assert {s: d["runs"] for s, d in dm.summary().items() if s != "skipped"} == {
         "train": ["run_train"],
         "val": ["run_val"],
         "test": ["run_test"],
     }  # run_partial (no manifest) skipped
+    assert dm.summary()["skipped"] == {"damaged_frames": 0, "missing_frames": 0, "runs": {}}
     assert len(dm.datasets["train"]) == 24 and len(dm.datasets["val"]) == 8
     s = dm.datasets["train"][3]
     assert s["image"].shape == (3, 128, 160) and s["image"].dtype == torch.float32
@@ -168,7 +169,14 @@ def test_evaluate_writes_metrics_and_refuses_other_shapes(
     cfg = compose_train(lanecost_runs, tmp_path, f"ckpt={last}", "examples=2", name="eval")
     res = evaluate(cfg)
     assert res["data"]["test"] == {"runs": ["run_test"], "frames": 8}
-    assert 0.0 < res["metrics"]["score"] <= 1.0
+    # the same weights on the validation run: eval must give the figure training logged for
+    # them (two code paths, one answer), not merely a score in (0, 1]
+    cfg = compose_train(
+        lanecost_runs, tmp_path / "on_val", f"ckpt={last}", "split=val", name="eval"
+    )
+    on_val = evaluate(cfg)["metrics"]
+    for key in ("score", "l1"):
+        assert on_val[key] == pytest.approx(first["metrics"][f"val/{key}"], rel=1e-5), key
     assert (tmp_path / "metrics.json").is_file() and (tmp_path / "examples.png").is_file()
     wide = compose_train(
         lanecost_runs, tmp_path, f"ckpt={last}", "model.net.channels=8", name="eval"
