@@ -118,7 +118,7 @@ def test_evaluate_loader_table_and_png(
     assert metrics.images == 3 == len(rows) and metrics.truths == 2
     assert metrics.conf_thresh == 0.15
     # recall and precision recounted from the rows by an independent greedy match (torchvision's
-    # box_iou, best score first, one detection per truth, IoU > 0.5 as Darknet, scores above the cut)
+    # box_iou, best score first, one detection per truth, IoU above the TP limit, scores above the cut)
     from torchvision.ops import box_iou
 
     tps = n_det = 0
@@ -132,7 +132,7 @@ def test_evaluate_loader_table_and_png(
                 break
             iou = box_iou(b[None], truths)[0].masked_fill(~free, -1.0)
             j = int(iou.argmax())
-            if iou[j] > 0.5:
+            if iou[j] > metrics.iou_tp:
                 free[j] = False
                 tps += 1
     assert metrics.true_positives == tps and metrics.detections == n_det
