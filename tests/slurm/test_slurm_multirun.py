@@ -140,7 +140,8 @@ def test_corpus_runs_through_sbatch_equal_joblib(
         assert len(files) > 100
         for f in files:
             assert (a / f).read_bytes() == (b / f).read_bytes(), f
-        for name in ("boxes.json",):
-            assert (a / name).read_bytes() == (b / name).read_bytes()
+        boxes = [json.loads((d / "boxes.json").read_text()) for d in (a, b)]
+        for key in ("images", "annotations", "categories"):  # "info" names the run's own path
+            assert boxes[0][key] == boxes[1][key], key
         ma, mb = (json.loads((d / "manifest.json").read_text()) for d in (a, b))
         assert ma["counts"] == mb["counts"] and ma["split"] == mb["split"]
