@@ -214,13 +214,14 @@ def _bundle(inputs: dict[str, Path], out: Path, *extra: str) -> list[str]:
 
 
 def _files(bundle: Path) -> dict[str, str]:
-    """sha256 of a bundle's files, the manifest's creation time left out."""
+    """sha256 of a bundle's files, the manifest's creation time and name (out='s) left out."""
     out = {}
     for p in sorted(bundle.iterdir()):
         data = p.read_bytes()
         if p.name == "manifest.json":
             m = json.loads(data)
             m.pop("created", None)
+            m.pop("name", None)
             data = json.dumps(m, sort_keys=True).encode()
         out[p.name] = hashlib.sha256(data).hexdigest()
     return out
