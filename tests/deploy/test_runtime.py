@@ -41,6 +41,7 @@ from twopoint.deploy.runtime import (
     VisionRuntime,
     ground_range_m,
     lane_path,
+    lane_points,
     lookahead_angle,
     to_frame,
 )
@@ -192,28 +193,6 @@ def follow_labels(field_follow: FollowRun, tmp_path_factory: pytest.TempPathFact
     return label(field_follow, out, field_follow.gt, field_follow.lead_gt)
 
 
-def _pixels_key(rgb: np.ndarray) -> str:
-    return hashlib.sha1(np.ascontiguousarray(rgb).tobytes()).hexdigest()
-
-
-def _oracle_lane_net(d: Path):  # noqa: ANN202
-    """Lane net from the run's ground-truth labels: the cost map of the frame with these pixels."""
-    from twopoint.autolabel.costmap import decode_png16
-
-    coco = json.loads((d / "boxes.json").read_text())
-    cost_of = {}
-    for im in coco["images"]:
-        bgr = cv2.imread(str(d / im["file_name"]))
-        png = d / "costmaps" / f"{im['stamp_ns']}.png"
-        cost_of[_pixels_key(bgr[..., ::-1])] = decode_png16(png.read_bytes())
-
-    class Oracle:
-        def predict(self, rgb: np.ndarray) -> np.ndarray:
-            return cost_of[_pixels_key(rgb)]
-
-    return Oracle()
-
-
 def _oracle_detector(run: FollowRun, d: Path):  # noqa: ANN202
     """Detector from the run's ground-truth labels: the box of the frame with these pixels."""
     coco = json.loads((d / "boxes.json").read_text())
@@ -282,29 +261,52 @@ def test_lost_leading_car_falls_back_to_the_lane_net(
     assert all(r.box is None for r in rows if r.stamp_ns > last_seen + 0.6e9)
 
 
-def test_lane_track_on_a_field_run_agrees_with_each_frame_and_refuses_none(
+def test_lane_track_predicts_the_next_frame_of_a_field_run(
     field_follow: FollowRun, follow_labels: Path
 ) -> None:
-    """The runtime over a field-world run (its IMU, wheel speeds and frames) with the run's own
-    cost-map labels as the lane net: the lane track, carried by the car's measured motion from
-    frame to frame, reads the angles each correct frame gives (median within 0.3 deg near, 0.6
-    deg far), refuses no correct frame, and is what steers (features.filter=track)."""
-    veh = VehicleConfig()
-    rt = VisionRuntime(
-        veh, _controller(veh), _oracle_lane_net(follow_labels), CameraModel.autorally()
-    )
-    _drive_over(rt, _messages(field_follow.bag))
-    rows = [r for r in rt.source.done if math.isfinite(r.theta_near_rad)]
-    assert len(rows) > 400
-    near = np.array([(r.theta_near_track_rad, r.theta_near_raw_rad) for r in rows])
-    far = np.array([(r.theta_far_track_rad, r.theta_far_raw_rad) for r in rows])
-    for pair, tol in ((near, 0.3), (far, 0.6)):
-        ok = np.isfinite(pair).all(axis=1)
-        assert ok.mean() > 0.95
-        assert np.degrees(np.median(np.abs(pair[ok, 0] - pair[ok, 1]))) < tol
-    assert all(r.theta_near_rad == r.theta_near_track_rad for r in rows)
-    assert rt.source.tracks.lane.gated_frames == 0
-    assert rt.source.tracks.lane.resets == 0
+    """Over a field-world run (its IMU and wheel speeds as the car's node receives them; its
+    cost-map labels as the frames' maps) the lane track, carried by the car's dead reckoning,
+    predicts each next frame's angles to within 1 deg at 1 m and 0.5 deg at 3 m (median; the
+    localizer's labels and the odometry differ by about a centimetre) and refuses none of them;
+    without the motion the prediction is off by several degrees in the curves."""
+    from twopoint.autolabel.costmap import decode_png16
+    from twopoint.deploy.tracking import FeatureFilterConfig, FeatureTracks
+
+    stations = np.array([(r + 0.5) / 15.0 for r in range(3, 100, 3)])
+    cfg = CostMapFeatureConfig()
+    errors: dict[bool, list] = {True: [], False: []}
+    for moving in (True, False):
+        tr = FeatureTracks(FeatureFilterConfig(), stations, CameraModel.autorally(), 0.5)
+        if not moving:
+            tr.odom.motion = lambda a, b: (0.0, 0.0, 0.0)  # type: ignore[method-assign]
+        for m in _messages(field_follow.bag):
+            if m.topic != TOPIC_IMAGE_COMPRESSED:
+                tr.receive(m.topic, m.t_ns, m.msg)
+                continue
+            ex = stamp_ns(m.msg.header)
+            png = follow_labels / "costmaps" / f"{ex}.png"
+            if not png.is_file():
+                continue
+            meas = lane_points(decode_png16(png.read_bytes()), cfg)
+            if tr.lane.initialised and tr.lane_t_ns is not None:
+                pred = to_frame(tr.lane.path(), tr.odom.motion(tr.lane_t_ns, ex))
+                errors[moving].append(
+                    [
+                        lookahead_angle(pred, x).theta_rad
+                        - lookahead_angle(meas.path_m, x).theta_rad
+                        for x in (1.0, 3.0)
+                    ]
+                )
+            tr.on_lane(ex, meas)
+        if moving:
+            assert tr.lane.gated_frames == 0 and tr.lane.resets == 0
+    err = np.degrees(np.array(errors[True]))
+    ok = np.isfinite(err).all(axis=1)
+    assert ok.sum() > 400
+    med = np.median(np.abs(err[ok]), axis=0)
+    assert med[0] < 1.0 and med[1] < 0.5, med
+    still = np.degrees(np.array(errors[False]))
+    assert np.nanpercentile(np.abs(still), 95, axis=0).min() > 3.0
 
 
 # ----- the commands ----------------------------------------------------------------------------------
