@@ -347,8 +347,8 @@ def test_replay_writes_commands_and_one_row_per_frame(
         "lane_gated",
     ]
     # the bundle's default filter is the tracks: theirs are the angles that steered
-    steered = [r for r in rows if r["theta_near_rad"]]
-    assert steered and all(r["theta_near_rad"] == r["theta_near_track_rad"] for r in steered)
+    assert all(r["theta_near_rad"] == r["theta_near_track_rad"] for r in rows)
+    assert all(r["theta_far_rad"] == r["theta_far_track_rad"] for r in rows)
     stamps = [int(r["stamp_ns"]) for r in rows]
     assert stamps == sorted(stamps)
     assert all(float(r["latency_ms"]) > 0 for r in rows)
