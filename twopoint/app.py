@@ -82,6 +82,17 @@ _MAX_VALIDATED_JOBS = 64
 _PARTIAL = re.compile(r"^\.(?P<name>.+)\.partial$")
 
 
+def command_words(name: str) -> str:
+    """The command line words of config ``name`` (``autolabel export-mppi`` for
+    ``autolabel_export_mppi``), as the CLI table spells them."""
+    from twopoint.cli import COMMANDS  # the CLI table is the one map of commands
+
+    for words in COMMANDS:
+        if words.replace(" ", "_").replace("-", "_") == name:
+            return words
+    return name.replace("_", " ")
+
+
 def register_schema(name: str, schema: type, group: str | None = None) -> None:
     """Store ``schema`` in Hydra's ConfigStore as ``<name>_schema`` (in ``group`` if given)."""
     ConfigStore.instance().store(name=f"{name}_schema", node=schema, group=group)
@@ -95,7 +106,7 @@ def hydra_command(name: str, schema: type[C]) -> Callable[[Callable[[C], Any]], 
     on stderr and exit 2.
     """
     register_schema(name, schema)
-    prog = f"twopoint {name.replace('_', ' ')}"
+    prog = f"twopoint {command_words(name)}"
 
     def decorate(fn: Callable[[C], Any]) -> Callable[..., Any]:
         return hydra_app(

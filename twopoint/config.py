@@ -15,7 +15,7 @@ from hydra import compose as hydra_compose
 from hydra import initialize_config_module
 from omegaconf import OmegaConf
 
-from twopoint.app import refuse_unknown_keys
+from twopoint.app import command_words, refuse_unknown_keys
 
 CONFIG_MODULE = "twopoint.configs"
 
@@ -24,7 +24,7 @@ def command_module(name: str) -> str:
     """The module that registers config ``name`` (``localize_evaluate`` for ``localize evaluate``)."""
     from twopoint.cli import COMMANDS  # the CLI table is the one map of commands to modules
 
-    words = name.replace("_", " ")
+    words = command_words(name)
     if words not in COMMANDS:
         raise KeyError(f"no command config named {name!r}; known: {', '.join(COMMANDS)}")
     return COMMANDS[words][0].partition(":")[0]
@@ -35,5 +35,5 @@ def compose(name: str, overrides: Sequence[str] = ()) -> Any:
     importlib.import_module(command_module(name))
     with initialize_config_module(config_module=CONFIG_MODULE, version_base="1.3"):
         dcfg = hydra_compose(config_name=name, overrides=list(overrides))
-    refuse_unknown_keys(dcfg, f"twopoint {name.replace('_', ' ')}")
+    refuse_unknown_keys(dcfg, f"twopoint {command_words(name)}")
     return OmegaConf.to_object(dcfg)

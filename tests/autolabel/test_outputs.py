@@ -64,7 +64,8 @@ def test_export_mppi_reads_as_autorally_does(tmp_path: Path) -> None:
     assert at(0.0, 10.75) == pytest.approx(0.25, abs=0.02)  # half-way to the edge: (2*0.75/3)^2
     # AutoRally's maps: 1.0 at the boundary, above 1.0 outside it (the quadratic goes on)
     assert 0.9 < at(11.45, 0.0) < 1.0  # just inside the outer edge
-    assert at(11.6, 0.0) == pytest.approx((2 * 1.6 / 3) ** 2, abs=0.02)  # beyond it: 1.14
+    xc = x0 + (int((11.6 - x0) * ppm) + 0.5) / ppm  # the centre of the cell that holds x = 11.6
+    assert at(11.6, 0.0) == pytest.approx((2 * (xc - 10.0) / 3) ** 2, abs=0.01)  # beyond it: ~1.17
     assert at(0.0, 0.0) == pytest.approx((2 * 10.0 / 3) ** 2, rel=0.01)  # the infield
     res = twopoint(
         None, "autolabel", "export-mppi", f"centerline={csv}", f"out={out}", "margin_m=-1"

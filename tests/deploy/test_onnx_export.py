@@ -367,8 +367,10 @@ def test_int8_cost_map_stays_close(lane_onnx: Path, run_dir: Path) -> None:
     fp32 = LaneCostOnnx(lane_onnx).predict_batch(rgb)
     int8 = LaneCostOnnx(q).predict_batch(rgb)
     err = np.abs(int8 - fp32)
-    # measured: mean 2.2e-3, max 1.5e-2 (the map's std is 0.08)
-    assert err.mean() < 6e-3 and err.max() < 0.05, (err.mean(), err.max())
+    # measured: mean 2.2e-3, max 1.5e-2 on one machine; on another, with other int8 kernels,
+    # mean 3.6e-3, 99.9th percentile 3.9e-2, max 5.6e-2 (one pixel); the map's std is 0.08
+    q999 = float(np.quantile(err, 0.999))
+    assert err.mean() < 6e-3 and q999 < 0.05 and err.max() < 0.1, (err.mean(), q999, err.max())
     assert 0 < float(meta["int8_max_abs_diff"]) <= err.max() + 1e-6  # over 4 of these 6 frames
 
 

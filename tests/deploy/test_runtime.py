@@ -413,6 +413,64 @@ def test_drive_in_lanecost_mode_runs_the_bundle(bundle: Path, tmp_path: Path) ->
     assert (out / "trajectory.png").stat().st_size > 0
 
 
+@pytest.mark.slow
+def test_lane_drive_with_a_trained_tiny_net_stays_on_the_track(
+    field_follow: FollowRun, follow_labels: Path, tmp_path: Path
+) -> None:
+    """A small lane net trained (400 real steps) on one labelled 20 s field run drives that run's
+    world (paper_oval, seed 5) closed loop from its camera alone for 15 s: no boundary contact (the
+    drive fails on one) and within 0.45 m of the centerline on average (measured 0.29 m). A wrong
+    angle sign, camera model, cost-map row or latency carry puts the car off the track, and so
+    does a net that has not learned (the same net trained on the run drives seed 1, a world it
+    never saw, off the track: 20 s of data is not a corpus)."""
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "train").symlink_to(follow_labels, target_is_directory=True)
+    label(field_follow, data / "val", field_follow.gt, split="val")
+    train = tmp_path / "train"
+    r = twopoint(
+        None,
+        "train",
+        "model=lanecost",
+        f"data.dirs=[{data}]",
+        "trainer.max_steps=400",
+        "trainer.val_check_interval=400",
+        "trainer.num_sanity_val_steps=0",
+        "threads=1",
+        "seed=0",
+        f"out={train}",
+        timeout=900,
+    )
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((train / "train_summary.json").read_text())
+    assert summary["metrics"]["val/score"] > 0.9  # 1 - L1 over the cost map: it learned the lane
+    ckpt = summary["checkpoints"].get("last") or summary["checkpoints"]["best"]
+    onnx = tmp_path / "lanecost.onnx"
+    r = twopoint(None, "export", "model=lanecost", f"ckpt={ckpt}", f"out={onnx}", timeout=300)
+    assert r.returncode == 0, r.stderr
+    car = build_bundle(tmp_path / "bundle", onnx, None, VehicleConfig(), CameraModel.autorally())
+    out = tmp_path / "drive"
+    r = twopoint(
+        None,
+        "drive",
+        "mode=lanecost",
+        f"bundle={car}",
+        "duration_s=15",
+        "write_bag=false",
+        "world=field",
+        "track=paper_oval",
+        "seed=5",
+        "speed=3.0",
+        f"out={out}",
+        "progress=false",
+        timeout=900,
+    )
+    assert r.returncode == 0, r.stderr  # exit 2 had the car touched the boundary
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["boundary_contacts"] == 0
+    assert m["mean_abs_lateral_error_m"] < 0.45, m["mean_abs_lateral_error_m"]
+
+
 def test_drive_vision_mode_needs_a_bundle(tmp_path: Path) -> None:
     r = twopoint(None, "drive", "mode=follow", f"out={tmp_path / 'd'}")
     assert "bundle=" in error_line(r, "drive")
