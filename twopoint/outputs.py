@@ -264,6 +264,13 @@ def marked_as(out: Path, command: str) -> bool:
         return False
 
 
+def secondary_rank() -> bool:
+    """Whether this process is a rank other than 0 of a distributed job: one that Lightning's
+    launcher spawned (it sets ``LOCAL_RANK`` in the ranks it starts) or a task of ``srun``
+    (``SLURM_PROCID``). Such a rank re-runs the command line of rank 0, which owns the outputs."""
+    return any(os.environ.get(k, "0") not in ("", "0") for k in ("LOCAL_RANK", "SLURM_PROCID"))
+
+
 @contextmanager
 def run_dir(
     out: Path,
@@ -278,6 +285,9 @@ def run_dir(
     exist before, it is removed unless ``keep(out)`` (e.g. a resumable checkpoint is in it).
     ``prepare(out)``, called under the lock first, refuses or clears what is there.
     """
+    if secondary_rank():  # the primary rank holds the lock and owns the directory
+        yield
+        return
     check_parent_writable(out)
     if out.exists() and not out.is_dir():
         raise TwopointError(f"out={out}: exists and is not a directory")

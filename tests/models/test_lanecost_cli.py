@@ -73,7 +73,7 @@ def test_a_checkpoint_of_another_model_is_refused(lanecost_runs: Path, tmp_path:
         {"state_dict": {"w": torch.zeros(2)}, "hyper_parameters": {"model_name": "yolov2"}}, other
     )
     res = twopoint(
-        tmp_path, "eval", f"ckpt={other}", f"data.dirs=[{lanecost_runs}]", f"out={tmp_path}"
+        tmp_path, "eval", f"ckpt={other}", f"data.dirs=[{lanecost_runs}]", f"out={tmp_path / 'ev'}"
     )
     assert "a checkpoint of model yolov2, not lanecost" in error_line(res, "eval")
 
