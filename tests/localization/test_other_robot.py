@@ -218,12 +218,11 @@ def test_wrong_mount_is_flagged_in_one_warning_line(
     """The Jackal failure: the mount given as base_link axes (it is rotated) and the config's
     accelerometer density (10x too small) trusted over the odometry: the estimate runs away from
     the odometry, and the command says so in one line."""
-    stem, short = tmp_path / "wrong", tmp_path / "short.bag"
-    slice_bag(robot_bags["motion"], short, 10.0, 16.0)  # the runaway estimate is slow to solve
+    stem = tmp_path / "wrong"
     r = twopoint(
         None,
         "localize",
-        f"bag={short}",
+        f"bag={robot_bags['sliced']}",
         f"out={stem}",
         "estimator.progress=false",
         *BASE,

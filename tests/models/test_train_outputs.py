@@ -261,6 +261,7 @@ def test_bundle_build_faults(bundle_inputs: dict[str, Path], tmp_path: Path) -> 
     folder = tmp_path / "disk"
     got = full_disk(_bundle(bundle_inputs, folder / "b"), folder, small=16 << 10)
     assert got.first.rc == 2 and len(got.first.lines) == 1, got.first.lines
-    assert str(folder / "b") in got.first.lines[0]
+    line = got.first.lines[0]  # names the file being written when the disk filled
+    assert "No space left on device" in line and f"{folder}/.b.partial/" in line, line
     assert got.left == []
     assert got.second.rc == 0, got.second.lines
