@@ -51,13 +51,13 @@ def test_eval_from_shards_equals_eval_from_directories(box_run_factory, tmp_path
             f"data.dirs=[{data}]",
             f"ckpt={out / 'checkpoints' / 'last.ckpt'}",
             "split=val",
-            f"out={tmp_path / name}",
+            f"out={tmp_path / f'eval_{name}'}",
             "examples=0",
             *TINY,
             timeout=300,
         )
         assert res.returncode == 0, res.stderr
-        m = json.loads((tmp_path / name / "metrics.json").read_text())
+        m = json.loads((tmp_path / f"eval_{name}" / "metrics.json").read_text())
         assert m["data"]["test"]["frames"] == 7
         metrics[name] = m["metrics"]
     assert metrics["dirs"]["precision"] > 0
