@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import math
+import signal
 import threading
 import time
 from dataclasses import dataclass, fields
@@ -237,6 +238,11 @@ def run_car(cfg: RosCarConfig) -> int:
         raise TwopointError(
             f"no ROS master at {rosgraph.get_master_uri()} (start roscore, or set ROS_MASTER_URI)"
         )
+    # SIGINT / SIGTERM (Ctrl-C, roslaunch's shutdown) are the node's normal end: rospy's own
+    # handlers shut it down and the command exits 0; the CLI's one-line signal exit (130/143) is
+    # for commands that a signal cuts short (rospy chains to a previous handler unless ignored)
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
     rospy.init_node(cfg.name, anonymous=False)
     cfg = with_ros_params(cfg, rospy.get_param, rospy.has_param)
     node = CarNode(cfg, rospy, msgs)
