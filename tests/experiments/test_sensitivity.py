@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 from cli_helpers import twopoint
@@ -35,5 +36,6 @@ def test_delay_study_runs_both_arms_and_reports(tmp_path: Path) -> None:
     report = (out / "report.md").read_text()
     assert "ideal world" in report and "without any compensation" in report
     for m in runs:  # every arm's own figure in its cell (not the paper's constant)
-        assert f"{m['mean_abs_lateral_error_m']:.4f}, lock" in report, m["label"]
+        cell = rf"{m['mean_abs_lateral_error_m']:.4f}( \(\d+ contacts?\))?, lock"
+        assert re.search(cell, report), m["label"]
     assert (out / "delay.png").stat().st_size > 5000
