@@ -22,6 +22,7 @@ import pytest
 import torch
 from autolabel_helpers import FollowRun, label
 from cli_helpers import error_line, twopoint
+from leak_helpers import reachable_sim_objects
 
 from twopoint.autorally import (
     AXLE_HEIGHT_M,
@@ -498,8 +499,6 @@ def test_vision_runtime_commands_do_not_depend_on_ground_truth(
 ) -> None:
     """The bag's /ground_truth/state given to the runtime or withheld: the same commands, and
     nothing reachable from the runtime is an object of twopoint.sim."""
-    import gc
-
     from twopoint.autorally import TOPIC_GROUND_TRUTH
 
     topics = [TOPIC_IMAGE_COMPRESSED, TOPIC_IMU, TOPIC_WHEELS, TOPIC_GROUND_TRUTH]
@@ -512,20 +511,6 @@ def test_vision_runtime_commands_do_not_depend_on_ground_truth(
     assert len(with_gt) > 100 and any(c.steering != 0.0 for _, c in with_gt)
     assert with_gt == without
 
-    seen: set[int] = set()
-    todo: list[object] = [rt]
-    sim_objects = []
-    while todo:
-        o = todo.pop()
-        if id(o) in seen or isinstance(o, (type, type(gc))):
-            continue
-        seen.add(id(o))
-        mod = type(o).__module__ or ""
-        if mod.startswith("twopoint.sim"):
-            sim_objects.append(type(o).__qualname__)
-        if mod.startswith(("twopoint", "builtins", "collections")) or isinstance(
-            o, (dict, list, tuple, set)
-        ):
-            todo.extend(gc.get_referents(o))
-    assert len(seen) > 50  # the walk reached into the runtime (source, stack, controller, nets)
+    sim_objects, visited = reachable_sim_objects(rt)
+    assert visited > 50  # the walk reached into the runtime (source, stack, controller, nets)
     assert sim_objects == []

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from cli_helpers import twopoint
+from leak_helpers import reachable_sim_objects
 
 from twopoint.bags import bag_topics, read_messages
 from twopoint.config import compose
@@ -155,25 +156,9 @@ def test_commands_do_not_depend_on_the_ground_truth_topic(tmp_path: Path) -> Non
 
 def test_car_side_stack_holds_no_simulator_object(tmp_path: Path) -> None:
     """After a whole run, nothing reachable from the stack is an object of twopoint.sim."""
-    import gc
-
     stack, _ = _stack_and_run(tmp_path, to_car=False)
-    seen: set[int] = set()
-    todo: list[object] = [stack]
-    sim_objects = []
-    while todo:
-        o = todo.pop()
-        if id(o) in seen or isinstance(o, (type, type(gc))):
-            continue
-        seen.add(id(o))
-        mod = type(o).__module__ or ""
-        if mod.startswith("twopoint.sim"):
-            sim_objects.append(type(o).__qualname__)
-        if mod.startswith(("twopoint", "builtins", "collections")) or isinstance(
-            o, (dict, list, tuple, set)
-        ):
-            todo.extend(gc.get_referents(o))
-    assert len(seen) > 50  # the walk did reach into the stack (controller, estimator, configs)
+    sim_objects, visited = reachable_sim_objects(stack)
+    assert visited > 50  # the walk did reach into the stack (controller, estimator, configs)
     assert sim_objects == []
 
 
