@@ -165,7 +165,9 @@ def test_a_run_failing_midway_leaves_neither_follow_bag(tmp_path: Path) -> None:
         "progress=false",
     )
     _one_line_error(proc, "stalled")
-    assert out.is_dir() and list(out.iterdir()) == []  # both bags were open: no bag, no partial
+    # both bags were open: no bag, no partial, no lock; the directory the run made goes with them
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
 def test_a_run_by_laps_shows_its_bar_without_a_tqdm_warning(tmp_path: Path, sim_config) -> None:
