@@ -58,6 +58,9 @@ class CorpusConfig:
     sim_world: str = "field"  # the simulator's world=<ideal|field>
     survey_seed: int = 0
     survey_laps: float = 5.0  # the person's survey laps, averaged by `twopoint survey`
+    # a surveyed centerline CSV (`twopoint survey`'s) to label every run against: no survey is
+    # run (`twopoint demo` passes the one it surveyed); empty: survey the track first
+    centerline: str = ""
     out: str = "corpus"
     stride: int = 1
     n_jobs: int = 2  # joblib processes
@@ -180,6 +183,8 @@ def check_corpus(cfg: CorpusConfig) -> None:
     if cfg.sim_world not in ("ideal", "field"):
         raise TwopointError(f"sim_world={cfg.sim_world}: choose ideal or field")
     load_track(cfg.track)  # a bad name or CSV, in one line
+    if cfg.centerline:
+        load_track(cfg.centerline)  # missing or malformed: one line naming it
     root = Path(cfg.out) / cfg.track
     check_parent_writable(root / "survey")
     if root.exists() and not root.is_dir():
@@ -211,10 +216,11 @@ def make_corpus(cfg: CorpusConfig) -> list[Path]:
         raise TwopointError(f"survey_seed={cfg.survey_seed} is also a run seed; pick another")
     root = Path(cfg.out) / cfg.track
     survey = root / "survey"
-    survey.mkdir(parents=True, exist_ok=True)
+    root.mkdir(parents=True, exist_ok=True)
     log = root / "corpus.log"
-    centerline = survey / "centerline.csv"
+    centerline = Path(cfg.centerline) if cfg.centerline else survey / "centerline.csv"
     if not centerline.is_file():
+        survey.mkdir(parents=True, exist_ok=True)
         if not (survey / "survey.bag").is_file():
             run_or_raise(
                 [
@@ -224,6 +230,7 @@ def make_corpus(cfg: CorpusConfig) -> list[Path]:
                     f"seed={cfg.survey_seed}",
                     f"laps={cfg.survey_laps}",
                     f"world={cfg.sim_world}",
+                    "camera.enabled=false",  # the survey reads poses only
                     f"out={survey}",
                     "progress=false",
                     *cfg.sim_overrides,

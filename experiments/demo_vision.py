@@ -59,6 +59,7 @@ def run_vision_stages(cfg: Any, out: Path, runner: Any, centerline: Path, log: P
                 "scenarios=[solo,follow]",
                 f"laps={cfg.corpus_laps}",
                 f"sim_world={cfg.world_name}",
+                f"centerline={centerline.resolve()}",  # the demo's own survey, not a second one
             ],
             log,
         )

@@ -76,6 +76,20 @@ def stop(proc: subprocess.Popen[Any], timeout_s: float = 60.0) -> int:
     return int(proc.returncode)
 
 
+def stop_recorder(proc: subprocess.Popen[Any], bag: Path, timeout_s: float = 60.0) -> Path:
+    """Stop a ``rosbag record -O <bag>`` started with :func:`start`, and wait until the bag is
+    closed: ``rosbag record`` is a wrapper whose recorder child renames ``<bag>.active`` to the
+    bag after the wrapper itself has exited."""
+    stop(proc, timeout_s)
+    active = bag.with_name(bag.name + ".active")
+    t_end = time.monotonic() + timeout_s
+    while (active.exists() or not bag.exists()) and time.monotonic() < t_end:
+        time.sleep(0.1)
+    if not bag.is_file():
+        raise TwopointError(f"{bag}: rosbag record left no bag (see its log)")
+    return bag
+
+
 @dataclass
 class Roscore:
     """``with Roscore(log_dir) as core:`` a master at ``core.uri`` for the block's duration."""
@@ -227,7 +241,7 @@ def open_loop(bundle: str, bag: str, mode: str, out: Path, rate: float = 1.0) ->
         finally:
             stop(car)
             if rec is not None:
-                stop(rec)
+                stop_recorder(rec, out / "ros.bag")
     ref = commands(out / "replay" / "replay.bag", topic)
     got = commands(out / "ros.bag", topic)
     diff = steering_agreement(ref, got)

@@ -91,3 +91,13 @@ def field_follow(
     centerline = d / "paper_oval.csv"
     paper_oval().to_csv(centerline)
     return FollowRun(bag, lead, gt, lead_gt, centerline)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under pytest-xdist (``-n 2 --dist loadgroup``, pyproject's addopts) a module's tests stay
+    on one worker, so its module fixtures are made once; the SLURM tests share one group, so one
+    worker starts the one-node cluster (two slurmd of the same node name would fight)."""
+    for item in items:
+        path = Path(str(item.fspath))
+        group = "slurm" if path.parent.name == "slurm" else str(path)
+        item.add_marker(pytest.mark.xdist_group(group))

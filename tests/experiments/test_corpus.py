@@ -17,6 +17,7 @@ def test_corpus_of_two_runs(tmp_path: Path) -> None:
         "val_seeds=[4]",
         "scenarios=[follow]",
         "laps=0.25",
+        "survey_laps=1",  # the survey's accuracy is tests/localization/test_survey.py's
         "sim_world=ideal",
     ]
     res = twopoint(tmp_path, *args, timeout=600)

@@ -24,7 +24,9 @@ def _mean_abs_lateral_error(trace: Path) -> float:
 
 
 def _demo(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess[str]:
-    return twopoint(None, "demo", f"out={tmp_path}", "progress=false", *overrides, timeout=300)
+    return twopoint(
+        None, "demo", f"out={tmp_path}", "progress=false", "survey_laps=1", *overrides, timeout=300
+    )
 
 
 def test_demo_runs_every_stage_and_writes_the_report(tmp_path: Path) -> None:
@@ -65,6 +67,7 @@ def test_demo_vision_stages_run_and_a_stage_reruns_alone(tmp_path: Path) -> None
     out = tmp_path / "v"
     small = [
         "laps=1",
+        "survey_laps=1",
         "baselines=[]",
         "corpus_laps=0.4",
         "corpus_seeds=[1]",
@@ -83,6 +86,10 @@ def test_demo_vision_stages_run_and_a_stage_reruns_alone(tmp_path: Path) -> None
     assert (out / "bundle" / "manifest.json").is_file()
     assert (out / "train" / "lanecost" / "train_summary.json").is_file()
     assert any((out / "data").rglob("boxes.json"))
+    # the corpus labels against the demo's own survey instead of surveying again
+    assert not (out / "data" / "paper_oval" / "survey").exists()
+    man = json.loads(next((out / "data").rglob("manifest.json")).read_text())
+    assert man["centerline"]["path"] == str((out / "survey" / "centerline.csv").resolve())
     follow = json.loads((out / "drive_follow" / "metrics.json").read_text())
     assert follow["mode"] == "follow" and "lead_mean_abs_lateral_error_m" in follow
     assert f"{follow['lead_mean_abs_lateral_error_m']:.3f}" in report

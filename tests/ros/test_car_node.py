@@ -26,7 +26,7 @@ from twopoint.bags import COMPRESSED_IMAGE, AtomicBagWriter, msg, read_messages,
 from twopoint.camera import CameraModel
 from twopoint.deploy.bundle import build_bundle
 from twopoint.deploy.config import VehicleConfig
-from twopoint.experiments.ros_procs import commands, start, stop, wait_for_line
+from twopoint.experiments.ros_procs import commands, start, stop, stop_recorder, wait_for_line
 from twopoint.models.common.onnx_export import export_onnx
 from twopoint.models.lanecost.module import LaneCostModule
 
@@ -142,7 +142,7 @@ def test_faults_over_ros(
     finally:
         assert stop(car) == 0, (tmp_path / "car.log").read_text()
         if rec is not None:
-            stop(rec)
+            stop_recorder(rec, tmp_path / "cmd.bag")
     t, _, brake = commands(tmp_path / "cmd.bag", topic)
     assert len(t) > 150  # ~7 s at 40 Hz on the bag's clock
     assert np.all(np.diff(t) > 0)
