@@ -228,10 +228,21 @@ def signal_boundary(prog: str) -> Iterator[None]:
         _end_on_signal(prog, signals.received() or signum)
     except SystemExit:
         if signals.received() is None:
+            _ignore_from_now_on()
             raise
         _end_on_signal(prog, signals.received() or signal.SIGTERM)
     if signals.received() is not None:
         _end_on_signal(prog, signals.received() or signal.SIGTERM)
+    _ignore_from_now_on()
+
+
+def _ignore_from_now_on() -> None:
+    """The command has ended on its own (its outputs are in place or it has refused): a SIGINT /
+    SIGTERM from here on changes nothing. Ignored, because the interpreter's exit puts back the
+    default action of every handler Python set (not of an ignored signal), and a process killed in
+    its last milliseconds would report a finished job as killed (exit -15, no line)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def _end_on_signal(prog: str, signum: int) -> None:

@@ -179,7 +179,11 @@ class CarNode:
 
     # ----- the control step ---------------------------------------------------------------------
     def on_timer(self, event: Any) -> None:
-        t_ns = _ns(event.current_expected)
+        # the time this callback runs, not the one it was due: rospy.Timer adds one period per
+        # callback to current_expected, so a node whose callbacks run late (a frame's detector
+        # holding the lock) stamped its commands ever further in the past, and a robot that drops
+        # stale commands braked (ros sim in following mode: commands 2 s old after 193 s)
+        t_ns = _ns(event.current_real)
         if self.t0_ns is None:
             self.t0_ns = t_ns
         with self.lock:
