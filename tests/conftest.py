@@ -97,24 +97,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     """Under pytest-xdist (``-n 2 --dist loadgroup``, pyproject's addopts) a module's tests stay
     on one worker, so its module fixtures are made once; the SLURM tests share one group, so one
     worker starts the one-node cluster (two slurmd of the same node name would fight)."""
-
-    def group(item: pytest.Item) -> str:
-        path = Path(str(item.fspath))
-        return "slurm" if path.parent.name == "slurm" else str(path)
-
     for item in items:
-        item.add_marker(pytest.mark.xdist_group(group(item)))
-    # the longest groups first (a few minutes each on 2 cores), so neither worker is left with one
-    # at the end while the other idles; the rest keep their order
-    items.sort(key=lambda it: 0 if group(it).endswith(LONGEST_FIRST) else 1)
-
-
-LONGEST_FIRST = (
-    "slurm",
-    "experiments/test_demo.py",
-    "deploy/test_runtime.py",
-    "experiments/test_corpus.py",
-    "ros/test_open_loop.py",
-    "deploy/test_car_install.py",
-    "experiments/test_sensitivity.py",
-)
+        path = Path(str(item.fspath))
+        group = "slurm" if path.parent.name == "slurm" else str(path)
+        item.add_marker(pytest.mark.xdist_group(group))
