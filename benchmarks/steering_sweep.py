@@ -2,7 +2,7 @@
 
 ``python benchmarks/steering_sweep.py --bundle <dir> [--tracks paper_oval tight_peanut]
 [--seeds 0 1 2] [--variants nominal delay drop] [--laps 5] [--work <dir>] [--centerline
-TRACK=CSV ...]``
+TRACK=CSV ...] [--jobs N]``
 
 For every track and seed, ``twopoint drive`` (field world, ``--laps`` laps at 4 m/s, no bag) in
 centerline mode and in lane-cost and following mode with ``filter=none`` (each frame's own angles,
@@ -30,6 +30,7 @@ import platform
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -129,33 +130,51 @@ def main() -> None:
     ap.add_argument(
         "--centerline-only", action="store_true", help="only the reference drives (no bundle yet)"
     )
+    ap.add_argument("--jobs", type=int, default=1, help="drives run at once (one core each)")
     a = ap.parse_args()
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
     centerlines = dict(kv.split("=", 1) for kv in a.centerline)
-    rows: list[dict[str, Any]] = []
     t_start = time.perf_counter()
-    for seed in a.seeds:  # seed-major: a stopped sweep has every variant of the first seeds
-        for variant in a.variants:
-            for track in a.tracks:
-                cl_variant = "nominal" if variant == "drop" else variant
-                ref = drive(
-                    work, track, seed, cl_variant, "centerline", "", centerlines.get(track, ""), a
-                )
-                if track not in centerlines and ref.get("centerline"):
-                    centerlines[track] = ref["centerline"]
-                row: dict[str, Any] = {
-                    "track": track,
-                    "seed": seed,
-                    "variant": variant,
-                    "centerline": summarise(ref),
-                }
-                for mode, filt in [] if a.centerline_only else VISION:
-                    m = drive(work, track, seed, variant, mode, filt, centerlines.get(track, ""), a)
-                    row[f"{mode}_{filt}"] = summarise(m)
-                row["checks"] = checks(row)
-                rows.append(row)
-                write(a, rows, time.perf_counter() - t_start)
+    # seed-major: a stopped sweep has every variant of the first seeds
+    cells = [(s, v, t) for s in a.seeds for v in a.variants for t in a.tracks]
+    modes = [] if a.centerline_only else VISION
+
+    def drives_of(cell: tuple[int, str, str]) -> list[tuple[str, int, str, str, str]]:
+        seed, variant, track = cell
+        cl_variant = "nominal" if variant == "drop" else variant
+        return [(track, seed, cl_variant, "centerline", "")] + [
+            (track, seed, variant, mode, filt) for mode, filt in modes
+        ]
+
+    def run(d: tuple[str, int, str, str, str]) -> dict[str, Any]:
+        return drive(work, *d, centerlines.get(d[0], ""), a)
+
+    # a track without a given centerline is surveyed by its first centerline drive
+    for track in a.tracks:
+        if track not in centerlines:
+            first = next(d for c in cells for d in drives_of(c) if d[0] == track)
+            ref = run(first)
+            if ref.get("centerline"):
+                centerlines[track] = ref["centerline"]
+    todo = list(dict.fromkeys(d for c in cells for d in drives_of(c)))
+    with ThreadPoolExecutor(max_workers=max(1, a.jobs)) as pool:
+        done = dict(zip(todo, pool.map(run, todo), strict=True))
+    rows: list[dict[str, Any]] = []
+    for cell in cells:
+        seed, variant, track = cell
+        ds = drives_of(cell)
+        row: dict[str, Any] = {
+            "track": track,
+            "seed": seed,
+            "variant": variant,
+            "centerline": summarise(done[ds[0]]),
+        }
+        for d in ds[1:]:
+            row[f"{d[3]}_{d[4]}"] = summarise(done[d])
+        row["checks"] = checks(row)
+        rows.append(row)
+    write(a, rows, time.perf_counter() - t_start)
     table(rows)
     print(f"-> {a.json}")
 

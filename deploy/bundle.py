@@ -25,6 +25,7 @@ import json
 import os
 import re
 import shutil
+import sys
 import tarfile
 import tempfile
 import zlib
@@ -642,6 +643,7 @@ def load_vehicle_yaml(path: str | os.PathLike[str], where: str | None = None) ->
         raise TwopointError(f"{where}: not valid YAML ({_first_line(exc)})") from None
     if not isinstance(data, dict):
         raise TwopointError(f"{where}: expected a mapping of VehicleConfig keys")
+    _drop_retired(data, where)
     try:
         merged = OmegaConf.merge(OmegaConf.structured(VehicleConfig), OmegaConf.create(data))
         vehicle = OmegaConf.to_object(merged)
@@ -649,6 +651,31 @@ def load_vehicle_yaml(path: str | os.PathLike[str], where: str | None = None) ->
         raise TwopointError(f"{where}: {_omegaconf_line(exc)}") from None
     assert isinstance(vehicle, VehicleConfig)
     return vehicle
+
+
+# keys an earlier release wrote into vehicle.yaml whose setting no longer exists, and why
+RETIRED_KEYS = {
+    ("runtime", "features", "lead"): (
+        ("sigma_u_px", "sigma_v_px", "gate_chi2"),
+        "the earlier lead tracker's (one pixel's ray to the ground); the box model's defaults are used",
+    ),
+}
+
+
+def _drop_retired(data: dict[str, Any], where: str) -> None:
+    """Remove :data:`RETIRED_KEYS` from a loaded vehicle.yaml, saying so in one line on stderr."""
+    for path, (keys, why) in RETIRED_KEYS.items():
+        node: Any = data
+        for part in path:
+            node = node.get(part) if isinstance(node, dict) else None
+        if not isinstance(node, dict):
+            continue
+        found = [k for k in keys if k in node]
+        for k in found:
+            del node[k]
+        if found:
+            names = ", ".join(".".join((*path, k)) for k in found)
+            print(f"{where}: {names} ignored: {why}", file=sys.stderr)
 
 
 def _load_camera(path: Path, where: str) -> CameraModel:

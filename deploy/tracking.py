@@ -23,7 +23,7 @@ import numpy as np
 from twopoint.autorally import TOPIC_IMU, TOPIC_WHEELS
 from twopoint.camera import CameraModel
 from twopoint.control.lane_tracker import LaneMeasurement, LaneTracker, LaneTrackerConfig
-from twopoint.control.lead_tracker import LeadTracker, LeadTrackerConfig, box_ground_point
+from twopoint.control.lead_tracker import LeadTracker, LeadTrackerConfig
 from twopoint.control.odometry import Odometry, compose, relative_pose
 
 FILTERS = ("track", "none")
@@ -54,7 +54,7 @@ class FeatureTracks:
         self.camera = camera
         self.odom = Odometry()
         self.lane = LaneTracker(stations_m, cfg.lane)
-        self.lead = LeadTracker(cfg.lead, lead_timeout_s)
+        self.lead = LeadTracker(camera, cfg.lead, lead_timeout_s)
         self.lane_t_ns: int | None = None  # the lane track's time (the newest frame's exposure)
         self.last_gated = False  # whether the newest frame was refused
         self._lock = threading.Lock()
@@ -83,11 +83,8 @@ class FeatureTracks:
         self, exposure_ns: int, box_xyxy_px: tuple[float, float, float, float]
     ) -> None:
         """A detection box of the frame exposed at ``exposure_ns``."""
-        gp = box_ground_point(box_xyxy_px, self.camera, self.cfg.lead)
-        if gp is None:
-            return
         with self._lock:
-            self.lead.update(exposure_ns, gp[0], gp[1], self.odom.pose_at(exposure_ns))
+            self.lead.update(exposure_ns, box_xyxy_px, self.odom.pose_at(exposure_ns))
 
     def _to_action(self, t_ns: int, from_ns: int, motion: Motion) -> tuple[float, float, float]:
         """base_link when the command of tick ``t_ns`` acts, in its frame at ``from_ns``: the

@@ -327,6 +327,29 @@ def test_verify_refuses_a_resigned_vehicle_yaml_the_runtime_cannot_run(
     assert verify_bundle(b, contents=False).files  # the manifest alone still agrees
 
 
+def test_a_bundle_from_the_earlier_lead_tracker_loads_and_names_its_retired_keys(
+    tmp_path, inputs, camera, capsys
+) -> None:
+    """vehicle.yaml of a bundle built before the box-model lead tracker (sigma_u_px, sigma_v_px,
+    gate_chi2): loads with today's defaults for the lead track, one stderr line names the keys."""
+    b = _build(tmp_path / "bundle", inputs, camera)
+    text = (b / "vehicle.yaml").read_text()
+    old = "      sigma_px: 3.0\n"
+    assert old in text
+    retired = "      sigma_u_px: 2.5\n      sigma_v_px: 2.5\n      gate_chi2: 13.8\n"
+    (b / "vehicle.yaml").write_text(text.replace(old, retired, 1))
+    _rehash(b, "vehicle.yaml")
+    loaded = load_bundle(b)
+    assert loaded.vehicle.runtime.features.lead.sigma_px == 3.0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "runtime.features.lead.sigma_u_px" in err[0] and "gate_chi2" in err[0]
+    # a key no release wrote is still refused
+    (b / "vehicle.yaml").write_text(text.replace(old, "      sigma_w_px: 1.0\n", 1))
+    _rehash(b, "vehicle.yaml")
+    with pytest.raises(TwopointError, match=r"unknown key runtime.features.lead.sigma_w_px"):
+        load_bundle(b)
+
+
 def test_verify_refuses_swapped_models(tmp_path, inputs, camera) -> None:
     b = _build(tmp_path / "bundle", inputs, camera)
     lane, det = (b / "lanecost.onnx").read_bytes(), (b / "detector.onnx").read_bytes()

@@ -479,11 +479,14 @@ def test_drive_vision_mode_needs_a_bundle(tmp_path: Path) -> None:
 
 # ----- what the vision runtime may know ----------------------------------------------------------
 def _vision_run(nets: tuple[Path, Path], msgs: list) -> tuple[VisionRuntime, list]:
-    """A follow-mode runtime (lane net and detector inline, so repeatable) over ``msgs``."""
+    """A follow-mode runtime (lane net and detector inline, so repeatable) over ``msgs``. The
+    per-frame angles steer (``features.filter=none``; the tracks still run beside them): the
+    untrained detector's box is the whole image, which the lead track rightly refuses."""
     from twopoint.deploy.onnx_models import DetectorOnnx
 
     veh = VehicleConfig()
     veh.runtime.mode, veh.runtime.detector_async = "follow", False
+    veh.runtime.features.filter = "none"
     rt = VisionRuntime(
         veh,
         _controller(veh),

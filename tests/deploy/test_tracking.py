@@ -10,11 +10,10 @@ import numpy as np
 import pytest
 
 from twopoint.autolabel.costmap import CenterlineField
-from twopoint.autorally import AXLE_HEIGHT_M
-from twopoint.camera import CameraModel, project_world_points
+from twopoint.camera import CameraModel, car_box_px
 from twopoint.control.features import CostMapFeatureConfig
 from twopoint.control.lane_tracker import LaneTracker
-from twopoint.control.lead_tracker import LeadTracker, box_ground_point
+from twopoint.control.lead_tracker import REAR_M, LeadTracker, ground_point_m
 from twopoint.control.odometry import Odometry, relative_pose
 from twopoint.deploy.runtime import PATH_ROWS, PX_PER_M, lane_points, lookahead_angle
 from twopoint.poses import planar_matrix
@@ -136,54 +135,119 @@ def test_odometry_integrates_an_arc() -> None:
     assert dy == pytest.approx(R * (1 - math.cos(0.5)), abs=1e-3)
 
 
-def _box(cam: CameraModel, rear_base: np.ndarray) -> tuple[float, float, float, float]:
-    """A 0.6 m-wide, 0.4 m-tall box whose bottom edge is the rear's ground point."""
-    pts = np.array(
-        [
-            [rear_base[0], rear_base[1] + 0.3, -AXLE_HEIGHT_M],
-            [rear_base[0], rear_base[1] - 0.3, -AXLE_HEIGHT_M],
-            [rear_base[0], rear_base[1], -AXLE_HEIGHT_M + 0.4],
-        ]
-    )
-    uv, _ = project_world_points(cam, np.eye(4), pts)
-    return float(uv[0, 0]), float(uv[2, 1]), float(uv[1, 0]), float(uv[0, 1])
+def _box(
+    cam: CameraModel, ego: tuple[float, float, float], lead: tuple[float, float, float]
+) -> np.ndarray:
+    """The leading car's label box (its body's projection, clipped to the image) from the ego."""
+    b = car_box_px(cam, planar_matrix(*ego), planar_matrix(*lead))
+    assert b is not None
+    return np.clip(b, 0.0, [cam.width, cam.height, cam.width, cam.height])
+
+
+def _rear_in(ego: tuple[float, float, float], lead: tuple[float, float, float]) -> np.ndarray:
+    """The leading car's rear (centre of its rear face, on the ground) in the ego's base_link."""
+    x = lead[0] + REAR_M * math.cos(lead[2]) - ego[0]
+    y = lead[1] + REAR_M * math.sin(lead[2]) - ego[1]
+    c, s = math.cos(ego[2]), math.sin(ego[2])
+    return np.array([c * x + s * y, -s * x + c * y])
 
 
 def test_lead_track_filters_boxes_holds_through_misses_and_gates_a_false_box() -> None:
     """A leading car 3.5 m ahead drifting left at 0.5 m/s, both cars at 4 m/s on a straight, its
-    boxes jittered by 3 px: the track's ground point is closer to the truth than each box's; it is
-    carried through missed detections until the timeout; a box on the roadside is refused."""
+    boxes jittered by 3 px: the track's rear is closer to the truth than each box's bottom-centre
+    ray; it is carried through missed detections until the timeout; a box on the roadside is
+    refused."""
     cam = CameraModel.autorally()
     rng = np.random.default_rng(1)
-    tr = LeadTracker(timeout_s=0.5)
-    odo = (0.0, 0.0, 0.0)
+    tr = LeadTracker(cam, timeout_s=0.5)
     raw_err, trk_err = [], []
     dt = 50_000_000  # the detector at 20 Hz
+    drift = math.atan2(0.5, 4.0)
+
+    def lead_at(t_s: float) -> tuple[float, float, float]:
+        return 4.0 * t_s + 3.5 - REAR_M * math.cos(drift), 0.5 * t_s - 0.5, drift
+
     for k in range(60):
         t = k * dt
         ego = (4.0 * t * 1e-9, 0.0, 0.0)
-        lead = np.array([3.5, 0.5 * t * 1e-9 - 0.5])  # in base_link (the ego has yaw 0)
-        box = np.array(_box(cam, lead)) + rng.normal(0.0, 3.0, 4)
-        gp = box_ground_point(tuple(box), cam, tr.cfg)
-        assert gp is not None
-        assert tr.update(t, gp[0], gp[1], ego)
+        lead = lead_at(t * 1e-9)
+        box = _box(cam, ego, lead) + rng.normal(0.0, 3.0, 4)
+        assert tr.update(t, tuple(box), ego)
         if k >= 10:
-            raw_err.append(np.hypot(*(gp[0] - lead)))
-            trk_err.append(np.hypot(*(tr.position_in(t, ego) - lead)))
-        odo = ego
+            ray = ground_point_m(0.5 * (box[0] + box[2]), box[3], cam)
+            assert ray is not None
+            raw_err.append(np.hypot(*(np.array(ray) - _rear_in(ego, lead))))
+            trk_err.append(np.hypot(*(tr.position_in(t, ego) - _rear_in(ego, lead))))
     assert np.sqrt(np.mean(np.square(trk_err))) < 0.6 * np.sqrt(np.mean(np.square(raw_err)))
     t_last = 59 * dt
     # carried through the misses: 0.3 s on, where the car will be (CV), until the timeout
     t = t_last + 300_000_000
     ego = (4.0 * t * 1e-9, 0.0, 0.0)
     p = tr.position_in(t, ego)
-    assert tr.alive(t) and p == pytest.approx([3.5, 0.5 * t * 1e-9 - 0.5], abs=0.15)
+    assert tr.alive(t) and p == pytest.approx(_rear_in(ego, lead_at(t * 1e-9)), abs=0.15)
     assert not tr.alive(t_last + 600_000_000)
     # a box on the roadside 2 m to the right of the car, within the timeout: refused, counted
     t = t_last + 100_000_000
     ego = (4.0 * t * 1e-9, 0.0, 0.0)
-    gp = box_ground_point(_box(cam, np.array([3.0, -2.0])), cam, tr.cfg)
-    assert gp is not None
-    assert not tr.update(t, gp[0], gp[1], ego)
+    assert not tr.update(t, tuple(_box(cam, ego, (ego[0] + 3.4, -2.0, 0.0))), ego)
     assert tr.refused == 1 and tr.alive(t)
-    del odo
+    # a box as large as the image (an untrained net's) has no edge of a car: refused
+    assert not tr.update(t, (0.0, 0.0, float(cam.width), float(cam.height)), ego)
+    assert tr.refused == 2
+
+
+def test_lead_track_of_a_car_in_a_curve_is_not_biased_by_its_side() -> None:
+    """Both cars on a 5 m-radius circle at 4 m/s, the leading one 4.5 m of arc ahead (yawed 52 deg
+    to the ego), boxes jittered by 1 px: its box spans its side, so the bottom-centre ray misses its
+    rear by tens of cm; the track, which models the whole box and the turn, finds the rear within
+    6 cm once it has seen the turn for 2 s."""
+    cam = CameraModel.autorally()
+    rng = np.random.default_rng(2)
+    tr = LeadTracker(cam, timeout_s=0.5)
+    r, v, gap = 5.0, 4.0, 4.5
+
+    def on_circle(s_m: float) -> tuple[float, float, float]:
+        phi = s_m / r
+        return r * math.sin(phi), r - r * math.cos(phi), phi
+
+    ray_err, trk_err = [], []
+    for k in range(80):
+        t = k * 50_000_000
+        ego = on_circle(v * t * 1e-9)
+        lead = on_circle(v * t * 1e-9 + gap)
+        box = _box(cam, ego, lead) + rng.normal(0.0, 1.0, 4)
+        assert tr.update(t, tuple(box), ego)
+        if k >= 40:
+            ray = ground_point_m(0.5 * (box[0] + box[2]), box[3], cam)
+            assert ray is not None
+            ray_err.append(np.hypot(*(np.array(ray) - _rear_in(ego, lead))))
+            trk_err.append(np.hypot(*(tr.position_in(t, ego) - _rear_in(ego, lead))))
+    assert np.mean(ray_err) > 0.15
+    assert np.mean(trk_err) < 0.06
+
+
+def test_lead_track_rides_out_the_camera_pitching_on_its_suspension() -> None:
+    """The field world's car pitches on its suspension (about 3 Hz) and on the ground: the whole
+    box moves up and down together by +-15 px (about 2 deg), which the bottom-centre ray reads as
+    metres of range at 5 m. The track, whose box rows share that noise, refuses no box and keeps
+    the range within 0.3 m."""
+    cam = CameraModel.autorally()
+    rng = np.random.default_rng(3)
+    tr = LeadTracker(cam, timeout_s=0.5)
+    ray_range, trk_range = [], []
+    for k in range(100):
+        t = k * 50_000_000
+        ego = (4.0 * t * 1e-9, 0.0, 0.0)
+        lead = (ego[0] + 5.0 - REAR_M, 0.0, 0.0)
+        pitch_px = 15.0 * math.sin(2 * math.pi * 3.0 * t * 1e-9 + 0.3)
+        box = _box(cam, ego, lead) + np.array([0.0, pitch_px, 0.0, pitch_px])
+        box += rng.normal(0.0, 1.0, 4)
+        assert tr.update(t, tuple(box), ego)
+        if k >= 20:
+            ray = ground_point_m(0.5 * (box[0] + box[2]), box[3], cam)
+            ray_range.append(np.inf if ray is None else ray[0])
+            trk_range.append(tr.position_in(t, ego)[0])
+    true_range = _rear_in(ego, lead)[0]
+    assert np.ptp(ray_range) > 2.0
+    assert np.max(np.abs(np.array(trk_range) - true_range)) < 0.3
+    assert tr.refused == 0 and tr.restarts == 1
