@@ -96,25 +96,47 @@ class DelayEstimator:
         v = np.asarray(self._speed)
         if u.std() < cfg.min_steer_std_rad or v.min() < cfg.min_speed_mps:
             return None
-        sub = 10  # fine steps per tick
-        h = self.dt_s / sub
-        t_fine = np.arange(len(u) * sub) * h
         cands = np.arange(0.0, cfg.max_delay_s + 1e-9, cfg.step_s)
-        # the command acting at fine time t under delay D was issued at tick floor((t - D)/dt)
-        idx = np.floor((t_fine[None, :] - cands[:, None]) / self.dt_s + 1e-9).astype(int)
-        acting = np.where(idx >= 0, u[np.clip(idx, 0, len(u) - 1)], u[0])
-        a_s = math.exp(-h / self.tau_s)  # servo lag, then the chassis's yaw lag (first order each)
-        wheel = lfilter(
-            [1.0 - a_s], [1.0, -a_s], acting, axis=1, zi=np.full((len(cands), 1), u[0] * a_s)
-        )[0]
-        v_f = np.repeat(v, sub)
-        r_ss = v_f * np.tan(wheel) / (self.wb * self.us)
-        a_y = math.exp(-h / max(self.lag_s, 1e-6))
-        r_hat = lfilter([1.0 - a_y], [1.0, -a_y], r_ss, axis=1, zi=r_ss[:, :1] * a_y)[0]
-        at_ticks = r_hat[:, ::sub]
+        at_ticks = self._predicted_yaw_rates(u, v, cands)
         skip = int(math.ceil((cfg.max_delay_s + 0.2) / self.dt_s))  # filter start-up
         res = at_ticks[:, skip:] - r[None, skip:]
         res -= res.mean(axis=1, keepdims=True)
         sse = np.einsum("ij,ij->i", res, res)
         # the gyro reading is older than the tick: the delay it shows is that much too long
         return max(float(cands[int(np.argmin(sse))]) - float(np.mean(self._age)), 0.0)
+
+    def _predicted_yaw_rates(
+        self, u: np.ndarray, v: np.ndarray, cands: np.ndarray, shifted: bool = True
+    ) -> np.ndarray:
+        """The yaw rate (len(cands), len(u)) at the ticks under each candidate delay: the commands
+        ``u`` delayed, through the servo lag, ``v tan(delta) / (L (1 + K_us v^2))`` and the yaw lag,
+        on a grid ten times finer than the ticks. Where every candidate is a whole number of fine
+        steps (the defaults) the servo's output and its tangent are computed once and shifted
+        (the servo is linear and time-invariant, started at rest at ``u[0]``), which is the same
+        and a few times cheaper than filtering each delayed command; ``shifted=False`` filters each."""
+        sub = 10  # fine steps per tick
+        h = self.dt_s / sub
+        n = len(u) * sub
+        a_s = math.exp(-h / self.tau_s)  # servo lag, then the chassis's yaw lag (first order each)
+        steps = cands / h
+        whole = np.allclose(steps, np.round(steps), atol=1e-6)
+        if shifted and whole:
+            k = np.round(steps).astype(int)
+            acting0 = np.repeat(u, sub)  # no delay: tick i's command acts over its fine steps
+            w0 = lfilter([1.0 - a_s], [1.0, -a_s], acting0, zi=[u[0] * a_s])[0]
+            tan0 = np.tan(w0)
+            idx = np.arange(n)[None, :] - k[:, None]
+            tan_w = np.where(idx >= 0, tan0[np.clip(idx, 0, n - 1)], math.tan(u[0]))
+        else:
+            t_fine = np.arange(n) * h
+            # the command acting at fine time t under delay D was issued at tick floor((t - D)/dt)
+            idx = np.floor((t_fine[None, :] - cands[:, None]) / self.dt_s + 1e-9).astype(int)
+            acting = np.where(idx >= 0, u[np.clip(idx, 0, len(u) - 1)], u[0])
+            wheel = lfilter(
+                [1.0 - a_s], [1.0, -a_s], acting, axis=1, zi=np.full((len(cands), 1), u[0] * a_s)
+            )[0]
+            tan_w = np.tan(wheel)
+        r_ss = np.repeat(v, sub) * tan_w / (self.wb * self.us)
+        a_y = math.exp(-h / max(self.lag_s, 1e-6))
+        r_hat = lfilter([1.0 - a_y], [1.0, -a_y], r_ss, axis=1, zi=r_ss[:, :1] * a_y)[0]
+        return r_hat[:, ::sub]

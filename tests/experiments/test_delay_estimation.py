@@ -20,13 +20,15 @@ from twopoint.sim.world import ActuationConfig
 DT_S = 0.025
 
 
-def _estimate(delay_s: float, steer_sigma: float, seconds: float = 25.0) -> DelayEstimator:
+def _estimate(
+    delay_s: float, steer_sigma: float, seconds: float = 25.0, step_s: float = 0.0025
+) -> DelayEstimator:
     """Drive the simulated chassis open loop (a random smooth steering, 4 m/s) and fit its delay
     from what the car sees: the commands it sent, the gyro and the wheel speeds."""
     model = VehicleModelConfig()  # the car's nominal model, not the simulated one
     yr = yaw_response(model, 4.0)
     est = DelayEstimator(
-        DelayEstimationConfig(),
+        DelayEstimationConfig(step_s=step_s),
         DT_S,
         model.actuation_delay_s,
         model.servo_tau_s,
@@ -59,10 +61,23 @@ def _estimate(delay_s: float, steer_sigma: float, seconds: float = 25.0) -> Dela
 
 
 @pytest.mark.parametrize("delay_s", [0.03, 0.09])
-def test_the_fit_finds_the_delay(delay_s: float) -> None:
-    est = _estimate(delay_s, 0.6)
+@pytest.mark.parametrize("step_s", [0.0025, 0.004])  # whole fine steps (shifted), and not
+def test_the_fit_finds_the_delay(delay_s: float, step_s: float) -> None:
+    est = _estimate(delay_s, 0.6, step_s=step_s)
     assert est.fits > 10
     assert est.delay_s == pytest.approx(delay_s, abs=0.01)
+
+
+def test_shifting_the_servo_output_is_filtering_each_delayed_command() -> None:
+    """The fast path (the servo's output for no delay, shifted) gives the yaw rates of filtering
+    every candidate's delayed command, to rounding."""
+    est = _estimate(0.05, 0.6, seconds=6.0)
+    u, v = np.asarray(est._wheel), np.asarray(est._speed)
+    cands = np.arange(0.0, 0.25 + 1e-9, 0.0025)
+    fast = est._predicted_yaw_rates(u, v, cands)
+    each = est._predicted_yaw_rates(u, v, cands, shifted=False)
+    assert np.abs(each).max() > 0.1  # the car turned
+    np.testing.assert_allclose(fast, each, atol=1e-12)
 
 
 def test_without_steering_the_estimate_stays_nominal() -> None:
