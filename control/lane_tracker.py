@@ -162,13 +162,16 @@ class LaneTracker:
         self.frames += 1
         pts = np.asarray(meas.path_m, dtype=float).reshape(-1, 2)
         keep = (pts[:, 0] >= self.x[0] - 1e-9) & (pts[:, 0] <= self.x[-1] + 1e-9)
+        sig_all = point_sigma_m(meas.width_px, meas.contrast, cfg)
+        keep &= np.isfinite(pts).all(axis=1) & np.isfinite(sig_all)
         order = np.argsort(pts[keep, 0])
         xs, ys = pts[keep, 0][order], pts[keep, 1][order]
-        sig = point_sigma_m(meas.width_px, meas.contrast, cfg)[keep][order]
+        sig = sig_all[keep][order]
         if len(xs) < cfg.min_points:  # no lane in view: nothing to correct, nothing refused
             self.empty_frames += 1
             return LaneUpdate(0, 0, False, False)
-        restart = not self.initialised or self.refused_in_row >= cfg.reset_after
+        healthy = bool(np.all(np.isfinite(self.y)) and np.all(np.isfinite(self.P)))
+        restart = not self.initialised or self.refused_in_row >= cfg.reset_after or not healthy
         H = self._design(xs)
         R = self._noise(xs, sig)
         if restart:  # a smooth prior: a station between or just past measured ones is filled in
@@ -185,7 +188,16 @@ class LaneTracker:
             H, R, xs, ys = H[:n_ok], R[:n_ok, :n_ok], xs[:n_ok], ys[:n_ok]
         HP = H @ self.P
         S = HP @ H.T + R
-        G = np.linalg.solve(S, HP).T  # gain P H^T S^-1 (S, P symmetric)
+        try:
+            G = np.linalg.solve(S, HP).T  # gain P H^T S^-1 (S, P symmetric)
+        except np.linalg.LinAlgError:
+            if restart:  # the prior itself cannot take these points: refuse the frame
+                return self._refuse(len(xs))
+            # a state the frames drove into a corner (a hairpin): start over from this frame
+            self.initialised = False
+            self.resets += 1
+            self.frames -= 1  # counted again by the restart
+            return self.update(meas)
         self.y = self.y + G @ (ys - H @ self.y)
         I_GH = np.eye(len(self.x)) - G @ H
         P = I_GH @ self.P @ I_GH.T + G @ R @ G.T  # Joseph form

@@ -12,7 +12,7 @@ import pytest
 from twopoint.autolabel.costmap import CenterlineField
 from twopoint.camera import CameraModel, car_box_px
 from twopoint.control.features import CostMapFeatureConfig
-from twopoint.control.lane_tracker import LaneTracker
+from twopoint.control.lane_tracker import LaneMeasurement, LaneTracker
 from twopoint.control.lead_tracker import REAR_M, LeadTracker, ground_point_m
 from twopoint.control.odometry import Odometry, relative_pose
 from twopoint.deploy.runtime import PATH_ROWS, PX_PER_M, lane_points, lookahead_angle
@@ -251,3 +251,30 @@ def test_lead_track_rides_out_the_camera_pitching_on_its_suspension() -> None:
     assert np.ptp(ray_range) > 2.0
     assert np.max(np.abs(np.array(trk_range) - true_range)) < 0.3
     assert tr.refused == 0 and tr.restarts == 1
+
+
+def test_lane_track_restarts_from_a_state_that_is_no_longer_a_number(
+    circle_field: CenterlineField,
+) -> None:
+    """A field drive on tight_peanut crashed the runtime with LinAlgError (singular S) in the
+    lane track's update; whatever drove the state there, a non-finite state or a gain that cannot
+    be solved restarts the track from the frame, counted, instead of raising; a frame's
+    non-finite points are left out."""
+    rng = np.random.default_rng(5)
+    cfg = CostMapFeatureConfig()
+    tr = LaneTracker(STATIONS)
+    meas = lane_points(_noisy(circle_field.cost(planar_matrix(*_pose(0))), rng), cfg)
+    assert not tr.update(meas).gated
+    tr.P[3, :] = np.inf  # a state the frames drove into a corner
+    tr.P[:, 3] = np.inf
+    r = tr.update(meas)
+    assert r.reset and tr.resets == 1
+    assert np.isfinite(tr.P).all() and np.isfinite(tr.y).all()
+    assert np.isfinite(_angles(tr.path())).all() and len(tr.path()) > 10
+    bad = LaneMeasurement(
+        np.r_[meas.path_m[:1], [[np.nan, 0.1]], meas.path_m[1:]],
+        np.r_[meas.width_px[:1], [5.0], meas.width_px[1:]],
+        np.r_[meas.contrast[:1], [0.4], meas.contrast[1:]],
+    )
+    assert tr.update(bad).accepted == len(meas.path_m)
+    assert np.isfinite(tr.y).all()
