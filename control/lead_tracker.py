@@ -38,8 +38,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2
 
-from twopoint.autorally import AXLE_HEIGHT_M, BODY_BOX_MIN_BASE_M, car_box_corners_base
-from twopoint.camera import MIN_BOX_DEPTH_M, CameraModel, project_world_points
+from twopoint.autorally import AXLE_HEIGHT_M, BODY_BOX_MIN_BASE_M
+from twopoint.camera import CameraModel, car_boxes_px
+from twopoint.control.odometry import compose, relative_pose
 from twopoint.poses import planar_matrix
 
 REAR_M = float(BODY_BOX_MIN_BASE_M[0])  # the body's rear face in its base_link (x, m; negative)
@@ -77,11 +78,6 @@ def ground_point_m(u_px: float, v_px: float, camera: CameraModel) -> tuple[float
     t = (-AXLE_HEIGHT_M - o[2]) / d[2]
     x, y = float(o[0] + t * d[0]), float(o[1] + t * d[1])
     return (x, y) if x > 0 else None
-
-
-def _rot(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s], [s, c]])
 
 
 class LeadTracker:
@@ -144,17 +140,11 @@ class LeadTracker:
 
     def _boxes(self, xy: np.ndarray, yaw: float, ego: Pose2) -> np.ndarray | None:
         """The predicted boxes (k, 4: x0, y0, x1, y1) clipped to the image of the car at the
-        positions ``xy`` (k, 2) with heading ``yaw``, or None when one is behind the camera; the
-        projection of :func:`twopoint.camera.car_box_px`, all positions at once."""
-        c, s = math.cos(yaw), math.sin(yaw)
-        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        body = car_box_corners_base() @ rot.T
-        pts = body[None, :, :] + np.c_[xy, np.full(len(xy), AXLE_HEIGHT_M)][:, None, :]
-        uv, z = project_world_points(self.camera, planar_matrix(*ego), pts.reshape(-1, 3))
-        if np.any(z < MIN_BOX_DEPTH_M):
+        positions ``xy`` (k, 2) with heading ``yaw``, or None when one is behind the camera."""
+        cars = np.stack([planar_matrix(x, y, yaw) for x, y in xy])
+        b = car_boxes_px(self.camera, planar_matrix(*ego), cars)
+        if b is None:
             return None
-        uv = uv.reshape(len(xy), 8, 2)
-        b = np.c_[uv.min(axis=1), uv.max(axis=1)]
         w, h = float(self.camera.width), float(self.camera.height)
         return np.clip(b, 0.0, [w, h, w, h])
 
@@ -186,9 +176,9 @@ class LeadTracker:
         gp = ground_point_m(0.5 * (box[0] + box[2]), box[3], self.camera)
         if gp is None:
             return False
-        yaw = ego[2]
-        rear = np.array(ego[:2]) + _rot(ego[2]) @ np.array(gp)
-        xy = rear - REAR_M * np.array([math.cos(yaw), math.sin(yaw)])
+        yaw = ego[2]  # until the track has a velocity: the ego's heading
+        rear = compose(ego, (gp[0], gp[1], 0.0))
+        xy = np.array(compose(rear, (-REAR_M, 0.0, 0.0))[:2])
         info = np.eye(2) * 1e-6
         for _ in range(3):
             lin = self._linearised(xy, yaw, ego, box, used)
@@ -252,11 +242,8 @@ class LeadTracker:
         """The leading car's rear (ground point, centre of its rear face) predicted to ``t_ns``, in
         the frame of ``base_pose`` (base_link's odom pose at that time): (x forward, y left) m."""
         x, _ = self._predicted(t_ns)
-        yaw = self._heading(x)
-        rear = x[:2] + REAR_M * np.array([math.cos(yaw), math.sin(yaw)])
-        c, s = math.cos(base_pose[2]), math.sin(base_pose[2])
-        dx, dy = rear[0] - base_pose[0], rear[1] - base_pose[1]
-        return np.array([c * dx + s * dy, -s * dx + c * dy])
+        rear = compose((x[0], x[1], self._heading(x)), (REAR_M, 0.0, 0.0))
+        return np.array(relative_pose(base_pose, rear)[:2])
 
     def summary(self) -> dict[str, float]:
         return {

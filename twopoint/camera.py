@@ -270,11 +270,24 @@ def car_box_px(
     """The unclipped image box (x0, y0, x1, y1, px) of a car's body box (``car_box_corners_base``)
     at ``world_T_car`` seen from base_link at ``world_T_base``; None when a corner is behind the
     camera (nearer than ``MIN_BOX_DEPTH_M`` to its optical plane)."""
+    boxes = car_boxes_px(camera, world_T_base, world_T_car[None])
+    if boxes is None:
+        return None
+    x0, y0, x1, y1 = boxes[0]
+    return float(x0), float(y0), float(x1), float(y1)
+
+
+def car_boxes_px(
+    camera: CameraModel, world_T_base: np.ndarray, world_T_cars: np.ndarray
+) -> np.ndarray | None:
+    """:func:`car_box_px` of k car poses ``world_T_cars`` (k, 4, 4) at once: boxes (k, 4), or None
+    when a corner of any of them is behind the camera."""
     from twopoint.autorally import car_box_corners_base
 
-    corners = car_box_corners_base() @ world_T_car[:3, :3].T + world_T_car[:3, 3]
-    uv, z = project_world_points(camera, world_T_base, corners)
+    T = np.asarray(world_T_cars, dtype=float)
+    corners = np.einsum("kij,nj->kni", T[:, :3, :3], car_box_corners_base()) + T[:, None, :3, 3]
+    uv, z = project_world_points(camera, world_T_base, corners.reshape(-1, 3))
     if np.any(z < MIN_BOX_DEPTH_M):
         return None
-    (x0, y0), (x1, y1) = uv.min(axis=0), uv.max(axis=0)
-    return float(x0), float(y0), float(x1), float(y1)
+    uv = uv.reshape(len(T), -1, 2)
+    return np.c_[uv.min(axis=1), uv.max(axis=1)]

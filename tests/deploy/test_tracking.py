@@ -14,7 +14,7 @@ from twopoint.camera import CameraModel, car_box_px
 from twopoint.control.features import CostMapFeatureConfig
 from twopoint.control.lane_tracker import LaneMeasurement, LaneTracker
 from twopoint.control.lead_tracker import REAR_M, LeadTracker, ground_point_m
-from twopoint.control.odometry import Odometry, relative_pose
+from twopoint.control.odometry import Odometry, compose, relative_pose
 from twopoint.deploy.runtime import PATH_ROWS, PX_PER_M, lane_points, lookahead_angle
 from twopoint.poses import planar_matrix
 from twopoint.track import Track
@@ -146,10 +146,25 @@ def _box(
 
 def _rear_in(ego: tuple[float, float, float], lead: tuple[float, float, float]) -> np.ndarray:
     """The leading car's rear (centre of its rear face, on the ground) in the ego's base_link."""
-    x = lead[0] + REAR_M * math.cos(lead[2]) - ego[0]
-    y = lead[1] + REAR_M * math.sin(lead[2]) - ego[1]
-    c, s = math.cos(ego[2]), math.sin(ego[2])
-    return np.array([c * x + s * y, -s * x + c * y])
+    return np.array(relative_pose(ego, compose(lead, (REAR_M, 0.0, 0.0)))[:2])
+
+
+def _rear_errors(
+    cam: CameraModel,
+    tr: LeadTracker,
+    t_ns: int,
+    box: np.ndarray,
+    ego: tuple[float, float, float],
+    lead: tuple[float, float, float],
+) -> tuple[float, float]:
+    """How far from the true rear (m) the box's bottom-centre ray and the track put it."""
+    ray = ground_point_m(0.5 * (box[0] + box[2]), box[3], cam)
+    assert ray is not None
+    truth = _rear_in(ego, lead)
+    return (
+        float(np.hypot(*(np.array(ray) - truth))),
+        float(np.hypot(*(tr.position_in(t_ns, ego) - truth))),
+    )
 
 
 def test_lead_track_filters_boxes_holds_through_misses_and_gates_a_false_box() -> None:
@@ -174,10 +189,9 @@ def test_lead_track_filters_boxes_holds_through_misses_and_gates_a_false_box() -
         box = _box(cam, ego, lead) + rng.normal(0.0, 3.0, 4)
         assert tr.update(t, tuple(box), ego)
         if k >= 10:
-            ray = ground_point_m(0.5 * (box[0] + box[2]), box[3], cam)
-            assert ray is not None
-            raw_err.append(np.hypot(*(np.array(ray) - _rear_in(ego, lead))))
-            trk_err.append(np.hypot(*(tr.position_in(t, ego) - _rear_in(ego, lead))))
+            e_ray, e_trk = _rear_errors(cam, tr, t, box, ego, lead)
+            raw_err.append(e_ray)
+            trk_err.append(e_trk)
     assert np.sqrt(np.mean(np.square(trk_err))) < 0.6 * np.sqrt(np.mean(np.square(raw_err)))
     t_last = 59 * dt
     # carried through the misses: 0.3 s on, where the car will be (CV), until the timeout
@@ -218,10 +232,9 @@ def test_lead_track_of_a_car_in_a_curve_is_not_biased_by_its_side() -> None:
         box = _box(cam, ego, lead) + rng.normal(0.0, 1.0, 4)
         assert tr.update(t, tuple(box), ego)
         if k >= 40:
-            ray = ground_point_m(0.5 * (box[0] + box[2]), box[3], cam)
-            assert ray is not None
-            ray_err.append(np.hypot(*(np.array(ray) - _rear_in(ego, lead))))
-            trk_err.append(np.hypot(*(tr.position_in(t, ego) - _rear_in(ego, lead))))
+            e_ray, e_trk = _rear_errors(cam, tr, t, box, ego, lead)
+            ray_err.append(e_ray)
+            trk_err.append(e_trk)
     assert np.mean(ray_err) > 0.15
     assert np.mean(trk_err) < 0.06
 
