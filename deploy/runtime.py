@@ -43,7 +43,6 @@ from typing import Any, Protocol
 import numpy as np
 
 from twopoint.autorally import (
-    AXLE_HEIGHT_M,
     TOPIC_IMAGE_COMPRESSED,
     TOPIC_IMU,
     TOPIC_WHEELS,
@@ -60,6 +59,7 @@ from twopoint.control.features import (
     detection_feature,
 )
 from twopoint.control.lane_tracker import LaneMeasurement
+from twopoint.control.lead_tracker import ground_point_m
 from twopoint.control.prediction import PoseReading
 from twopoint.control.stack import CarStack, Tick
 from twopoint.deploy.config import MODES, VehicleConfig
@@ -242,14 +242,8 @@ def ground_range_m(box_xyxy_px: tuple[float, float, float, float], camera: Camer
     """Forward distance (m, base_link x) to where the box's bottom-centre pixel meets flat ground
     (z = -AXLE_HEIGHT_M in base_link); nan when that ray does not reach the ground ahead."""
     x0, _, x1, y1 = box_xyxy_px
-    ray_cam = np.linalg.solve(camera.K, np.array([0.5 * (x0 + x1), y1, 1.0]))
-    R, o = camera.base_T_cam[:3, :3], camera.base_T_cam[:3, 3]
-    d = R @ ray_cam
-    if d[2] >= -1e-6:
-        return math.nan
-    t = (-AXLE_HEIGHT_M - o[2]) / d[2]
-    x = float(o[0] + t * d[0])
-    return x if x > 0 else math.nan
+    p = ground_point_m(0.5 * (x0 + x1), y1, camera)
+    return math.nan if p is None else p[0]
 
 
 def to_frame(path_m: np.ndarray, motion: tuple[float, float, float]) -> np.ndarray:
