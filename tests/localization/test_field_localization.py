@@ -7,6 +7,7 @@ import copy
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from autolabel_helpers import FollowRun
 from cli_helpers import twopoint
@@ -14,7 +15,7 @@ from cli_helpers import twopoint
 from twopoint.bags import read_messages, slice_bag
 from twopoint.config import compose
 from twopoint.localization.dead_reckoning import dead_reckon
-from twopoint.localization.evaluate import first_pose_drift
+from twopoint.localization.evaluate import errors, first_pose_drift
 from twopoint.localization.mounting import resolve_mounting
 from twopoint.localization.pipeline import localize_samples, read_samples
 from twopoint.poses import read_ground_truth
@@ -52,6 +53,34 @@ def test_float_episodes_and_latency_are_counted(field_run: tuple[Path, Path]) ->
     assert rep["gps_fixes_by_status"].get("1", 0) == floats  # ... and counted by the localizer
     assert rep["gps_fixes_not_rtk_fixed"] == floats
     assert rep["gps_latency_ms"]["median"] == pytest.approx(50.0, abs=0.5)  # the receiver's 50 ms
+
+
+@pytest.mark.parametrize("mode, rmse_m, max_2s_m", [("batch", 0.03, 0.05), ("online", 0.05, 0.10)])
+def test_field_bag_sliced_in_motion_localises_from_its_first_second(
+    field_follow: FollowRun, tmp_path: Path, mode: str, rmse_m: float, max_2s_m: float
+) -> None:
+    """The follower's field bag cut 8 s in (at speed, in a curve's approach): horizontal RMSE over
+    the slice and the max in its first 2 s, with GPS (issue 17's lines; the estimate starts from
+    what the slice's first second says, not from rest)."""
+    cut = tmp_path / "sliced.bag"
+    slice_bag(field_follow.bag, cut, 8.0)
+    gt = read_ground_truth(cut)
+    speed0_mps = float(np.hypot(*gt.velocity_world[0, :2]))
+    assert speed0_mps > 2.0  # the slice starts in motion
+    cfg = compose("localize", ["bag=x", "out=y", "estimator.progress=false"])
+    samples, parser = read_samples(cut, cfg.sensors, progress=False)
+    tr = localize_samples(samples, parser, cfg.sensors, cfg.estimator, mode).trajectory
+    t_est, t_gt = tr.t_ns * 1e-9, gt.t_ns * 1e-9
+    whole = errors(t_est, tr.world_T_base, t_gt, gt.world_T_base)
+    t0 = t_est[0] - t_gt[0]
+    first = errors(t_est, tr.world_T_base, t_gt, gt.world_T_base, window_s=(t0, t0 + 2.0))
+    print(
+        f"\n{mode}: RMSE {whole['horizontal_rmse_m']:.3f} m, first 2 s max "
+        f"{first['horizontal_max_m']:.3f} m (start at {speed0_mps:.2f} m/s)"
+    )
+    assert whole["coverage"] > 0.95
+    assert whole["horizontal_rmse_m"] <= rmse_m
+    assert first["horizontal_max_m"] <= max_2s_m
 
 
 def _no_gps_and_dead_reckoning(bag: Path) -> tuple[float, float, float]:
