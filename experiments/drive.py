@@ -30,6 +30,7 @@ from twopoint.experiments.loop import LoopConfig, LoopResult, run_loop
 from twopoint.experiments.metrics import RunMetrics, distance_to_recent_path, score_run
 from twopoint.experiments.plots import plot_signals, plot_trajectory
 from twopoint.localization.config import EstimatorConfig, SensorsConfig
+from twopoint.sim.car_identity import TRUTH_FILE
 from twopoint.sim.tracks import load_track
 from twopoint.sim.world import WorldConfig
 from twopoint.track import Track
@@ -344,5 +345,7 @@ def _drive(
         **extra,
         "files": files,
     }
+    write_json(out / TRUTH_FILE, result.truth)  # for evaluation only: the car side never reads it
+    files["truth"] = str(out / TRUTH_FILE)
     write_json(out / "metrics.json", report)
     return DriveOutcome(metrics, result, source, out, files)

@@ -41,6 +41,7 @@ from twopoint.control.prediction import PoseReading
 from twopoint.control.stack import CarStack, FeatureSource
 from twopoint.errors import TwopointError
 from twopoint.poses import odometry_pose, planar_of, quat_from_yaw
+from twopoint.sim.car_identity import draw_car, truth_record
 from twopoint.sim.rig import CarRig, InitialState
 from twopoint.sim.scenario import Car, build_cars
 from twopoint.sim.terrain import Ground
@@ -180,6 +181,7 @@ class LoopResult:
     commands: list[ChassisCommand] = field(default_factory=list)  # one per tick, as sent
     wall_s: float = 0.0
     stats: dict[str, Any] = field(default_factory=dict)
+    truth: dict[str, Any] = field(default_factory=dict)  # the car as drawn (sim/car_identity.py)
 
 
 def run_loop(
@@ -217,16 +219,27 @@ def run_loop(
             raise TwopointError(f"scene={scene}: expected solo or follow")
         cars = build_cars(scene, true_track, world, seed, start_s_m=s0)
         rig, lead = cars[-1].rig, (cars[0] if scene == "follow" else None)
+        identity = cars[-1].identity
+        assert identity is not None
     else:
+        cam = world.camera
+        identity = draw_car(
+            world.car_id, world.car_draw, world.vehicle, world.actuation, cam.width, cam.height
+        )
         rig = CarRig(
             true_track,
-            world.vehicle,
+            identity.vehicle,
             sensor_config(world),
             g_sim,
             InitialState.on_track(true_track, s0),
             actuation=world.actuation,
             ground=Ground(world.terrain, world.surface, g_ground, world.vehicle),
+            drawn_actuation=identity.actuation,
+            steering_gain=identity.steering_gain,
         )
+    truth = truth_record(
+        identity, world.actuation, rig.drawn_actuation, world.camera.width, world.camera.height
+    )
     gt_to_car = cfg.ground_truth_to_car or cfg.pose_source == "ground_truth"
     L = true_track.length_m
     t_max = (
@@ -337,6 +350,7 @@ def run_loop(
             "servo_tau_s": rig.params.servo_tau_s,
             **stack.info(),
         },
+        truth=truth,
     )
 
 

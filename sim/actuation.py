@@ -4,7 +4,8 @@ A command issued at t reaches the chassis at t + delay (compute, serial link, th
 loop); until then the previous one holds. The steering it carries then passes the servo's
 deadband (a change smaller than the deadband does not move the servo), the linkage's backlash (a
 play operator: the wheels follow the servo only once the play is taken up) and the trim (an
-offset of the straight-ahead wheel angle). The servo's time constant is the vehicle's, scaled by
+offset of the straight-ahead wheel angle); a drawn car's linkage scales the servo's angle by its
+steering gain before the trim (sim/car_identity.py). The servo's time constant is the vehicle's, scaled by
 a per-run factor. Delay, trim and the tau factor are drawn per run from the rig's generator.
 """
 
@@ -53,8 +54,17 @@ def draw_actuation(cfg: ActuationConfig, rng: np.random.Generator) -> DrawnActua
 class Actuator:
     """Delay line and steering mechanics of one car (commands in AutoRally units, +1 right)."""
 
-    def __init__(self, cfg: ActuationConfig, drawn: DrawnActuation, max_steer_deg: float) -> None:
+    def __init__(
+        self,
+        cfg: ActuationConfig,
+        drawn: DrawnActuation,
+        max_steer_deg: float,
+        steering_gain: float = 1.0,
+    ) -> None:
+        if not steering_gain > 0:
+            raise TwopointError(f"steering gain {steering_gain}: must be positive")
         self.cfg, self.drawn = cfg, drawn
+        self.gain = float(steering_gain)  # servo -> wheel angle (a drawn car's linkage)
         self.delay_ns = round(drawn.delay_s * 1e9)
         max_steer = math.radians(max_steer_deg)
         self._trim = drawn.trim_rad / max_steer  # command units
@@ -87,4 +97,5 @@ class Actuator:
             self._wheels = self._servo - self._half_play
         elif self._wheels - self._servo > self._half_play:
             self._wheels = self._servo + self._half_play
-        return min(max(self._wheels - self._trim, -1.0), 1.0)
+        wheels = self._wheels if self.gain == 1.0 else self.gain * self._wheels
+        return min(max(wheels - self._trim, -1.0), 1.0)

@@ -37,7 +37,7 @@ from twopoint.autorally import ChassisCommand
 from twopoint.bags import chassis_command
 from twopoint.poses import planar_matrix
 from twopoint.sim import sensors as S
-from twopoint.sim.actuation import Actuator, draw_actuation
+from twopoint.sim.actuation import Actuator, DrawnActuation, draw_actuation
 from twopoint.sim.terrain import (
     BodyKinematics,
     Ground,
@@ -95,6 +95,8 @@ class CarRig:
         camera_thread: bool = True,
         actuation: ActuationConfig | None = None,
         ground: Ground | None = None,
+        drawn_actuation: DrawnActuation | None = None,
+        steering_gain: float = 1.0,
     ) -> None:
         self.track = track
         # uneven ground / dirt patches (sim/terrain.py); None: flat uniform ground, planar truth
@@ -103,10 +105,12 @@ class CarRig:
         g_imu, g_gps, g_wheel = rng.spawn(3)
         (g_act,) = rng.spawn(1)  # after the sensors' streams, which it leaves as they were
         act_cfg = actuation if actuation is not None else ActuationConfig()
-        self.drawn_actuation = draw_actuation(act_cfg, g_act)
+        # a drawn car brings its own (sim/car_identity.py); the run's stream is drawn either way
+        per_run = draw_actuation(act_cfg, g_act)
+        self.drawn_actuation = drawn_actuation if drawn_actuation is not None else per_run
         tau = params.servo_tau_s * self.drawn_actuation.servo_tau_scale
         self.params = params if tau == params.servo_tau_s else replace(params, servo_tau_s=tau)
-        self.actuator = Actuator(act_cfg, self.drawn_actuation, params.max_steer_deg)
+        self.actuator = Actuator(act_cfg, self.drawn_actuation, params.max_steer_deg, steering_gain)
         self.vehicle = Vehicle(
             self.params, initial.x_m, initial.y_m, initial.yaw_rad, initial.vx_mps
         )

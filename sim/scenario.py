@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twopoint.errors import TwopointError
+from twopoint.sim.car_identity import DrawnCar, draw_car
 from twopoint.sim.drivers import FollowDriver, HumanDriver, PathDriver, SurveyDriver
 from twopoint.sim.rig import CarRig, InitialState, Message
 from twopoint.sim.sensors import CameraSensor
@@ -40,6 +41,7 @@ class Car:
     others: list[CarRig] = field(default_factory=list)
     start_lateral_m: float = 0.0  # where the person put the car: left of the centerline ...
     start_heading_rad: float = 0.0  # ... and its heading error (left positive)
+    identity: DrawnCar | None = None  # the recorded car's draw (car_id); None for other cars
 
 
 def start_pose(
@@ -83,27 +85,37 @@ def build_cars(
     ground = Ground(world.terrain, world.surface, g_ground, vehicle)
     ego_start, ego_lat, ego_head = start_pose(track, start_s_m, world, g_start_ego)
 
+    # the recorded car is the physical car car_id names (the leading car stays the nominal one)
+    ego = draw_car(
+        world.car_id, world.car_draw, vehicle, world.actuation, camera.width, camera.height
+    )
+
+    def ego_rig(rng: np.random.Generator, start: InitialState, cam: CameraSensor | None) -> CarRig:
+        return CarRig(
+            track,
+            ego.vehicle,
+            sensors,
+            rng,
+            start,
+            cam,
+            actuation=world.actuation,
+            ground=ground,
+            drawn_actuation=ego.actuation,
+            steering_gain=ego.steering_gain,
+        )
+
     def make_camera(rng: np.random.Generator) -> CameraSensor | None:
         if not camera.enabled:
             return None
         try:
-            return CameraSensor(track, camera, rng)
+            return CameraSensor(track, camera, rng, ego.camera)
         except ImportError as exc:
             raise TwopointError(
                 f"camera.enabled=true but the camera renderer is unavailable: {exc}"
             ) from None
 
     if scenario in ("survey", "solo"):
-        rig = CarRig(
-            track,
-            vehicle,
-            sensors,
-            ego_rig_rng,
-            ego_start,
-            make_camera(ego_cam_rng),
-            actuation=world.actuation,
-            ground=ground,
-        )
+        rig = ego_rig(ego_rig_rng, ego_start, make_camera(ego_cam_rng))
         drv: PathDriver
         if scenario == "survey":
             people = world.people
@@ -117,7 +129,7 @@ def build_cars(
             )
         else:
             drv = HumanDriver(track, vehicle, driver, ego_drv_rng)
-        return [Car(scenario, rig, drv, start_lateral_m=ego_lat, start_heading_rad=ego_head)]
+        return [Car(scenario, rig, drv, [], ego_lat, ego_head, ego)]
 
     lead_rig_rng, lead_drv_rng = g_lead.spawn(2)
     lead_start, lead_lat, lead_head = start_pose(
@@ -133,22 +145,13 @@ def build_cars(
         ground=ground,
     )
     lead_drv = HumanDriver(track, vehicle, driver, lead_drv_rng)
-    ego_rig = CarRig(
-        track,
-        vehicle,
-        sensors,
-        ego_rig_rng,
-        ego_start,
-        make_camera(ego_cam_rng),
-        actuation=world.actuation,
-        ground=ground,
-    )
+    follower = ego_rig(ego_rig_rng, ego_start, make_camera(ego_cam_rng))
     ego_drv = FollowDriver(
         track, vehicle, driver, ego_drv_rng, lead=lambda: (lead_drv.s_m, lead_rig.vehicle.s[3])
     )
     return [
         Car("follow_lead", lead_rig, lead_drv, [], lead_lat, lead_head),
-        Car("follow", ego_rig, ego_drv, [lead_rig], ego_lat, ego_head),
+        Car("follow", follower, ego_drv, [lead_rig], ego_lat, ego_head, ego),
     ]
 
 

@@ -619,14 +619,22 @@ class CameraSensor:
     after its exposure; the rig emits the frame then.
     """
 
-    def __init__(self, track: Any, cfg: CameraConfig, rng: np.random.Generator) -> None:
+    def __init__(
+        self, track: Any, cfg: CameraConfig, rng: np.random.Generator, true_model: Any = None
+    ) -> None:
         from twopoint.camera import CameraModel
         from twopoint.sim.image_effects import ImageEffects, any_effect
+        from twopoint.sim.lens import LensWarp
         from twopoint.sim.lighting import Lighting
         from twopoint.sim.render import CameraRenderer
 
         self.cfg = cfg
+        # what the camera driver publishes (CameraInfo): the nominal AutoRally calibration
         self.model = CameraModel.autorally(cfg.width, cfg.height)
+        # what the camera is (a drawn car's, sim/car_identity.py): rendered, never published
+        self.true_model = true_model if true_model is not None else self.model
+        self.lens = LensWarp(self.true_model) if np.any(self.true_model.D) else None
+        drawn = self.lens.canvas if self.lens is not None else self.true_model
         g_light, g_render, self.rng = rng.spawn(3)
         # after the existing streams, which stay as they were
         g_effects, self._g_delay = rng.spawn(2)
@@ -635,13 +643,13 @@ class CameraSensor:
         self.lighting = lighting
         self.renderer = CameraRenderer(
             track,
-            self.model,
+            drawn,
             lighting,
             int(g_render.integers(2**31)),
             cloud_shadows=cfg.cloud_shadows,
             shadow_rng=g_shadow,
         )
-        self.effects = ImageEffects(cfg, self.model, g_effects) if any_effect(cfg) else None
+        self.effects = ImageEffects(cfg, drawn, g_effects) if any_effect(cfg) else None
         lo, hi = (float(v) for v in cfg.latency_s)
         if not 0.0 <= lo <= hi:
             raise TwopointError(f"camera.latency_s: [{lo}, {hi}] must be 0 <= lo <= hi")
@@ -664,6 +672,8 @@ class CameraSensor:
         if self.effects is not None:  # blur and gains band by band as the renderer draws
             self.effects.begin(t_ns, world_T_base)
         img = self.renderer.render(world_T_base, others, self.rng, post=self.effects)
+        if self.lens is not None:
+            img = self.lens.apply(img)
         if self.cfg.raw:
             frame, topic = encode_raw(img, t_ns), TOPIC_IMAGE_RAW
         else:

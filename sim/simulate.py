@@ -3,7 +3,8 @@
 ``twopoint simulate scenario=solo laps=2 seed=0 track=paper_oval out=runs/`` writes
 ``runs/solo.bag``; ``scenario=follow`` writes ``follow.bag`` (trailing car, its camera sees the
 lead) and ``follow_lead.bag`` (the leading car's sensors and ground truth, same clock). Both bags
-appear only when both are complete. ``duration_s=20`` overrides ``laps`` for short runs.
+appear only when both are complete, then ``truth.json`` (the recorded car as drawn,
+sim/car_identity.py: for evaluation only). ``duration_s=20`` overrides ``laps`` for short runs.
 """
 
 from __future__ import annotations
@@ -16,9 +17,11 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from twopoint.atomic import write_json
 from twopoint.bags import AtomicBagWriter
 from twopoint.errors import TwopointError
 from twopoint.sim import scenario as sc
+from twopoint.sim.car_identity import TRUTH_FILE, truth_record
 from twopoint.sim.sensors import parse_outages
 from twopoint.sim.tracks import load_track
 from twopoint.sim.world import WorldConfig
@@ -68,6 +71,22 @@ def _check(cfg: SimulateConfig) -> None:
     parse_outages(cfg.gps.outages)
 
 
+def write_truth(out: Path, ego: sc.Car, world: WorldConfig, bags: list[Path]) -> Path:
+    """``<out>/truth.json``: the recorded car as drawn (sim/car_identity.py), for evaluation
+    only; the car side, autolabel and training never read it. One per directory: the last run's."""
+    assert ego.identity is not None
+    record = truth_record(
+        ego.identity,
+        world.actuation,
+        ego.rig.drawn_actuation,
+        world.camera.width,
+        world.camera.height,
+    )
+    record["bags"] = [p.name for p in bags]
+    write_json(out / TRUTH_FILE, record)
+    return out / TRUTH_FILE
+
+
 def simulate(cfg: SimulateConfig) -> list[Path]:
     """Run the scenario and write its bag(s); returns their paths (ego car last)."""
     _check(cfg)
@@ -98,6 +117,7 @@ def simulate(cfg: SimulateConfig) -> list[Path]:
                         bar.update(progress - shown)
                         shown = progress
                 bar.update(max(total - shown, 0.0))
+        write_truth(Path(cfg.out), cars[-1], cfg, paths)
     except BaseException:
         # ExitStack renames the bags one after the other: if a later one failed, none may stay
         for p in paths:

@@ -86,10 +86,39 @@ class PeopleConfig:
 
 
 @dataclass
+class CarDrawConfig:
+    """Ranges of a drawn car (uniform in [lo, hi] for factors, in [-x, +x] for offsets).
+
+    Chassis: cornering stiffness per axle (a factor on the tyres' B: slope at zero slip, same
+    peak), mass, yaw inertia, the CG's shift along the wheelbase (forward positive, m), the
+    steering gain (servo to wheel angle). Camera: mount roll, pitch, yaw (deg) and translation
+    (m, per axis) about the nominal mount, focal length (relative, fx and fy each), principal
+    point (px, each), radial distortion k1 and k2 = ``k2_over_fold`` x 9 k1^2 / 20 (the smallest
+    k2 that keeps r (1 + k1 r^2 + k2 r^4) increasing at every radius: a lens does not fold).
+    """
+
+    cornering_scale: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    mass_scale: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    yaw_inertia_scale: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    cg_shift_m: float = 0.0
+    steering_gain: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    mount_rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    mount_translation_m: float = 0.0
+    focal_rel: float = 0.0
+    principal_point_px: float = 0.0
+    k1: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    k2_over_fold: list[float] = field(default_factory=lambda: [1.0, 1.0])
+
+
+@dataclass
 class WorldConfig:
     """The physical world of a run: the true car, its sensors, the ground, the people."""
 
     world_name: str = "ideal"
+    # which physical car (sim/car_identity.py): "nominal" is the AutoRally of the figures; a number
+    # draws one car and its camera from car_draw's ranges, the same in every run that names it
+    car_id: str = "nominal"
+    car_draw: CarDrawConfig = field(default_factory=CarDrawConfig)
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     imu: ImuSimConfig = field(default_factory=ImuSimConfig)
     gps: GpsSimConfig = field(default_factory=GpsSimConfig)

@@ -61,3 +61,15 @@ imu:  # a factory-calibrated 3DM-GX4-25's residual errors, drawn per run (white 
   misalignment_sigma_deg: 0.05
   accel_vibration_per_mps: 0.02  # extra white noise std per m/s of speed
   gyro_vibration_per_mps: 5.0e-4
+car_draw:  # one physical car and its camera, drawn from car_id= (sim/car_identity.py; nominal: none)
+  cornering_scale: [0.75, 1.25]  # per axle, on the tyres' slope at zero slip
+  mass_scale: [0.9, 1.15]
+  yaw_inertia_scale: [0.8, 1.3]
+  cg_shift_m: 0.03  # along the wheelbase, +-
+  steering_gain: [0.9, 1.1]  # servo -> wheel angle, on top of the trim, deadband and backlash
+  mount_rpy_deg: [0.7, 1.5, 1.0]  # camera mount roll, pitch, yaw about the nominal, +-
+  mount_translation_m: 0.02  # per axis, +-
+  focal_rel: 0.02  # fx, fy each, +-
+  principal_point_px: 6.0  # cx, cy each, +-
+  k1: [-0.3, -0.1]  # plumb-bob radial distortion of the wide lens
+  k2_over_fold: [1.2, 2.0]  # k2 in units of 9 k1^2 / 20, the smallest that does not fold

@@ -138,7 +138,7 @@ def test_survey_through_the_cli_and_bad_input(tmp_path: Path) -> None:
     track = load_track("paper_oval")
     t = (gt[:, 0] - S.T0_NS) * 1e-9
     assert np.abs(track.lateral_offset(gt[t > 4.0, 1:3])).max() < 0.1  # on the centerline
-    assert [p.name for p in out.iterdir()] == ["survey.bag"]
+    assert sorted(p.name for p in out.iterdir()) == ["survey.bag", "truth.json"]
 
     # output exists: the existing bag is untouched
     before = (out / "survey.bag").stat().st_mtime_ns
