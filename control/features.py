@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twopoint.camera import CameraModel, undistort_pixels
 from twopoint.errors import TwopointError
 from twopoint.track import Track
 
@@ -176,21 +177,29 @@ def detection_feature(
     image_width_px: int,
     cfg: DetectionFeatureConfig,
     confidence: float = 1.0,
+    D: np.ndarray | None = None,
 ) -> Feature:
     """theta_far from a detection box (x1, y1, x2, y2) in pixels of an image with intrinsics K.
 
-    ``pinhole``: ``atan((cx - u)/fx)``, u the box centre column. ``paper_linear``: the paper's
+    ``pinhole``: ``atan((cx - u)/fx)``, u the box centre column; with distortion ``D`` (plumb
+    bob) the box centre is undistorted first (``atan(-x)`` of its normalized ray). ``paper_linear``: the paper's
     ``(u - W/2)/(FOV/2)`` with FOV = 2 atan(W / (2 fx)) in radians; kept only to reproduce it.
     No box, a low confidence, or a centre outside the image: invalid.
     """
     if box_xyxy_px is None or confidence < cfg.min_confidence:
         return Feature.invalid()
-    x1, _, x2, _ = (float(v) for v in box_xyxy_px)
+    x1, y1, x2, y2 = (float(v) for v in box_xyxy_px)
     u = 0.5 * (x1 + x2)
     if not (math.isfinite(u) and 0.0 <= u <= image_width_px):
         return Feature.invalid()
     fx, cx = float(K[0][0]), float(K[0][2])
     if cfg.form == "pinhole":
+        if D is not None and np.any(D):
+            cam = CameraModel(
+                np.asarray(K, dtype=float), image_width_px, 1, np.eye(4), np.asarray(D)
+            )
+            x = float(undistort_pixels(cam, np.array([[u, 0.5 * (y1 + y2)]]))[0, 0])
+            return Feature(math.atan(-x), True)
         return Feature(math.atan((cx - u) / fx), True)
     if cfg.form == "paper_linear":
         fov = 2.0 * math.atan(image_width_px / (2.0 * fx))

@@ -39,7 +39,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from twopoint.autorally import AXLE_HEIGHT_M, BODY_BOX_MIN_BASE_M
-from twopoint.camera import CameraModel, car_boxes_px
+from twopoint.camera import CameraModel, car_boxes_px, undistort_pixels
 from twopoint.control.odometry import compose, relative_pose
 from twopoint.poses import planar_matrix
 
@@ -70,7 +70,7 @@ class LeadTrackerConfig:
 def ground_point_m(u_px: float, v_px: float, camera: CameraModel) -> tuple[float, float] | None:
     """Where the ray of pixel (u, v) meets flat ground, (x forward, y left) m in base_link; None
     when it does not reach the ground ahead."""
-    ray = np.linalg.solve(camera.K, np.array([u_px, v_px, 1.0]))
+    ray = np.r_[undistort_pixels(camera, np.array([[u_px, v_px]]))[0], 1.0]
     R, o = camera.base_T_cam[:3, :3], camera.base_T_cam[:3, 3]
     d = R @ ray
     if d[2] >= -1e-6:

@@ -399,7 +399,9 @@ class VisionSource:
         box, score, theta = None, 0.0, math.nan
         if boxes:
             box, score = boxes[0]
-            f = detection_feature(box, self.camera.K, self.camera.width, self.cfg.detection, score)
+            f = detection_feature(
+                box, self.camera.K, self.camera.width, self.cfg.detection, score, self.camera.D
+            )
             if f.valid:
                 theta = f.theta_rad
             else:

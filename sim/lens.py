@@ -17,25 +17,10 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-from twopoint.camera import CameraModel
+from twopoint.camera import CameraModel, pixels_of_normalized, undistort_pixels
 from twopoint.errors import TwopointError
 
 MARGIN_PX = 3  # canvas pixels beyond the undistorted border (the bilinear footprint and rounding)
-_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
-
-
-def undistort_pixels(camera: CameraModel, uv: np.ndarray) -> np.ndarray:
-    """Normalized pinhole coordinates (N, 2) of distorted pixels ``uv`` (N, 2) of ``camera``."""
-    pts = np.ascontiguousarray(np.asarray(uv, dtype=np.float64).reshape(-1, 1, 2))
-    xy = cv2.undistortPoints(pts, camera.K, np.asarray(camera.D, float), criteria=_CRITERIA)
-    return xy.reshape(-1, 2)
-
-
-def distort_normalized(camera: CameraModel, xy: np.ndarray) -> np.ndarray:
-    """Pixels (N, 2) of ``camera`` (with its distortion) of normalized coordinates ``xy`` (N, 2)."""
-    p = np.c_[np.asarray(xy, dtype=np.float64).reshape(-1, 2), np.ones(len(xy))]
-    uv, _ = cv2.projectPoints(p, np.zeros(3), np.zeros(3), camera.K, np.asarray(camera.D, float))
-    return uv.reshape(-1, 2)
 
 
 class LensWarp:
@@ -47,7 +32,7 @@ class LensWarp:
         _check_monotonic(camera)
         u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
         xy = undistort_pixels(camera, np.c_[u.ravel(), v.ravel()])
-        back = distort_normalized(camera, xy)
+        back = pixels_of_normalized(camera, xy)
         err = float(np.max(np.abs(back - np.c_[u.ravel(), v.ravel()])))
         if err > 0.01:
             raise TwopointError(

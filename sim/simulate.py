@@ -12,7 +12,7 @@ from __future__ import annotations
 import contextlib
 import os
 from contextlib import ExitStack
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
@@ -21,10 +21,13 @@ from twopoint.atomic import write_json
 from twopoint.bags import AtomicBagWriter
 from twopoint.errors import TwopointError
 from twopoint.sim import scenario as sc
-from twopoint.sim.car_identity import TRUTH_FILE, truth_record
+from twopoint.sim.actuation import DrawnActuation
+from twopoint.sim.calibration_scene import BOARD_FILE, CalibrationSceneConfig, simulate_calibration
+from twopoint.sim.car_identity import TRUTH_FILE, draw_car, truth_record
 from twopoint.sim.sensors import parse_outages
 from twopoint.sim.tracks import load_track
 from twopoint.sim.world import WorldConfig
+from twopoint.track import Track
 
 
 @dataclass
@@ -41,20 +44,30 @@ class SimulateConfig(WorldConfig):
     follow_start_gap_m: float = 3.5
     command_period_s: float = 0.025  # 40 Hz chassis commands
     progress: bool = True
+    calibration: CalibrationSceneConfig = field(default_factory=CalibrationSceneConfig)
 
 
 def output_paths(cfg: SimulateConfig) -> list[Path]:
     """Bags the scenario writes, the recorded (ego) car last."""
     out = Path(cfg.out)
+    if cfg.scenario == CALIBRATION:
+        return [out / "calibration.bag"]
     if cfg.scenario == "follow":
         return [out / "follow_lead.bag", out / "follow.bag"]
     return [out / f"{cfg.scenario}.bag"]
 
 
+CALIBRATION = "calibration"  # the parked car's camera calibrated (sim/calibration_scene.py)
+
+
+_NO_ACTUATION = DrawnActuation(delay_s=0.0, trim_rad=0.0, servo_tau_scale=1.0)
+
+
 def _check(cfg: SimulateConfig) -> None:
-    if cfg.scenario not in sc.SCENARIOS:
+    if cfg.scenario not in (*sc.SCENARIOS, CALIBRATION):
         raise TwopointError(
-            f"scenario={cfg.scenario}: unknown; choose one of {', '.join(sc.SCENARIOS)}"
+            f"scenario={cfg.scenario}: unknown; choose one of "
+            f"{', '.join((*sc.SCENARIOS, CALIBRATION))}"
         )
     if cfg.duration_s is None and not cfg.laps > 0:
         raise TwopointError(f"laps={cfg.laps}: must be positive (or set duration_s)")
@@ -91,6 +104,8 @@ def simulate(cfg: SimulateConfig) -> list[Path]:
     """Run the scenario and write its bag(s); returns their paths (ego car last)."""
     _check(cfg)
     track = load_track(cfg.track)
+    if cfg.scenario == CALIBRATION:
+        return _simulate_calibration(cfg, track)
     cars = sc.build_cars(cfg.scenario, track, cfg, cfg.seed, cfg.start_s_m, cfg.follow_start_gap_m)
     paths = output_paths(cfg)  # _check made sure that none of them exists
     made = [d for d in [Path(cfg.out), *Path(cfg.out).parents] if not d.exists()]
@@ -128,3 +143,40 @@ def simulate(cfg: SimulateConfig) -> list[Path]:
                 d.rmdir()
         raise
     return paths
+
+
+def _simulate_calibration(cfg: SimulateConfig, track: Track) -> list[Path]:
+    """``scenario=calibration``: calibration.bag, board_on_ground.yaml and truth.json, all or none."""
+    out = Path(cfg.out)
+    cam = cfg.camera
+    car = draw_car(cfg.car_id, cfg.car_draw, cfg.vehicle, cfg.actuation, cam.width, cam.height)
+    made = [d for d in [out, *out.parents] if not d.exists()]
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        bags = simulate_calibration(
+            cfg.calibration,
+            car,
+            track,
+            cfg.seed,
+            cam.width,
+            cam.height,
+            cam.rate_hz,
+            cam.jpeg_quality,
+            out,
+            cfg.progress,
+        )
+        # the parked car's actuation is never used: the car's own draw, or a nominal zero
+        record = truth_record(
+            car, cfg.actuation, car.actuation or _NO_ACTUATION, cam.width, cam.height
+        )
+        record["bags"] = [p.name for p in bags]
+        write_json(out / TRUTH_FILE, record)
+    except BaseException:
+        for p in [*output_paths(cfg), out / BOARD_FILE]:
+            if p.exists():
+                os.remove(p)
+        for d in made:
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        raise
+    return bags

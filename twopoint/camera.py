@@ -10,6 +10,7 @@ or from the AutoRally calibration scaled to an image size with the pixel-centre 
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from importlib import resources
@@ -37,8 +38,9 @@ DEFAULT_EXTRINSICS = "camera/autorally.yaml"  # inside the twopoint.configs pack
 
 @dataclass(frozen=True, eq=False)
 class CameraModel:
-    """Pinhole camera: K (3x3, pixels), image size, mount base_T_cam (4x4, optical frame),
-    distortion D (plumb_bob; the model projects without it, so it must be zero or rectified)."""
+    """Pinhole camera with plumb-bob distortion: K (3x3, pixels), image size, mount base_T_cam
+    (4x4, optical frame), D (k1, k2, p1, p2[, k3]; zeros: an ideal or rectified camera).
+    :func:`project_world_points` distorts, :func:`undistort_pixels` undoes it."""
 
     K: np.ndarray
     width: int
@@ -117,9 +119,66 @@ def project_world_points(
     T = cam_T_world(camera, world_T_base)
     pc = P @ T[:3, :3].T + T[:3, 3]
     z = pc[:, 2]
+    if not np.any(camera.D):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = (pc @ camera.K.T)[:, :2] / z[:, None]
+        return uv, z
     with np.errstate(divide="ignore", invalid="ignore"):
-        uv = (pc @ camera.K.T)[:, :2] / z[:, None]
-    return uv, z
+        xy = pc[:, :2] / z[:, None]
+    return pixels_of_normalized(camera, xy), z
+
+
+def pixels_of_normalized(camera: CameraModel, xy: np.ndarray) -> np.ndarray:
+    """Pixels (N, 2) of ``camera`` (K and its distortion D) of normalized coordinates (N, 2)."""
+    K = camera.K
+    d = distort_normalized(camera.D, np.atleast_2d(np.asarray(xy, dtype=float)))
+    return np.c_[K[0, 0] * d[:, 0] + K[0, 1] * d[:, 1] + K[0, 2], K[1, 1] * d[:, 1] + K[1, 2]]
+
+
+def _plumb_bob(D: np.ndarray) -> tuple[float, float, float, float, float]:
+    d = np.zeros(5)
+    d[: min(len(D), 5)] = np.asarray(D, dtype=float)[:5]
+    return float(d[0]), float(d[1]), float(d[2]), float(d[3]), float(d[4])
+
+
+def _fold_radius(D: np.ndarray) -> float:
+    """The normalized radius where r (1 + k1 r^2 + k2 r^4 + k3 r^6) stops increasing (inf if it
+    never does within 10): beyond it the plumb-bob polynomial folds back and means nothing."""
+    k1, k2, _, _, k3 = _plumb_bob(D)
+    r = np.linspace(0.0, 10.0, 10001)
+    slope = 1 + 3 * k1 * r**2 + 5 * k2 * r**4 + 7 * k3 * r**6
+    bad = np.nonzero(slope <= 0)[0]
+    return float(r[bad[0]]) if bad.size else math.inf
+
+
+def distort_normalized(D: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Plumb-bob distortion (OpenCV's model) of normalized coordinates (N, 2). Rays beyond the
+    lens's fold radius go far outside any image (x 1e3), never back into it."""
+    k1, k2, p1, p2, k3 = _plumb_bob(D)
+    x, y = xy[:, 0], xy[:, 1]
+    r2 = x * x + y * y
+    radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    out = np.c_[xd, yd]
+    beyond = ~(np.sqrt(r2) < _fold_radius(D))
+    out[beyond] = xy[beyond] * 1e3
+    return out
+
+
+def undistort_pixels(camera: CameraModel, uv: np.ndarray) -> np.ndarray:
+    """Normalized pinhole coordinates (N, 2) of pixels ``uv`` (N, 2) of ``camera`` (its K and D;
+    OpenCV's iterative inverse, to 1e-10)."""
+    import cv2
+
+    pts = np.ascontiguousarray(np.asarray(uv, dtype=np.float64).reshape(-1, 1, 2))
+    if not np.any(camera.D):
+        Kinv = np.linalg.inv(camera.K)
+        h = np.c_[pts.reshape(-1, 2), np.ones(len(pts))] @ Kinv.T
+        return h[:, :2] / h[:, 2:3]
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
+    D = np.asarray(camera.D, dtype=np.float64)
+    return cv2.undistortPoints(pts, camera.K, D, criteria=crit).reshape(-1, 2)
 
 
 # ----- calibration I/O -----------------------------------------------------------------------------

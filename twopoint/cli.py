@@ -94,6 +94,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "twopoint.models.commands:export_main",
         "A trained checkpoint as Darknet .weights + .cfg (model=yolov2 format=darknet)",
     ),
+    "calibrate camera": (
+        "twopoint.calibration.camera_command:calibrate_camera_main",
+        "Camera intrinsics and mount from a checkerboard recording (board held, then on the ground)",
+    ),
     "bag slice": (
         "twopoint.bag_commands:bag_slice_main",
         "A part of a bag (time span, topics dropped), connections and definitions kept",

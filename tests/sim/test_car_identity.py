@@ -14,11 +14,11 @@ import pytest
 from cli_helpers import twopoint
 
 from twopoint.bags import read_messages
-from twopoint.camera import CameraModel, scaled_autorally_K
+from twopoint.camera import CameraModel, pixels_of_normalized, scaled_autorally_K
 from twopoint.config import compose
 from twopoint.sim.actuation import Actuator, DrawnActuation
 from twopoint.sim.car_identity import draw_car, parse_car_id, understeer_gradient
-from twopoint.sim.lens import LensWarp, distort_normalized
+from twopoint.sim.lens import LensWarp
 from twopoint.sim.scenario import build_cars
 from twopoint.sim.tracks import load_track
 from twopoint.sim.vehicle import VehicleParams
@@ -127,6 +127,22 @@ def replace_cmd(steering: float):  # type: ignore[no-untyped-def]
 def test_the_lens_puts_a_ray_where_plumb_bob_says() -> None:
     """A dot drawn on the pinhole canvas at a ray's pixel lands, after the warp, where OpenCV's
     projectPoints puts that ray with the camera's D: the frame is the distorted camera's."""
+    import cv2 as _cv2
+
+    probe = np.array([[0.8, -0.55]])
+    ocv, _ = _cv2.projectPoints(
+        np.c_[probe, [1.0]],
+        np.zeros(3),
+        np.zeros(3),
+        CameraModel.autorally().K,
+        np.array([-0.28, 0.06, 0.0, 0.0, 0.0]),
+    )
+    assert np.allclose(
+        pixels_of_normalized(
+            replace(CameraModel.autorally(), D=np.array([-0.28, 0.06, 0.0, 0.0, 0.0])), probe
+        ),
+        ocv.reshape(-1, 2),
+    )
     cam = replace(CameraModel.autorally(), D=np.array([-0.28, 0.06, 0.0, 0.0, 0.0]))
     lens = LensWarp(cam)
     for xy in ([0.0, 0.0], [0.55, 0.40], [-0.70, -0.45], [0.80, -0.55]):
@@ -139,7 +155,7 @@ def test_the_lens_puts_a_ray_where_plumb_bob_says() -> None:
         out = lens.apply(canvas).astype(float)
         m = cv2.moments(out)
         seen = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
-        want = distort_normalized(cam, np.array([xy]))[0]
+        want = pixels_of_normalized(cam, np.array([xy]))[0]
         assert np.hypot(*(seen - want)) < 0.3, (xy, seen, want)
         assert 0 <= want[0] < cam.width and 0 <= want[1] < cam.height
 
