@@ -88,7 +88,12 @@ class Controller(ABC):
         self.dt_s = dt_s
         self.speed_mps = speed_mps
         self.steer_map = SteeringMap(
-            vehicle.max_steer_deg, vehicle.servo_rate_rps, dt_s, gain_rad_per_torque
+            vehicle.max_steer_deg,
+            vehicle.servo_rate_rps,
+            dt_s,
+            gain_rad_per_torque,
+            vehicle.steering_gain,
+            vehicle.steering_offset_rad,
         )
         self.pid = SpeedPid(speed_pid)
         self.delay_s = (
@@ -189,7 +194,7 @@ class TpvdcmController(Controller):
 
     def sent(self, steering: float) -> None:
         if self.precomp is not None:
-            self.precomp.sent(-steering * self.steer_map.max_steer_rad)
+            self.precomp.sent(self.steer_map.command_to_angle(steering))
 
     def prediction_horizon_s(self) -> float:
         # servo: inverted by the pre-compensation; chassis yaw lag: predicted by the yaw model

@@ -209,7 +209,7 @@ class CarStack:
             feats = self.source.features(t_ns, pose)
             cmd = c.step(feats, self.wheel_speed_mps, t_ns)
             torque, delta = c.torque, c.delta_rad
-            wheel_cmd = -cmd.steering * c.steer_map.max_steer_rad
+            wheel_cmd = c.steer_map.command_to_angle(cmd.steering)
             age = (t_ns - self.gyro_t_ns) * 1e-9 if self.gyro_t_ns is not None else 0.0
             d = self.delay.record(wheel_cmd, self.gyro_z_rps, self.wheel_speed_mps, age)
             if d != c.delay_s:

@@ -39,15 +39,11 @@ class YawResponse:
     lag_s: float  # low-frequency phase lag of r/delta as a time (tyre and yaw dynamics), s
 
 
-def yaw_response(vehicle: VehicleModelConfig, speed_mps: float) -> YawResponse:
-    """The chassis's yaw-rate response to the wheel angle, linearised about straight running.
-
-    Cornering stiffness per axle is the per-load stiffness times the static axle load; the
-    lateral/yaw state (vy, r) obeys the linear single-track model. The steady gain against the
-    kinematic ``v/L`` gives the understeer factor; the phase of ``r/delta`` at 0.5 Hz, divided by the
-    frequency, the lag (nearly constant below 2 Hz: 37-38 ms at 4 m/s).
-    """
-    p, v = vehicle, max(speed_mps, 0.5)
+def single_track_ab(vehicle: VehicleModelConfig, speed_mps: float) -> tuple[np.ndarray, np.ndarray]:
+    """The linear single-track model ``d/dt (vy, r) = A (vy, r) + B delta`` at ``speed_mps``
+    (vy: lateral velocity of the CoG in base_link, m/s; r: yaw rate, rad/s; delta: front-wheel
+    angle, rad, left positive). Axle stiffness = stiffness per unit load x static axle load."""
+    p, v = vehicle, speed_mps
     L = p.lf_m + p.lr_m
     g = 9.80665 * p.mass_kg / L
     cf = p.cornering_stiffness_front_per_load * g * p.lr_m
@@ -59,7 +55,19 @@ def yaw_response(vehicle: VehicleModelConfig, speed_mps: float) -> YawResponse:
             [-(a * cf - b * cr) / (iz * v), -(a * a * cf + b * b * cr) / (iz * v)],
         ]
     )
-    B = np.array([cf / m, a * cf / iz])
+    return A, np.array([cf / m, a * cf / iz])
+
+
+def yaw_response(vehicle: VehicleModelConfig, speed_mps: float) -> YawResponse:
+    """The chassis's yaw-rate response to the wheel angle, linearised about straight running.
+
+    Cornering stiffness per axle is the per-load stiffness times the static axle load; the
+    lateral/yaw state (vy, r) obeys the linear single-track model. The steady gain against the
+    kinematic ``v/L`` gives the understeer factor; the phase of ``r/delta`` at 0.5 Hz, divided by the
+    frequency, the lag (nearly constant below 2 Hz: 37-38 ms at 4 m/s).
+    """
+    A, B = single_track_ab(vehicle, max(speed_mps, 0.5))
+    v, L = max(speed_mps, 0.5), vehicle.lf_m + vehicle.lr_m
     r_ss = float(-np.linalg.solve(A, B)[1])
     w = 2.0 * math.pi * 0.5
     r_w = np.linalg.solve(1j * w * np.eye(2) - A, B)[1]
@@ -176,7 +184,13 @@ def steering_gain_rad(
 
 
 class SteeringMap:
-    """Stateful torque -> AutoRally steering command (saturated, rate limited to the servo)."""
+    """Stateful torque -> AutoRally steering command (saturated, rate limited to the servo).
+
+    With a calibrated linkage (``steering_gain`` G, ``steering_offset_rad`` d0: the wheel angle is
+    ``G (-u max_steer) + d0``) the command for a wanted angle ``delta`` is ``-(delta - d0) / (G
+    max_steer)``, so that the wheels go where the controller means them to; G = 1, d0 = 0 is the
+    nominal map.
+    """
 
     def __init__(
         self,
@@ -184,10 +198,17 @@ class SteeringMap:
         servo_rate_rps: float,
         dt_s: float,
         gain_rad_per_torque: float = 0.0,
+        steering_gain: float = 1.0,
+        steering_offset_rad: float = 0.0,
     ) -> None:
         if max_steer_deg <= 0.0:
             raise TwopointError(f"max_steer_deg={max_steer_deg}: must be positive")
+        if not (steering_gain > 0.0 and math.isfinite(steering_gain)):
+            raise TwopointError(f"steering_gain={steering_gain}: must be positive")
+        if not math.isfinite(steering_offset_rad):
+            raise TwopointError(f"steering_offset_rad={steering_offset_rad}: must be finite")
         self.gain = gain_rad_per_torque
+        self.steering_gain, self.steering_offset_rad = steering_gain, steering_offset_rad
         self.max_steer_rad = math.radians(max_steer_deg)
         rate = servo_rate_rps / self.max_steer_rad * dt_s  # command units per step
         self.max_step = rate if servo_rate_rps > 0.0 else math.inf
@@ -195,10 +216,15 @@ class SteeringMap:
 
     def angle_to_command(self, delta_rad: float) -> float:
         """Wheel angle (left positive) -> command (+1 right), saturated and rate limited."""
-        want = min(1.0, max(-1.0, -delta_rad / self.max_steer_rad))
+        lin = -(delta_rad - self.steering_offset_rad) / (self.steering_gain * self.max_steer_rad)
+        want = min(1.0, max(-1.0, lin))
         step = min(self.max_step, max(-self.max_step, want - self.command))
         self.command += step
         return self.command
+
+    def command_to_angle(self, command: float) -> float:
+        """Command (+1 right) -> the wheel angle it gives (rad, left positive), calibration in."""
+        return -command * self.steering_gain * self.max_steer_rad + self.steering_offset_rad
 
     def torque_to_angle(self, torque: float) -> float:
         """Driver torque -> wheel angle (rad, left positive), before saturation."""

@@ -30,6 +30,10 @@ class VehicleModelConfig:
     # tick -> command at the chassis (compute, serial link, the chassis's loop): a prior, mid-range
     # of what hobby-servo cars show; the online fit (control/delay_estimation.py) replaces it
     actuation_delay_s: float = 0.04
+    # the steering linkage as calibrated (twopoint calibrate vehicle): front-wheel angle (rad, left
+    # positive) = steering_gain * (-command * max_steer) + steering_offset_rad
+    steering_gain: float = 1.0
+    steering_offset_rad: float = 0.0
 
     @property
     def wheelbase_m(self) -> float:

@@ -102,6 +102,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "twopoint.bag_commands:bag_slice_main",
         "A part of a bag (time span, topics dropped), connections and definitions kept",
     ),
+    "calibrate vehicle": (
+        "twopoint.calibration.commands:calibrate_vehicle_main",
+        "Steering offset and gain, understeer, actuation delay and servo lag from a human-driven run",
+    ),
     "bundle build": (
         "twopoint.deploy.commands:bundle_build_main",
         "The vehicle bundle: ONNX networks, vehicle config, camera calibration, manifest",
