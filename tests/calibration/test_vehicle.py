@@ -1,0 +1,182 @@
+"""`twopoint calibrate vehicle`: a drawn car's steering offset, understeer and delay recovered from
+a simulated human drive (against the run's truth.json, which the calibration never reads), the
+refusals, the overrides' loader, and a calibrated steering map that steers the car where it means."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from cli_helpers import error_line, files_under, twopoint
+
+from twopoint.autorally import ChassisCommand
+from twopoint.calibration.vehicle import (
+    load_vehicle_overrides,
+    rear_stiffness_for,
+    understeer_of,
+)
+from twopoint.control.steering import SteeringMap
+from twopoint.control.vehicle_model import VehicleModelConfig
+from twopoint.errors import TwopointError
+
+# the calibration drive: a human lapping paper_oval at deliberately varied speeds (2.4-5.2 m/s)
+DRIVE = {"driver__human_speed_mps": 3.8, "driver__human_speed_sigma_mps": 1.2}
+CAR = "3"
+
+
+@pytest.fixture(scope="module")
+def drive(sim_bag: Callable[..., Path]) -> Path:
+    """80 s of a human driving drawn car 3 in the field world, camera off."""
+    return sim_bag("solo", 80.0, 0, world="field", car_id=CAR, camera__enabled=False, **DRIVE)
+
+
+@pytest.fixture(scope="module")
+def calibrated(drive: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("vehcal") / "vehicle.yaml"
+    res = twopoint(None, "calibrate", "vehicle", f"bag={drive}", f"out={out}", timeout=300)
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+def test_recovers_the_drawn_cars_offset_understeer_and_delay(drive: Path, calibrated: Path) -> None:
+    truth = json.loads((drive.parent / "truth.json").read_text())
+    assert truth["car"] == CAR
+    t = truth["vehicle"]
+    fit = json.loads(calibrated.with_suffix(".json").read_text())
+    f = fit["fit"]
+    assert abs(f["steering_offset_rad"] - t["steering_offset_rad"]) <= 0.005
+    k_true = t["understeer_gradient_rad_per_mps2"]
+    assert abs(f["understeer_gradient_rad_per_mps2"] - k_true) <= 0.10 * abs(k_true)
+    assert abs(fit["actuation_delay_s"] - t["actuation_delay_s"]) <= 0.010
+    # the gain: no acceptance figure, but it must be the car's and not the nominal 1 by default
+    assert abs(f["steering_gain"] - t["steering_gain"]) <= 0.03
+    # the overrides load into the car-side model and carry the same figures
+    veh = load_vehicle_overrides(calibrated)
+    assert veh.steering_offset_rad == pytest.approx(f["steering_offset_rad"], abs=1e-6)
+    assert understeer_of(veh) == pytest.approx(f["understeer_gradient_rad_per_mps2"], rel=1e-3)
+    assert (
+        veh.cornering_stiffness_front_per_load
+        == VehicleModelConfig().cornering_stiffness_front_per_load
+    )
+    assert veh.actuation_delay_s == pytest.approx(fit["actuation_delay_s"])
+    assert fit["segments_used"] >= 8 and f["residual_rms_rps"] < 0.05
+    assert calibrated.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "Not fitted" in calibrated.read_text()  # the file says what it leaves alone
+
+
+def _refused(tmp_path: Path, bag: Path, needle: str) -> None:
+    out = tmp_path / "out" / "vehicle.yaml"
+    res = twopoint(None, "calibrate", "vehicle", f"bag={bag}", f"out={out}", timeout=300)
+    line = error_line(res, "calibrate vehicle")
+    assert needle in line, line
+    assert files_under(tmp_path / "out") == []
+
+
+def _slice(tmp_path: Path, bag: Path, *args: str) -> Path:
+    out = tmp_path / "slice.bag"
+    res = twopoint(None, "bag", "slice", f"bag={bag}", f"out={out}", *args)
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+def test_refuses_a_bag_without_steering_commands(drive: Path, tmp_path: Path) -> None:
+    cut = _slice(
+        tmp_path, drive, "drop_topics=[/joystick/chassisCommand,/chassisState]", "end_s=20"
+    )
+    _refused(tmp_path, cut, "no steering commands")
+
+
+def test_refuses_a_drive_without_enough_steady_turns(drive: Path, tmp_path: Path) -> None:
+    # the first 6 s: the car at rest, then driving off
+    _refused(tmp_path, _slice(tmp_path, drive, "end_s=6"), "steady segments")
+
+
+def test_refuses_a_drive_at_one_speed(sim_bag: Callable[..., Path], tmp_path: Path) -> None:
+    # a survey lap at a steady 2.5 m/s: the understeer cannot be told from the gain
+    bag = sim_bag("survey", 40.0, 0, world="field", car_id=CAR, camera__enabled=False)
+    out = tmp_path / "out" / "vehicle.yaml"
+    res = twopoint(None, "calibrate", "vehicle", f"bag={bag}", f"out={out}", timeout=300)
+    line = error_line(res, "calibrate vehicle")
+    assert "speed" in line or "steady segments" in line, line
+    assert files_under(tmp_path / "out") == []
+
+
+def test_loader_refuses_unknown_keys_and_bad_values(tmp_path: Path) -> None:
+    p = tmp_path / "v.yaml"
+    p.write_text(yaml.safe_dump({"steering_gain": 1.05, "steering_offset_rad": -0.01}))
+    veh = load_vehicle_overrides(p)
+    assert (veh.steering_gain, veh.steering_offset_rad) == (1.05, -0.01)
+    assert veh.mass_kg == VehicleModelConfig().mass_kg
+    for body, needle in (
+        ({"steering_gian": 1.0}, "steering_gian: unknown key"),
+        ({"steering_gain": "fast"}, "steering_gain: 'fast' is not a finite number"),
+        ({"servo_tau_s": -0.01}, "servo_tau_s: -0.01 is out of range"),
+        ({"actuation_delay_s": float("nan")}, "actuation_delay_s: nan is not a finite number"),
+        ([1, 2], "expected a mapping"),
+    ):
+        p.write_text(yaml.safe_dump(body))
+        with pytest.raises(TwopointError) as e:
+            load_vehicle_overrides(p)
+        msg = str(e.value)
+        assert msg.startswith(f"{p}: ") and needle in msg and "\n" not in msg, msg
+
+
+def test_rear_stiffness_gives_the_gradient() -> None:
+    veh = VehicleModelConfig()
+    for k in (-0.0005, 0.0, 0.0016, 0.004):
+        from dataclasses import replace
+
+        rear = rear_stiffness_for(k, veh.cornering_stiffness_front_per_load)
+        assert understeer_of(replace(veh, cornering_stiffness_rear_per_load=rear)) == pytest.approx(
+            k
+        )
+
+
+def _wheel_errors(smap: SteeringMap, gain: float, offset_rad: float) -> np.ndarray:
+    """The simulated car's wheel angle against the wanted one, open loop: wanted angles held
+    1 s each, through the steering map, the simulator's actuator (delay, deadband, backlash, the
+    car's linkage gain and trim) and its servo; the error once the servo has settled (rad)."""
+    from twopoint.sim.actuation import Actuator, DrawnActuation
+    from twopoint.sim.vehicle import Vehicle, VehicleParams
+    from twopoint.sim.world import ActuationConfig
+
+    p = VehicleParams()
+    act = Actuator(
+        ActuationConfig(deadband_deg=0.2, backlash_deg=0.3),
+        DrawnActuation(delay_s=0.03, trim_rad=offset_rad, servo_tau_scale=1.0),
+        p.max_steer_deg,
+        steering_gain=gain,
+    )
+    car = Vehicle(p, 0.0, 0.0, 0.0, 3.0)
+    wanted = [0.0, 0.05, -0.05, 0.12, -0.12, 0.02, -0.2, 0.2, 0.0, 0.08]
+    dt, period = p.dt_s, 0.025
+    errs = []
+    t_ns = 0
+    for want in wanted:
+        for k in range(round(1.0 / dt)):
+            if k % round(period / dt) == 0:
+                act.issue(t_ns, ChassisCommand(smap.angle_to_command(want), 0.15, 0.0, "test"))
+            cmd = act.due(t_ns)
+            if cmd is not None:
+                car.set_command(cmd)
+            car.step(dt)
+            t_ns += round(dt * 1e9)
+        errs.append(car.state.steer_rad - want)
+    return np.asarray(errs)
+
+
+def test_a_calibrated_steering_map_steers_the_car_where_it_means() -> None:
+    gain, offset = 1.1, 0.01
+    nominal = SteeringMap(21.0, 8.0, 0.025)
+    calibrated = SteeringMap(21.0, 8.0, 0.025, steering_gain=gain, steering_offset_rad=offset)
+    e_nom = _wheel_errors(nominal, gain, offset)
+    e_cal = _wheel_errors(calibrated, gain, offset)
+    rms_nom, rms_cal = math.sqrt(np.mean(e_nom**2)), math.sqrt(np.mean(e_cal**2))
+    # uncalibrated: the trim (10 mrad) plus 10 % of each angle; calibrated: the backlash's play
+    assert rms_nom > 0.009
+    assert rms_cal < 0.3 * rms_nom and np.max(np.abs(e_cal)) < 0.004
