@@ -77,6 +77,7 @@ def one(car: str, seed: int, duration_s: float, work: Path) -> dict[str, object]
     }
     row["offset_err_rad"] = row["offset_fit_rad"] - row["offset_true_rad"]
     row["k_us_err_rel"] = row["k_us_fit"] / row["k_us_true"] - 1.0
+    row["k_us_err"] = row["k_us_fit"] - row["k_us_true"]
     row["delay_err_s"] = row["delay_fit_s"] - row["delay_true_s"]
     row["pass"] = (
         abs(row["offset_err_rad"]) <= LIMITS["offset_rad"]
@@ -89,25 +90,33 @@ def one(car: str, seed: int, duration_s: float, work: Path) -> dict[str, object]
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cars", default="1,2,3,4,5")
-    ap.add_argument("--seed", type=int, default=0, help="the run's seed (the drive, the noise)")
+    ap.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="the runs' seed (the drive, the noise, the ground); default: the car's number, so "
+        "that each car drives its own ground (one seed's dirt patches bias every car alike)",
+    )
     ap.add_argument("--duration", type=float, default=90.0, help="drive length (s)")
     ap.add_argument("--work", type=Path, default=None, help="keep the runs here")
     args = ap.parse_args()
     cars = [c.strip() for c in args.cars.split(",") if c.strip()]
     with tempfile.TemporaryDirectory() as tmp:
         work = args.work or Path(tmp)
-        rows = [one(c, args.seed, args.duration, work) for c in cars]
+        rows = [
+            one(c, int(c) if args.seed is None else args.seed, args.duration, work) for c in cars
+        ]
     head = (
-        f"{'car':>4} {'offset true/fit mrad':>21} {'gain true/fit':>14} "
-        f"{'K_us true/fit mrad/(m/s2)':>26} {'err':>6} {'delay true/fit ms':>18} "
+        f"{'car':>4} {'seed':>4} {'offset true/fit mrad':>21} {'gain true/fit':>14} "
+        f"{'K_us true/fit mrad/(m/s2)':>26} {'err':>6} {'abs':>6} {'delay true/fit ms':>18} "
         f"{'tau true/fit ms':>16} {'segs':>4} ok"
     )
     print(head)
     for r in rows:
         print(
-            f"{r['car']:>4} {r['offset_true_rad'] * 1e3:+9.2f} / {r['offset_fit_rad'] * 1e3:+7.2f}  "
+            f"{r['car']:>4} {r['seed']:>4} {r['offset_true_rad'] * 1e3:+9.2f} / {r['offset_fit_rad'] * 1e3:+7.2f}  "
             f"{r['gain_true']:6.3f} / {r['gain_fit']:5.3f} "
-            f"{r['k_us_true'] * 1e3:12.3f} / {r['k_us_fit'] * 1e3:6.3f} {r['k_us_err_rel'] * 100:+5.1f}% "
+            f"{r['k_us_true'] * 1e3:12.3f} / {r['k_us_fit'] * 1e3:6.3f} {r['k_us_err_rel'] * 100:+5.1f}% {r['k_us_err'] * 1e3:+6.3f} "
             f"{r['delay_true_s'] * 1e3:9.1f} / {r['delay_fit_s'] * 1e3:5.1f} "
             f"{r['tau_true_s'] * 1e3:8.1f} / {r['tau_fit_s'] * 1e3:5.1f} {r['segments']:4d} "
             f"{'yes' if r['pass'] else 'NO'}"
@@ -126,6 +135,7 @@ def main() -> int:
         {
             "command": " ".join(["python", *sys.argv]),
             "drive": ["scenario=solo", "world=field", f"duration_s={args.duration}", *DRIVE],
+            "seeds": "the car's number" if args.seed is None else args.seed,
             "machine": platform.platform(),
             "limits": LIMITS,
             "rows": rows,

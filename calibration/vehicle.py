@@ -91,7 +91,11 @@ class VehicleCalibrationConfig:
     min_segments: int = 8  # fewer steady segments: refused
     min_speed_span_mps2: float = 4.0  # v^2 span of the segments below this: K_us not identifiable
     min_steer_span: float = 0.08  # command span of the segments below this: G vs offset ambiguous
-    saturation_term: bool = True  # fit the K_3 nuisance term (tyre saturation)
+    # the steering's hysteresis, measured on the bench and not fitted (a smooth drive's yaw rate
+    # cannot tell it): the servo ignores command changes below the deadband, the linkage has play;
+    # both are modelled on the commands before the servo (0 = a car without them)
+    deadband_deg: float = 0.2  # wheel angle: a hobby servo's ~2 us of its 1-2 ms pulse
+    backlash_deg: float = 0.3  # wheel angle: the play of the steering linkage
 
 
 # ----- the log --------------------------------------------------------------------------------------
@@ -329,6 +333,31 @@ def nominal_wheel_rad(u_cmd: np.ndarray | float, max_steer_deg: float) -> np.nda
     return -np.asarray(u_cmd, dtype=float) * math.radians(max_steer_deg)
 
 
+def steering_mechanics(
+    u_cmd: np.ndarray, deadband_deg: float, backlash_deg: float, max_steer_deg: float
+) -> np.ndarray:
+    """Where the linkage puts the wheels, in command units, for each command as it arrives: the
+    servo moves to a command only if it differs from its position by more than the deadband, the
+    wheels follow the servo once the linkage's play (``backlash_deg`` wide) is taken up. Angles
+    are wheel angles (deg); 0 and 0 give the commands back."""
+    u = np.clip(np.asarray(u_cmd, dtype=float), -1.0, 1.0)
+    if deadband_deg <= 0.0 and backlash_deg <= 0.0:
+        return u
+    band = deadband_deg / max_steer_deg
+    half = 0.5 * backlash_deg / max_steer_deg
+    out = np.empty_like(u)
+    servo = wheels = 0.0
+    for i, x in enumerate(u.tolist()):
+        if abs(x - servo) > band:
+            servo = x
+        if servo - wheels > half:
+            wheels = servo - half
+        elif wheels - servo > half:
+            wheels = servo + half
+        out[i] = wheels
+    return out
+
+
 def steady_yaw_rate(
     wheel_nominal_rad: np.ndarray,
     speed_mps: np.ndarray,
@@ -336,10 +365,15 @@ def steady_yaw_rate(
     offset_rad: float,
     k_us: float,
     wheelbase_m: float,
+    k3: float = 0.0,
+    lateral_accel_mps2: np.ndarray | float = 0.0,
 ) -> np.ndarray:
-    """``r = v (G delta_nom + delta_0) / (L + K_us v^2)`` (rad/s), the steady single-track yaw rate."""
+    """``r = v (G delta_nom + delta_0) / (L + (K_us + K_3 a_y^2) v^2)`` (rad/s): the steady
+    single-track yaw rate, with the tyres' saturation at the lateral acceleration ``a_y`` (m/s^2)
+    as the nuisance ``K_3`` (rad s^4/m^3; 0: the linear model)."""
     v = np.asarray(speed_mps, dtype=float)
-    return v * (gain * wheel_nominal_rad + offset_rad) / (wheelbase_m + k_us * v * v)
+    k = k_us + k3 * np.asarray(lateral_accel_mps2, dtype=float) ** 2
+    return v * (gain * wheel_nominal_rad + offset_rad) / (wheelbase_m + k * v * v)
 
 
 def servo_wheel(
@@ -421,6 +455,7 @@ class SteadyFit:
     k_us_se: float
     residual_rms_rps: float
     samples: int  # points fitted (segments, or grid samples)
+    k3: float = 0.0  # the saturation nuisance (rad s^4/m^3), 0 where not fitted
 
 
 @dataclass(frozen=True)
@@ -503,14 +538,20 @@ class _Problem:
         mask: np.ndarray,
         vehicle: VehicleModelConfig,
         lowpass_s: float,
+        deadband_deg: float = 0.0,
+        backlash_deg: float = 0.0,
     ) -> None:
         self.log, self.grid, self.mask, self.vehicle = log, grid, mask, vehicle
         self.L = vehicle.wheelbase_m
-        self.wheel_cmd = nominal_wheel_rad(log.u_cmd, vehicle.max_steer_deg)
+        self.wheel_cmd = nominal_wheel_rad(
+            steering_mechanics(log.u_cmd, deadband_deg, backlash_deg, vehicle.max_steer_deg),
+            vehicle.max_steer_deg,
+        )
         self.v = grid.speed_mps
         self.r = grid.yaw_rate_rps
         self.v_mean = float(np.mean(self.v[mask]))
         self.lp = max(1, round(lowpass_s / grid.dt_s))
+        self.ay = self.v * self.smooth(self.r)  # measured lateral acceleration (m/s^2), smoothed
 
     def chassis(self, k_us: float) -> tuple[np.ndarray, np.ndarray]:
         veh = self.vehicle
@@ -527,7 +568,12 @@ class _Problem:
 
 
 def fit_quasi_steady(
-    prob: _Problem, delay_s: float, tau_s: float, p0: tuple[float, float, float]
+    prob: _Problem,
+    delay_s: float,
+    tau_s: float,
+    p0: tuple[float, float, float],
+    saturation: bool = True,
+    k3_0: float = 0.0,
 ) -> SteadyFit:
     """G, delta_0, K_us from every sample of the fit mask: the modelled yaw rate (the commands
     through the delay, the servo, the steady relation and the chassis's lag) against the gyro's,
@@ -538,14 +584,21 @@ def fit_quasi_steady(
 
     def f(p: np.ndarray) -> np.ndarray:
         ba = prob.chassis(p[2])
-        model = through(ba, steady_yaw_rate(w, prob.v, p[0], p[1], p[2], prob.L))
+        k3 = p[3] if saturation else 0.0
+        model = through(ba, steady_yaw_rate(w, prob.v, p[0], p[1], p[2], prob.L, k3, prob.ay))
         return prob.smooth(model)[m] - r_lp
 
-    res = least_squares(f, np.asarray(p0, float), x_scale=[0.1, 0.01, 0.001], diff_step=1e-4)
-    cov = _covariance(res.jac, res.fun, 3)
+    x0 = [*p0, k3_0] if saturation else list(p0)
+    scale = [0.1, 0.01, 0.001, 1e-4][: len(x0)]
+    res = least_squares(f, np.asarray(x0, float), x_scale=scale, diff_step=1e-4)
+    cov = _covariance(res.jac, res.fun, len(x0))
     se = np.sqrt(np.abs(np.diag(cov)))
     return SteadyFit(
-        *map(float, res.x), *map(float, se), float(np.sqrt(np.mean(res.fun**2))), int(m.sum())
+        *map(float, res.x[:3]),
+        *map(float, se[:3]),
+        float(np.sqrt(np.mean(res.fun**2))),
+        int(m.sum()),
+        float(res.x[3]) if saturation else 0.0,
     )
 
 
@@ -560,7 +613,7 @@ def fit_delay(prob: _Problem, steady: SteadyFit, cfg: DelayFitConfig) -> DelayFi
     taus = np.arange(cfg.tau_min_s, cfg.tau_max_s + 1e-9, cfg.tau_step_s)
     m = prob.mask & (prob.v >= cfg.min_speed_mps)
     ba = prob.chassis(steady.k_us)
-    den = prob.L + steady.k_us * prob.v**2
+    den = prob.L + (steady.k_us + steady.k3 * prob.ay**2) * prob.v**2
     x_off = through(ba, prob.v / den)[m]
     r = prob.r[m]
     n = len(g.t_s) * fine
@@ -598,6 +651,7 @@ class FitConfig:
     max_lateral_accel_mps2: float = 3.5  # beyond: the tyres saturate, the linear gradient fails
     lowpass_s: float = 1.0  # both yaw rates averaged over this long before they are compared
     iterations: int = 2  # quasi-steady fit <-> delay grid
+    saturation_term: bool = True  # fit the K_3 nuisance (the tyres' saturation)
 
 
 def calibrate_vehicle(
@@ -652,13 +706,18 @@ def calibrate_vehicle(
     p0 = (seg_fit.gain, seg_fit.offset_rad, seg_fit.k_us)
     if not (0.5 < p0[0] < 2.0 and abs(p0[2]) < 0.05):
         p0 = (1.0, seg_fit.offset_rad, understeer_of(vehicle))
-    prob = _Problem(log, grid, m, vehicle, fit.lowpass_s)
+    prob = _Problem(log, grid, m, vehicle, fit.lowpass_s, cfg.deadband_deg, cfg.backlash_deg)
     delay, tau = vehicle.actuation_delay_s, vehicle.servo_tau_s
-    steady = fit_quasi_steady(prob, delay, tau, p0)
+    steady = fit_quasi_steady(prob, delay, tau, p0, fit.saturation_term)
     dyn = fit_delay(prob, steady, cfg.delay)
     for _ in range(max(fit.iterations, 1) - 1):
         steady = fit_quasi_steady(
-            prob, dyn.delay_s, dyn.tau_s, (steady.gain, steady.offset_rad, steady.k_us)
+            prob,
+            dyn.delay_s,
+            dyn.tau_s,
+            (steady.gain, steady.offset_rad, steady.k_us),
+            fit.saturation_term,
+            steady.k3,
         )
         dyn = fit_delay(prob, steady, cfg.delay)
     rear = rear_stiffness_for(steady.k_us, vehicle.cornering_stiffness_front_per_load)
