@@ -105,7 +105,9 @@ class DriveLog:
 
     ``t_cmd_s``/``u_cmd``: the steering commands as sent (+1 right), held until the next one;
     ``t_s``: the IMU's sample times; ``yaw_rate_rps``: the angular rate about the vertical (gravity
-    aligned, CCW positive); ``speed_mps``: the mean of the four wheel speeds at those times.
+    aligned, CCW positive); ``speed_mps``: the mean of the four wheel speeds at those times;
+    ``lateral_force_mps2``: the accelerometer's body-y specific force (m/s^2, left positive), what
+    the tyres push sideways per unit mass (on a side slope it differs from ``v r``).
     """
 
     source: str  # the topic the commands came from
@@ -114,6 +116,7 @@ class DriveLog:
     t_s: np.ndarray
     yaw_rate_rps: np.ndarray
     speed_mps: np.ndarray
+    lateral_force_mps2: np.ndarray | None = None
 
 
 def command_topic_of(topics: dict[str, str], bag: str | Path) -> str:
@@ -203,7 +206,7 @@ def read_drive_log(bag: str | Path, lowpass_s: float = 1.0) -> DriveLog:
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(g)) and np.all(np.isfinite(speed))):
         raise TwopointError(f"{bag}: non-finite steering, gyro or wheel speed values")
     r = vertical_rate(t_imu, g, a, speed, lowpass_s)
-    return DriveLog(src, t_c[oc], u, t_imu, r, speed)
+    return DriveLog(src, t_c[oc], u, t_imu, r, speed, a[:, 1].copy())
 
 
 # ----- steady segments ---------------------------------------------------------------------------
@@ -540,6 +543,7 @@ class _Problem:
         lowpass_s: float,
         deadband_deg: float = 0.0,
         backlash_deg: float = 0.0,
+        use_grade: bool = True,
     ) -> None:
         self.log, self.grid, self.mask, self.vehicle = log, grid, mask, vehicle
         self.L = vehicle.wheelbase_m
@@ -552,6 +556,12 @@ class _Problem:
         self.v_mean = float(np.mean(self.v[mask]))
         self.lp = max(1, round(lowpass_s / grid.dt_s))
         self.ay = self.v * self.smooth(self.r)  # measured lateral acceleration (m/s^2), smoothed
+        # gravity's pull across the car on a side slope (m/s^2): v r less the tyres' specific force;
+        # the tyres (and the understeer) answer to v r - grade, the yaw rate to delta + K_us grade
+        self.grade = np.zeros_like(self.v)
+        if use_grade and log.lateral_force_mps2 is not None:
+            fy = np.interp(grid.t_s, log.t_s, log.lateral_force_mps2)
+            self.grade = uniform_filter1d(self.v * self.r - fy, self.lp, mode="nearest")
 
     def chassis(self, k_us: float) -> tuple[np.ndarray, np.ndarray]:
         veh = self.vehicle
@@ -585,7 +595,10 @@ def fit_quasi_steady(
     def f(p: np.ndarray) -> np.ndarray:
         ba = prob.chassis(p[2])
         k3 = p[3] if saturation else 0.0
-        model = through(ba, steady_yaw_rate(w, prob.v, p[0], p[1], p[2], prob.L, k3, prob.ay))
+        model = through(
+            ba,
+            steady_yaw_rate(w, prob.v, p[0], p[1] + p[2] * prob.grade, p[2], prob.L, k3, prob.ay),
+        )
         return prob.smooth(model)[m] - r_lp
 
     x0 = [*p0, k3_0] if saturation else list(p0)
@@ -615,6 +628,7 @@ def fit_delay(prob: _Problem, steady: SteadyFit, cfg: DelayFitConfig) -> DelayFi
     ba = prob.chassis(steady.k_us)
     den = prob.L + (steady.k_us + steady.k3 * prob.ay**2) * prob.v**2
     x_off = through(ba, prob.v / den)[m]
+    x_grade = through(ba, prob.v * steady.k_us * prob.grade / den)[m]
     r = prob.r[m]
     n = len(g.t_s) * fine
     tf = g.t_s[0] + np.arange(n) * h
@@ -628,8 +642,8 @@ def fit_delay(prob: _Problem, steady: SteadyFit, cfg: DelayFitConfig) -> DelayFi
             w = np.concatenate([np.full(k, w0[0]), w0[: n - k]])[::fine]
             x = through(ba, prob.v * w / den)[m]
             X = np.stack([x, x_off], axis=1)
-            coef, *_ = np.linalg.lstsq(X, r, rcond=None)
-            e = X @ coef - r
+            coef, *_ = np.linalg.lstsq(X, r - x_grade, rcond=None)
+            e = X @ coef + x_grade - r
             cost[i, j] = float(e @ e)
     i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
     return DelayFit(
@@ -652,6 +666,7 @@ class FitConfig:
     lowpass_s: float = 1.0  # both yaw rates averaged over this long before they are compared
     iterations: int = 2  # quasi-steady fit <-> delay grid
     saturation_term: bool = True  # fit the K_3 nuisance (the tyres' saturation)
+    side_slope: bool = True  # correct for side slopes with the accelerometer's lateral force
 
 
 def calibrate_vehicle(
@@ -691,8 +706,8 @@ def calibrate_vehicle(
     )
     if m.sum() < 5 * cfg.grid_hz:
         raise TwopointError(
-            f"{name}: {m.sum() / cfg.grid_hz:.1f} s above {fit.min_speed_mps} m/s below "
-            f"{fit.max_lateral_accel_mps2} m/s^2 lateral, need 5 s"
+            f"{name}: {m.sum() / cfg.grid_hz:.1f} s at speeds above {fit.min_speed_mps} m/s and "
+            f"lateral accelerations below {fit.max_lateral_accel_mps2} m/s^2, need 5 s"
         )
     v_fit = grid.speed_mps[m]
     v2_span = float(np.percentile(v_fit, 95) ** 2 - np.percentile(v_fit, 5) ** 2)
@@ -706,7 +721,9 @@ def calibrate_vehicle(
     p0 = (seg_fit.gain, seg_fit.offset_rad, seg_fit.k_us)
     if not (0.5 < p0[0] < 2.0 and abs(p0[2]) < 0.05):
         p0 = (1.0, seg_fit.offset_rad, understeer_of(vehicle))
-    prob = _Problem(log, grid, m, vehicle, fit.lowpass_s, cfg.deadband_deg, cfg.backlash_deg)
+    prob = _Problem(
+        log, grid, m, vehicle, fit.lowpass_s, cfg.deadband_deg, cfg.backlash_deg, fit.side_slope
+    )
     delay, tau = vehicle.actuation_delay_s, vehicle.servo_tau_s
     steady = fit_quasi_steady(prob, delay, tau, p0, fit.saturation_term)
     dyn = fit_delay(prob, steady, cfg.delay)
