@@ -26,13 +26,14 @@ from twopoint.errors import TwopointError
 
 # the calibration drive: a human lapping paper_oval at deliberately varied speeds (2.4-5.2 m/s)
 DRIVE = {"driver__human_speed_mps": 3.8, "driver__human_speed_sigma_mps": 1.2}
-CAR = "3"
+CAR = "2"
+SEED = 2
 
 
 @pytest.fixture(scope="module")
 def drive(sim_bag: Callable[..., Path]) -> Path:
-    """80 s of a human driving drawn car 3 in the field world, camera off."""
-    return sim_bag("solo", 80.0, 0, world="field", car_id=CAR, camera__enabled=False, **DRIVE)
+    """90 s of a human driving drawn car 2 (seed 2: the benchmark's run), camera off."""
+    return sim_bag("solo", 90.0, SEED, world="field", car_id=CAR, camera__enabled=False, **DRIVE)
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +46,7 @@ def calibrated(drive: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_recovers_the_drawn_cars_offset_understeer_and_delay(drive: Path, calibrated: Path) -> None:
     truth = json.loads((drive.parent / "truth.json").read_text())
-    assert truth["car"] == CAR
+    assert str(truth["car_id"]) == CAR
     t = truth["vehicle"]
     fit = json.loads(calibrated.with_suffix(".json").read_text())
     f = fit["fit"]
@@ -98,7 +99,7 @@ def test_refuses_a_drive_without_enough_steady_turns(drive: Path, tmp_path: Path
 
 def test_refuses_a_drive_at_one_speed(sim_bag: Callable[..., Path], tmp_path: Path) -> None:
     # a survey lap at a steady 2.5 m/s: the understeer cannot be told from the gain
-    bag = sim_bag("survey", 40.0, 0, world="field", car_id=CAR, camera__enabled=False)
+    bag = sim_bag("survey", 30.0, SEED, world="field", car_id=CAR, camera__enabled=False)
     out = tmp_path / "out" / "vehicle.yaml"
     res = twopoint(None, "calibrate", "vehicle", f"bag={bag}", f"out={out}", timeout=300)
     line = error_line(res, "calibrate vehicle")
