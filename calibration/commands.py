@@ -47,7 +47,9 @@ def output_paths(out: str) -> tuple[Path, Path, Path]:
 
 @hydra_command("calibrate_vehicle", CalibrateVehicleConfig)
 def calibrate_vehicle_main(cfg: CalibrateVehicleConfig) -> None:
-    """Fit, write the three files together (or none), print the result."""
+    """Steering offset and gain, understeer gradient, actuation delay and servo lag of the car that
+    drove ``bag=`` (a human-driven run at varied speeds): ``out=<vehicle.yaml>`` (the car-side
+    overrides), ``.json`` (the fit's figures) and ``.png`` beside it, written together or not at all."""
     if cfg.bag in ("", "???"):
         raise TwopointError("bag=<a human-driven run> is required")
     if cfg.out in ("", "???"):

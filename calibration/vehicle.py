@@ -19,7 +19,9 @@ Steady state (linear single-track model, constant speed ``v`` and wheel angle)::
 
 with the wheelbase ``L`` (m, the car-side config's) and the understeer gradient ``K_us``
 (rad per m/s^2 of lateral acceleration; ``K_us = (1/g) (1/c_f - 1/c_r)`` with ``c`` the cornering
-stiffness per unit axle load). A nuisance term ``K_3 a_y^2 v^2`` in the denominator absorbs the
+stiffness per unit axle load). On a side slope the tyres push ``v r - g_y`` (gravity across the
+car, from the accelerometer's lateral specific force), so ``delta`` becomes ``delta + K_us g_y``.
+A nuisance term ``K_3 a_y^2 v^2`` in the denominator absorbs the
 tyres' saturation at larger lateral acceleration ``a_y = v r``, so that ``K_us`` stays the linear
 (small-slip) gradient. Dynamics: the command acts ``actuation_delay_s`` after it was sent and the
 wheel follows it through a first-order servo lag ``servo_tau_s``; the chassis adds its own yaw lag
