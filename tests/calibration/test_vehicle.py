@@ -181,3 +181,17 @@ def test_a_calibrated_steering_map_steers_the_car_where_it_means() -> None:
     # uncalibrated: the trim (10 mrad) plus 10 % of each angle; calibrated: the backlash's play
     assert rms_nom > 0.009
     assert rms_cal < 0.3 * rms_nom and np.max(np.abs(e_cal)) < 0.004
+
+
+def test_without_a_command_topic_it_takes_the_chassis_state(drive: Path, tmp_path: Path) -> None:
+    # /chassisState reports the command as the chassis applied it: the actuation delay is already
+    # behind it, so the fit finds the servo's and the chassis's lag but next to no delay
+    cut = _slice(tmp_path, drive, "drop_topics=[/joystick/chassisCommand]")
+    out = tmp_path / "cs" / "vehicle.yaml"
+    res = twopoint(None, "calibrate", "vehicle", f"bag={cut}", f"out={out}", timeout=300)
+    assert res.returncode == 0, res.stderr
+    fit = json.loads(out.with_suffix(".json").read_text())
+    truth = json.loads((drive.parent / "truth.json").read_text())["vehicle"]
+    assert fit["source_topic"] == "/chassisState"
+    assert fit["actuation_delay_s"] < truth["actuation_delay_s"] - 0.02
+    assert abs(fit["fit"]["steering_offset_rad"] - truth["steering_offset_rad"]) <= 0.005
