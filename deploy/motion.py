@@ -69,7 +69,9 @@ class RecordedMotion:
         if self.steering is None or not math.isfinite(self.steering):
             return None
         yr = self._yaw(speed_mps)
-        wheel = -self.steering * math.radians(self.vehicle.max_steer_deg)
+        v = self.vehicle  # the calibrated linkage (calibration/vehicle.py): G (-u max) + offset
+        wheel = -self.steering * v.steering_gain * math.radians(v.max_steer_deg)
+        wheel += v.steering_offset_rad
         return speed_mps * math.tan(wheel) / (
             self.vehicle.wheelbase_m * yr.understeer_factor
         ), yr.lag_s
