@@ -83,32 +83,11 @@ def test_mount_is_the_drawn_mount(calibrated: tuple[Path, Path, dict]) -> None:
     assert np.linalg.norm(d_t) < 0.5 * np.linalg.norm(nominal_t)
 
 
-def test_a_ground_board_of_another_board_is_refused_and_nothing_written(
-    calibrated: tuple[Path, Path, dict], tmp_path: Path
-) -> None:
-    sim, _, _ = calibrated
-    other = tmp_path / "board.yaml"
-    other.write_text((sim / "board_on_ground.yaml").read_text().replace("board: 9x6", "board: 8x6"))
-    out = tmp_path / "cal"
-    r = twopoint(
-        None,
-        "calibrate",
-        "camera",
-        f"bag={sim / 'calibration.bag'}",
-        f"ground_board={other}",
-        f"out={out}",
-    )
-    assert r.returncode != 0 and r.stderr.count("\n") == 1, r.stderr
-    assert "is not board=9x6" in r.stderr and str(other) in r.stderr
-    assert not out.exists()
-
-
-def test_a_recording_without_that_board_is_refused_and_nothing_written(
-    calibrated: tuple[Path, Path, dict], tmp_path: Path
-) -> None:
-    sim, _, _ = calibrated
+def _refused(sim: Path, tmp_path: Path, board_line: str, *args: str) -> tuple[str, Path, Path]:
+    """``calibrate camera`` with the ground board file's board line replaced: (stderr, the
+    file, out); asserts a one-line refusal that wrote nothing."""
     yml = tmp_path / "board.yaml"
-    yml.write_text((sim / "board_on_ground.yaml").read_text().replace("board: 9x6", "board: 7x5"))
+    yml.write_text((sim / "board_on_ground.yaml").read_text().replace("board: 9x6", board_line))
     out = tmp_path / "cal"
     r = twopoint(
         None,
@@ -116,12 +95,26 @@ def test_a_recording_without_that_board_is_refused_and_nothing_written(
         "camera",
         f"bag={sim / 'calibration.bag'}",
         f"ground_board={yml}",
-        "board=7x5",
-        "min_interval_s=2.0",
         f"out={out}",
-        "progress=false",
+        *args,
         timeout=300,
     )
     assert r.returncode != 0 and r.stderr.count("\n") == 1, r.stderr
-    assert "board views found" in r.stderr
-    assert not any(out.glob("*")) if out.exists() else True
+    assert not out.exists() or not any(out.iterdir())
+    return r.stderr, yml, out
+
+
+def test_a_ground_board_of_another_board_is_refused_and_nothing_written(
+    calibrated: tuple[Path, Path, dict], tmp_path: Path
+) -> None:
+    err, yml, _ = _refused(calibrated[0], tmp_path, "board: 8x6")
+    assert "is not board=9x6" in err and str(yml) in err
+
+
+def test_a_recording_without_that_board_is_refused_and_nothing_written(
+    calibrated: tuple[Path, Path, dict], tmp_path: Path
+) -> None:
+    err, _, _ = _refused(
+        calibrated[0], tmp_path, "board: 7x5", "board=7x5", "min_interval_s=2.0", "progress=false"
+    )
+    assert "board views found" in err
