@@ -31,10 +31,9 @@ import yaml
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
-from twopoint.autorally import AXLE_HEIGHT_M
 from twopoint.bags import read_messages
-from twopoint.camera import BODY_R_OPTICAL
-from twopoint.checkerboard import Board
+from twopoint.camera import camera_from_bag, mount_rpy_deg
+from twopoint.checkerboard import Board, on_ground
 from twopoint.errors import TwopointError
 from twopoint.images import decode_image
 
@@ -60,12 +59,7 @@ class Placement:
 
     def base_T_board(self) -> np.ndarray:
         """The board frame in base_link: centre on the ground, x along the long side, z down."""
-        a = math.radians(self.yaw_deg)
-        c, s = math.cos(a), math.sin(a)
-        T = np.eye(4)
-        T[:3, :3] = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
-        T[:3, 3] = [self.center_m[0], self.center_m[1], -AXLE_HEIGHT_M]
-        return T
+        return on_ground(self.center_m[0], self.center_m[1], math.radians(self.yaw_deg))
 
 
 def load_ground_board(path: str | Path, board: Board) -> list[Placement]:
@@ -176,12 +170,10 @@ def detect_views(
 def nominal_intrinsics(bag: str | Path, info_topic: str) -> tuple[np.ndarray, np.ndarray] | None:
     """K, D of the bag's first CameraInfo (the calibration's starting point), or None."""
     try:
-        for m in read_messages(bag, [info_topic]):
-            K = np.asarray(m.msg.K, dtype=float).reshape(3, 3)
-            return K, np.asarray(m.msg.D, dtype=float)
+        cam = camera_from_bag(bag, topic=info_topic)
     except TwopointError:
         return None
-    return None
+    return cam.K, cam.D
 
 
 # ----- intrinsics --------------------------------------------------------------------------------
@@ -241,13 +233,6 @@ def calibrate_intrinsics(
 
 
 # ----- the mount ---------------------------------------------------------------------------------
-def _rpy_deg(base_T_cam: np.ndarray) -> list[float]:
-    yaw, pitch, roll = Rotation.from_matrix(base_T_cam[:3, :3] @ BODY_R_OPTICAL.T).as_euler(
-        "ZYX", degrees=True
-    )
-    return [float(roll), float(pitch), float(yaw)]
-
-
 def _angle_deg(A: np.ndarray, B: np.ndarray) -> float:
     return float(np.degrees(Rotation.from_matrix(A[:3, :3].T @ B[:3, :3]).magnitude()))
 
@@ -296,7 +281,7 @@ def ground_mount(
                 "placement": k,
                 "views": [v.index for v in mine],
                 "translation_m": T[:3, 3].tolist(),
-                "rpy_deg": _rpy_deg(T),
+                "rpy_deg": mount_rpy_deg(T),
             }
         )
     return _mean_pose(mounts), records
@@ -342,7 +327,7 @@ def camera_info_yaml(intr: Intrinsics, size: tuple[int, int], camera_name: str) 
 def extrinsics_yaml(base_T_cam: np.ndarray, frame_id: str) -> str:
     """``configs/camera/autorally.yaml``'s format: camera body frame in base_link."""
     t = [round(float(v), 5) for v in base_T_cam[:3, 3]]
-    rpy = [round(v, 4) for v in _rpy_deg(base_T_cam)]
+    rpy = [round(v, 4) for v in mount_rpy_deg(base_T_cam)]
     return (
         "# camera BODY frame (x forward, y left, z up) in base_link: translation m, tf2 rpy deg\n"
         "# (R = Rz(yaw) Ry(pitch) Rx(roll), positive pitch looks down); twopoint calibrate camera\n"

@@ -15,7 +15,7 @@ from twopoint.app import hydra_command
 from twopoint.atomic import atomic_paths
 from twopoint.autorally import FRAME_CAMERA, TOPIC_CAMERA_INFO, TOPIC_IMAGE_COMPRESSED
 from twopoint.calibration import camera as cc
-from twopoint.camera import load_extrinsics
+from twopoint.camera import load_extrinsics, mount_rpy_deg
 from twopoint.checkerboard import Board
 from twopoint.errors import TwopointError
 from twopoint.provenance import git_commit
@@ -94,7 +94,7 @@ def calibrate_camera(cfg: CalibrateCameraConfig) -> dict:
             )
         ),
         "translation_m": base_T_cam[:3, 3].tolist(),
-        "rpy_deg": cc._rpy_deg(base_T_cam),
+        "rpy_deg": mount_rpy_deg(base_T_cam),
         "placements": per_placement,
         "placement_spread": cc.mount_spread(per_placement),
         "commit": git_commit(),

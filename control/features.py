@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twopoint.camera import CameraModel, undistort_pixels
+from twopoint.camera import undistort_normalized
 from twopoint.errors import TwopointError
 from twopoint.track import Track
 
@@ -195,10 +195,7 @@ def detection_feature(
     fx, cx = float(K[0][0]), float(K[0][2])
     if cfg.form == "pinhole":
         if D is not None and np.any(D):
-            cam = CameraModel(
-                np.asarray(K, dtype=float), image_width_px, 1, np.eye(4), np.asarray(D)
-            )
-            x = float(undistort_pixels(cam, np.array([[u, 0.5 * (y1 + y2)]]))[0, 0])
+            x = float(undistort_normalized(K, D, np.array([[u, 0.5 * (y1 + y2)]]))[0, 0])
             return Feature(math.atan(-x), True)
         return Feature(math.atan((cx - u) / fx), True)
     if cfg.form == "paper_linear":

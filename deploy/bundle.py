@@ -38,7 +38,6 @@ import numpy as np
 import yaml
 from omegaconf import OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
-from scipy.spatial.transform import Rotation
 
 import twopoint
 from twopoint.atomic import atomic_path, ensure_parent, partial_path
@@ -48,6 +47,7 @@ from twopoint.camera import (
     load_extrinsics,
     load_intrinsics,
     mount_matrix,
+    mount_rpy_deg,
 )
 from twopoint.deploy.config import MODES, VehicleConfig, validate_vehicle
 from twopoint.errors import TwopointError
@@ -256,8 +256,7 @@ def _camera_yaml(camera: CameraModel) -> str:
     body_R = T[:3, :3] @ BODY_R_OPTICAL.T
     if not np.allclose(body_R @ body_R.T, np.eye(3), atol=1e-9) or np.linalg.det(body_R) < 0:
         raise TwopointError("camera: base_T_cam is not a rigid transform (rotation + translation)")
-    yaw, pitch, roll = Rotation.from_matrix(body_R).as_euler("ZYX")
-    rpy_deg = [round(float(v), 10) for v in np.rad2deg([roll, pitch, yaw])]  # 8.0, not 8.00..01
+    rpy_deg = [round(v, 10) for v in mount_rpy_deg(T)]  # 8.0, not 8.00..01
     translation = [float(v) for v in T[:3, 3]]
     if not np.allclose(mount_matrix(translation, np.deg2rad(rpy_deg)), T, atol=1e-9):
         raise TwopointError("camera: base_T_cam is not a rigid transform (rotation + translation)")

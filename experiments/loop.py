@@ -41,7 +41,7 @@ from twopoint.control.prediction import PoseReading
 from twopoint.control.stack import CarStack, FeatureSource
 from twopoint.errors import TwopointError
 from twopoint.poses import odometry_pose, planar_of, quat_from_yaw
-from twopoint.sim.car_identity import draw_car, truth_record
+from twopoint.sim.car_identity import truth_record, world_car
 from twopoint.sim.rig import CarRig, InitialState
 from twopoint.sim.scenario import Car, build_cars
 from twopoint.sim.terrain import Ground
@@ -222,10 +222,7 @@ def run_loop(
         identity = cars[-1].identity
         assert identity is not None
     else:
-        cam = world.camera
-        identity = draw_car(
-            world.car_id, world.car_draw, world.vehicle, world.actuation, cam.width, cam.height
-        )
+        identity = world_car(world)
         rig = CarRig(
             true_track,
             identity.vehicle,
@@ -237,9 +234,7 @@ def run_loop(
             drawn_actuation=identity.actuation,
             steering_gain=identity.steering_gain,
         )
-    truth = truth_record(
-        identity, world.actuation, rig.drawn_actuation, world.camera.width, world.camera.height
-    )
+    truth = truth_record(identity, world, rig.drawn_actuation)
     gt_to_car = cfg.ground_truth_to_car or cfg.pose_source == "ground_truth"
     L = true_track.length_m
     t_max = (

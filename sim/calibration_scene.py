@@ -27,7 +27,7 @@ import numpy as np
 from tqdm import tqdm
 
 from twopoint.atomic import write_text
-from twopoint.autorally import AXLE_HEIGHT_M, TOPIC_CAMERA_INFO, TOPIC_IMAGE_COMPRESSED
+from twopoint.autorally import TOPIC_CAMERA_INFO, TOPIC_IMAGE_COMPRESSED
 from twopoint.bags import AtomicBagWriter
 from twopoint.camera import (
     CameraModel,
@@ -35,7 +35,7 @@ from twopoint.camera import (
     pixels_of_normalized,
     undistort_pixels,
 )
-from twopoint.checkerboard import Board
+from twopoint.checkerboard import Board, on_ground
 from twopoint.errors import TwopointError
 from twopoint.images import encode_compressed
 from twopoint.poses import planar_matrix
@@ -173,11 +173,7 @@ def _ground_pose(
         x = float(rng.uniform(*cfg.ground_x_m))
         y = float(rng.uniform(-cfg.ground_y_m, cfg.ground_y_m))
         yaw = math.radians(90.0 + float(rng.uniform(-cfg.ground_yaw_deg, cfg.ground_yaw_deg)))
-        # board frame on the ground: x along the long side at yaw, z down into the ground
-        c, s = math.cos(yaw), math.sin(yaw)
-        base_T_board = np.eye(4)
-        base_T_board[:3, :3] = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
-        base_T_board[:3, 3] = [x, y, -AXLE_HEIGHT_M]
+        base_T_board = on_ground(x, y, yaw)
         px = _corners_px(camera, cam_T_base @ base_T_board, _edge_points(outline))
         lo, hi = EDGE_MARGIN_PX, np.array([camera.width, camera.height]) - EDGE_MARGIN_PX
         if (px >= lo).all() and (px < hi).all():

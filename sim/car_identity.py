@@ -18,14 +18,13 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from twopoint.autorally import CAMERA_MOUNT_M, CAMERA_PITCH_DEG, GRAVITY_MPS2
-from twopoint.camera import BODY_R_OPTICAL, CameraModel, mount_matrix
+from twopoint.camera import CameraModel, mount_matrix, mount_rpy_deg
 from twopoint.errors import TwopointError
 from twopoint.sim.actuation import DrawnActuation, draw_actuation
 from twopoint.sim.vehicle import VehicleParams
-from twopoint.sim.world import ActuationConfig, CarDrawConfig
+from twopoint.sim.world import ActuationConfig, CarDrawConfig, WorldConfig
 
 NOMINAL = "nominal"
 TRUTH_FILE = "truth.json"
@@ -110,6 +109,14 @@ def draw_car(
     )
 
 
+def world_car(world: WorldConfig) -> DrawnCar:
+    """:func:`draw_car` of the world's ``car_id``, ranges, nominal vehicle and camera size."""
+    cam = world.camera
+    return draw_car(
+        world.car_id, world.car_draw, world.vehicle, world.actuation, cam.width, cam.height
+    )
+
+
 def _draw_camera(
     draw: CarDrawConfig, rng: np.random.Generator, width: int, height: int
 ) -> CameraModel | None:
@@ -149,28 +156,22 @@ def understeer_gradient(vehicle: VehicleParams) -> float:
 def camera_truth(camera: CameraModel) -> dict[str, object]:
     """``truth.json``'s camera: size, K, D (plumb_bob k1 k2 p1 p2 k3), and the mount in the
     ``configs/camera/autorally.yaml`` convention (camera body frame in base_link, tf2 rpy deg)."""
-    R_body = camera.base_T_cam[:3, :3] @ BODY_R_OPTICAL.T
-    yaw, pitch, roll = Rotation.from_matrix(R_body).as_euler("ZYX", degrees=True)
     return {
         "width": camera.width,
         "height": camera.height,
         "K": np.asarray(camera.K, dtype=float).tolist(),
         "D": np.asarray(camera.D, dtype=float).tolist(),
         "translation_m": camera.base_T_cam[:3, 3].tolist(),
-        "rpy_deg": [float(roll), float(pitch), float(yaw)],
+        "rpy_deg": mount_rpy_deg(camera.base_T_cam),
     }
 
 
-def truth_record(
-    car: DrawnCar,
-    actuation_cfg: ActuationConfig,
-    actuation: DrawnActuation,
-    width: int,
-    height: int,
-) -> dict[str, object]:
-    """What ``truth.json`` says of the recorded car (for evaluation; nothing on the car reads it)."""
+def truth_record(car: DrawnCar, world: WorldConfig, actuation: DrawnActuation) -> dict[str, object]:
+    """What ``truth.json`` says of the recorded car of ``world`` with this run's ``actuation``
+    (for evaluation; nothing on the car reads it)."""
     v = car.vehicle
-    cam = car.camera if car.camera is not None else CameraModel.autorally(width, height)
+    size = world.camera.width, world.camera.height
+    cam = car.camera if car.camera is not None else CameraModel.autorally(*size)
     c_f, c_r = (t.mu * t.D * t.C * t.B for t in (v.tyre_front, v.tyre_rear))
     return {
         "car_id": car.car_id,
@@ -189,7 +190,7 @@ def truth_record(
             "steering_offset_rad": actuation.trim_rad,
             "actuation_delay_s": actuation.delay_s,
             "servo_tau_s": v.servo_tau_s * actuation.servo_tau_scale,
-            "deadband_deg": actuation_cfg.deadband_deg,
-            "backlash_deg": actuation_cfg.backlash_deg,
+            "deadband_deg": world.actuation.deadband_deg,
+            "backlash_deg": world.actuation.backlash_deg,
         },
     }

@@ -17,7 +17,13 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-from twopoint.camera import CameraModel, pixels_of_normalized, undistort_pixels
+from twopoint.camera import (
+    CameraModel,
+    fold_radius,
+    pixels_of_normalized,
+    plumb_bob,
+    undistort_pixels,
+)
 from twopoint.errors import TwopointError
 
 MARGIN_PX = 3  # canvas pixels beyond the undistorted border (the bilinear footprint and rounding)
@@ -60,10 +66,9 @@ class LensWarp:
 
 
 def _check_monotonic(camera: CameraModel) -> None:
-    """Refuse radial distortion that folds inside the image (r (1 + k1 r^2 + k2 r^4) not
-    increasing up to the image's corner radius): no lens does that, and it has no inverse."""
-    k1, k2 = float(camera.D[0]), float(camera.D[1]) if len(camera.D) > 1 else 0.0
-    k3 = float(camera.D[4]) if len(camera.D) > 4 else 0.0
+    """Refuse radial distortion that folds inside the image (r (1 + k1 r^2 + k2 r^4 + k3 r^6)
+    stops increasing before it reaches the image's corner radius): no lens does that, and it has
+    no inverse."""
     corners = np.array(
         [
             [0, 0],
@@ -73,14 +78,10 @@ def _check_monotonic(camera: CameraModel) -> None:
         ],
         dtype=float,
     )
-    # an upper bound of the undistorted radius: the distorted one over the smallest scale reached
     r_d = float(np.max(np.hypot(*((corners - [camera.cx, camera.cy]) / [camera.fx, camera.fy]).T)))
-    r = np.linspace(0.0, 3.0 * r_d, 3001)
-    slope = 1 + 3 * k1 * r**2 + 5 * k2 * r**4 + 7 * k3 * r**6
-    rd = r * (1 + k1 * r**2 + k2 * r**4 + k3 * r**6)
-    reach = rd >= r_d
-    upto = int(np.argmax(reach)) if reach.any() else len(r)
-    if not reach.any() or np.any(slope[: upto + 1] <= 0):
+    r = fold_radius(camera.D)
+    k1, k2, _, _, k3 = plumb_bob(camera.D)
+    if math.isfinite(r) and r * (1 + k1 * r**2 + k2 * r**4 + k3 * r**6) <= r_d:
         raise TwopointError(
             f"camera distortion D={list(camera.D)}: the lens folds before the image corner "
             f"(radius {r_d:.2f}); k2 too small for k1"

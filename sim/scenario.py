@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twopoint.errors import TwopointError
-from twopoint.sim.car_identity import DrawnCar, draw_car
+from twopoint.sim.car_identity import DrawnCar, world_car
 from twopoint.sim.drivers import FollowDriver, HumanDriver, PathDriver, SurveyDriver
 from twopoint.sim.rig import CarRig, InitialState, Message
 from twopoint.sim.sensors import CameraSensor
@@ -86,9 +86,7 @@ def build_cars(
     ego_start, ego_lat, ego_head = start_pose(track, start_s_m, world, g_start_ego)
 
     # the recorded car is the physical car car_id names (the leading car stays the nominal one)
-    ego = draw_car(
-        world.car_id, world.car_draw, vehicle, world.actuation, camera.width, camera.height
-    )
+    ego = world_car(world)
 
     def ego_rig(rng: np.random.Generator, start: InitialState, cam: CameraSensor | None) -> CarRig:
         return CarRig(

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+from collections.abc import Iterator
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,7 +24,7 @@ from twopoint.errors import TwopointError
 from twopoint.sim import scenario as sc
 from twopoint.sim.actuation import DrawnActuation
 from twopoint.sim.calibration_scene import BOARD_FILE, CalibrationSceneConfig, simulate_calibration
-from twopoint.sim.car_identity import TRUTH_FILE, draw_car, truth_record
+from twopoint.sim.car_identity import TRUTH_FILE, DrawnCar, truth_record, world_car
 from twopoint.sim.sensors import parse_outages
 from twopoint.sim.tracks import load_track
 from twopoint.sim.world import WorldConfig
@@ -84,20 +85,31 @@ def _check(cfg: SimulateConfig) -> None:
     parse_outages(cfg.gps.outages)
 
 
-def write_truth(out: Path, ego: sc.Car, world: WorldConfig, bags: list[Path]) -> Path:
+def write_truth(
+    out: Path, car: DrawnCar, world: WorldConfig, actuation: DrawnActuation, bags: list[Path]
+) -> None:
     """``<out>/truth.json``: the recorded car as drawn (sim/car_identity.py), for evaluation
     only; the car side, autolabel and training never read it. One per directory: the last run's."""
-    assert ego.identity is not None
-    record = truth_record(
-        ego.identity,
-        world.actuation,
-        ego.rig.drawn_actuation,
-        world.camera.width,
-        world.camera.height,
-    )
+    record = truth_record(car, world, actuation)
     record["bags"] = [p.name for p in bags]
     write_json(out / TRUTH_FILE, record)
-    return out / TRUTH_FILE
+
+
+@contextlib.contextmanager
+def _all_or_nothing(out: Path, paths: list[Path]) -> Iterator[None]:
+    """On any failure in the body: remove ``paths`` (those that exist) and the directories above
+    ``out`` that this run made, if nothing else is in them; then re-raise."""
+    made = [d for d in [out, *out.parents] if not d.exists()]
+    try:
+        yield
+    except BaseException:
+        for p in paths:
+            if p.exists():
+                os.remove(p)
+        for d in made:
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        raise
 
 
 def simulate(cfg: SimulateConfig) -> list[Path]:
@@ -108,8 +120,8 @@ def simulate(cfg: SimulateConfig) -> list[Path]:
         return _simulate_calibration(cfg, track)
     cars = sc.build_cars(cfg.scenario, track, cfg, cfg.seed, cfg.start_s_m, cfg.follow_start_gap_m)
     paths = output_paths(cfg)  # _check made sure that none of them exists
-    made = [d for d in [Path(cfg.out), *Path(cfg.out).parents] if not d.exists()]
-    try:
+    # ExitStack renames the bags one after the other: if a later one failed, none may stay
+    with _all_or_nothing(Path(cfg.out), paths):
         with ExitStack() as stack:
             writers = {}
             for car, path in zip(cars, paths, strict=True):
@@ -132,16 +144,9 @@ def simulate(cfg: SimulateConfig) -> list[Path]:
                         bar.update(progress - shown)
                         shown = progress
                 bar.update(max(total - shown, 0.0))
-        write_truth(Path(cfg.out), cars[-1], cfg, paths)
-    except BaseException:
-        # ExitStack renames the bags one after the other: if a later one failed, none may stay
-        for p in paths:
-            if p.exists():
-                os.remove(p)
-        for d in made:  # the directories this run made, if nothing else is in them
-            with contextlib.suppress(OSError):
-                d.rmdir()
-        raise
+        ego = cars[-1]
+        assert ego.identity is not None
+        write_truth(Path(cfg.out), ego.identity, cfg, ego.rig.drawn_actuation, paths)
     return paths
 
 
@@ -149,10 +154,9 @@ def _simulate_calibration(cfg: SimulateConfig, track: Track) -> list[Path]:
     """``scenario=calibration``: calibration.bag, board_on_ground.yaml and truth.json, all or none."""
     out = Path(cfg.out)
     cam = cfg.camera
-    car = draw_car(cfg.car_id, cfg.car_draw, cfg.vehicle, cfg.actuation, cam.width, cam.height)
-    made = [d for d in [out, *out.parents] if not d.exists()]
-    out.mkdir(parents=True, exist_ok=True)
-    try:
+    car = world_car(cfg)
+    with _all_or_nothing(out, [*output_paths(cfg), out / BOARD_FILE]):
+        out.mkdir(parents=True, exist_ok=True)
         bags = simulate_calibration(
             cfg.calibration,
             car,
@@ -166,17 +170,5 @@ def _simulate_calibration(cfg: SimulateConfig, track: Track) -> list[Path]:
             cfg.progress,
         )
         # the parked car's actuation is never used: the car's own draw, or a nominal zero
-        record = truth_record(
-            car, cfg.actuation, car.actuation or _NO_ACTUATION, cam.width, cam.height
-        )
-        record["bags"] = [p.name for p in bags]
-        write_json(out / TRUTH_FILE, record)
-    except BaseException:
-        for p in [*output_paths(cfg), out / BOARD_FILE]:
-            if p.exists():
-                os.remove(p)
-        for d in made:
-            with contextlib.suppress(OSError):
-                d.rmdir()
-        raise
+        write_truth(out, car, cfg, car.actuation or _NO_ACTUATION, bags)
     return bags

@@ -10,6 +10,7 @@ or from the AutoRally calibration scaled to an image size with the pixel-centre 
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -135,16 +136,22 @@ def pixels_of_normalized(camera: CameraModel, xy: np.ndarray) -> np.ndarray:
     return np.c_[K[0, 0] * d[:, 0] + K[0, 1] * d[:, 1] + K[0, 2], K[1, 1] * d[:, 1] + K[1, 2]]
 
 
-def _plumb_bob(D: np.ndarray) -> tuple[float, float, float, float, float]:
+def plumb_bob(D: np.ndarray) -> tuple[float, float, float, float, float]:
+    """(k1, k2, p1, p2, k3) of a distortion vector of any length up to 5 (missing ones 0)."""
     d = np.zeros(5)
     d[: min(len(D), 5)] = np.asarray(D, dtype=float)[:5]
     return float(d[0]), float(d[1]), float(d[2]), float(d[3]), float(d[4])
 
 
-def _fold_radius(D: np.ndarray) -> float:
+def fold_radius(D: np.ndarray) -> float:
     """The normalized radius where r (1 + k1 r^2 + k2 r^4 + k3 r^6) stops increasing (inf if it
     never does within 10): beyond it the plumb-bob polynomial folds back and means nothing."""
-    k1, k2, _, _, k3 = _plumb_bob(D)
+    return _fold_radius(plumb_bob(D))
+
+
+@functools.lru_cache(maxsize=64)
+def _fold_radius(coeffs: tuple[float, float, float, float, float]) -> float:
+    k1, k2, _, _, k3 = coeffs  # cached: every projection of a distorting camera asks
     r = np.linspace(0.0, 10.0, 10001)
     slope = 1 + 3 * k1 * r**2 + 5 * k2 * r**4 + 7 * k3 * r**6
     bad = np.nonzero(slope <= 0)[0]
@@ -154,31 +161,47 @@ def _fold_radius(D: np.ndarray) -> float:
 def distort_normalized(D: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """Plumb-bob distortion (OpenCV's model) of normalized coordinates (N, 2). Rays beyond the
     lens's fold radius go far outside any image (x 1e3), never back into it."""
-    k1, k2, p1, p2, k3 = _plumb_bob(D)
+    k1, k2, p1, p2, k3 = plumb_bob(D)
     x, y = xy[:, 0], xy[:, 1]
     r2 = x * x + y * y
     radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
     xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
     yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
     out = np.c_[xd, yd]
-    beyond = ~(np.sqrt(r2) < _fold_radius(D))
+    beyond = ~(np.sqrt(r2) < fold_radius(D))
     out[beyond] = xy[beyond] * 1e3
     return out
 
 
 def undistort_pixels(camera: CameraModel, uv: np.ndarray) -> np.ndarray:
-    """Normalized pinhole coordinates (N, 2) of pixels ``uv`` (N, 2) of ``camera`` (its K and D;
-    OpenCV's iterative inverse, to 1e-10)."""
+    """Normalized pinhole coordinates (N, 2) of pixels ``uv`` (N, 2) of ``camera``."""
+    return undistort_normalized(camera.K, camera.D, uv)
+
+
+def undistort_normalized(K: np.ndarray, D: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Normalized pinhole coordinates (N, 2) of pixels ``uv`` (N, 2) of intrinsics K with the
+    distortion D (OpenCV's iterative inverse, to 1e-10; D all zero: K^-1)."""
     import cv2
 
     pts = np.ascontiguousarray(np.asarray(uv, dtype=np.float64).reshape(-1, 1, 2))
-    if not np.any(camera.D):
-        Kinv = np.linalg.inv(camera.K)
-        h = np.c_[pts.reshape(-1, 2), np.ones(len(pts))] @ Kinv.T
+    K = np.asarray(K, dtype=np.float64)
+    if not np.any(D):
+        h = np.c_[pts.reshape(-1, 2), np.ones(len(pts))] @ np.linalg.inv(K).T
         return h[:, :2] / h[:, 2:3]
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
-    D = np.asarray(camera.D, dtype=np.float64)
-    return cv2.undistortPoints(pts, camera.K, D, criteria=crit).reshape(-1, 2)
+    return cv2.undistortPoints(pts, K, np.asarray(D, dtype=np.float64), criteria=crit).reshape(
+        -1, 2
+    )
+
+
+def mount_rpy_deg(base_T_cam: np.ndarray) -> list[float]:
+    """[roll, pitch, yaw] (deg, tf2 fixed axes) of the camera body frame in base_link: the inverse
+    of :func:`mount_matrix`'s rotation (the ``configs/camera/autorally.yaml`` convention)."""
+    from scipy.spatial.transform import Rotation
+
+    R_body = np.asarray(base_T_cam, dtype=float)[:3, :3] @ BODY_R_OPTICAL.T
+    yaw, pitch, roll = Rotation.from_matrix(R_body).as_euler("ZYX", degrees=True)
+    return [float(roll), float(pitch), float(yaw)]
 
 
 # ----- calibration I/O -----------------------------------------------------------------------------

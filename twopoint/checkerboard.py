@@ -6,10 +6,12 @@ the board frame, so it is defined once, here.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from twopoint.autorally import AXLE_HEIGHT_M
 from twopoint.errors import TwopointError
 
 
@@ -50,3 +52,14 @@ class Board:
         hw = (0.5 * (self.cols + 1) + margin_squares) * self.square_m
         hh = (0.5 * (self.rows + 1) + margin_squares) * self.square_m
         return np.array([[-hw, -hh, 0.0], [hw, -hh, 0.0], [hw, hh, 0.0], [-hw, hh, 0.0]])
+
+
+def on_ground(x_m: float, y_m: float, yaw_rad: float) -> np.ndarray:
+    """base_T_board (4x4) of a board lying face up on the ground under base_link: its centre at
+    (x, y) of base_link's point on the ground, its x axis (the long side) at ``yaw_rad`` from
+    base_link's x, its z axis down into the ground."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    T = np.eye(4)
+    T[:3, :3] = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+    T[:3, 3] = [x_m, y_m, -AXLE_HEIGHT_M]
+    return T

@@ -36,7 +36,7 @@ def _truth_of(car_id: str, seed: int) -> dict:
 
     w = _field(f"car_id={car_id}", f"seed={seed}")
     ego = build_cars("solo", load_track("paper_oval"), w, seed)[-1]
-    return truth_record(ego.identity, w.actuation, ego.rig.drawn_actuation, 640, 512)
+    return truth_record(ego.identity, w, ego.rig.drawn_actuation)
 
 
 def test_a_car_is_the_same_car_whatever_the_seed_and_another_car_differs() -> None:
