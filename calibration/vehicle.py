@@ -36,7 +36,7 @@ drive), the servo's rate limit (rarely reached by a human's smooth steering).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -889,54 +889,3 @@ def plot(cal: VehicleCalibration, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=80, format="png")
     plt.close(fig)
-
-
-def load_vehicle_overrides(
-    path: str | Path, base: VehicleModelConfig | None = None
-) -> VehicleModelConfig:
-    """``base`` (default: the nominal car) with the overrides of the YAML file ``path``.
-
-    Every key must be a ``VehicleModelConfig`` field and every value a finite number in its range;
-    otherwise TwopointError naming the file and the key.
-    """
-    import yaml
-
-    p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as exc:
-        raise TwopointError(f"{p}: cannot read the vehicle overrides: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise TwopointError(f"{p}: not YAML: {' '.join(str(exc).split())}") from None
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise TwopointError(f"{p}: expected a mapping of VehicleModelConfig fields")
-    known = {f.name for f in fields(VehicleModelConfig)}
-    out = base or VehicleModelConfig()
-    changes: dict[str, float] = {}
-    for key, value in data.items():
-        if key not in known:
-            raise TwopointError(f"{p}: {key}: unknown key; known: {', '.join(sorted(known))}")
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, (int, float))
-            or not math.isfinite(value)
-        ):
-            raise TwopointError(f"{p}: {key}: {value!r} is not a finite number")
-        lo, lo_open, hi = _RANGES.get(key, (0.0, True, math.inf))
-        if not ((value > lo if lo_open else value >= lo) and value <= hi):
-            rng = f"{'(' if lo_open else '['}{lo}, {hi}]"
-            raise TwopointError(f"{p}: {key}: {value} is out of range {rng}")
-        changes[key] = float(value)
-    return replace(out, **changes)
-
-
-# key -> (low, low open, high) of the loader's check
-_RANGES: dict[str, tuple[float, bool, float]] = {
-    "steering_offset_rad": (-0.2, False, 0.2),
-    "steering_gain": (0.5, False, 2.0),
-    "actuation_delay_s": (0.0, False, 1.0),
-    "servo_tau_s": (0.0, True, 1.0),
-    "max_steer_deg": (0.0, True, 90.0),
-}

@@ -8,9 +8,14 @@ on purpose (model mismatch). Nothing in here refers to a simulator object.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+
+import yaml
 
 from twopoint import autorally as ar
+from twopoint.errors import TwopointError
 
 
 @dataclass
@@ -38,3 +43,52 @@ class VehicleModelConfig:
     @property
     def wheelbase_m(self) -> float:
         return self.lf_m + self.lr_m
+
+
+def load_vehicle_overrides(
+    path: str | Path, base: VehicleModelConfig | None = None
+) -> VehicleModelConfig:
+    """``base`` (default: the nominal car) with the overrides of the YAML file ``path``.
+
+    Every key must be a ``VehicleModelConfig`` field and every value a finite number in its range;
+    otherwise TwopointError naming the file and the key.
+    """
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text())
+    except OSError as exc:
+        raise TwopointError(f"{p}: cannot read the vehicle overrides: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise TwopointError(f"{p}: not YAML: {' '.join(str(exc).split())}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise TwopointError(f"{p}: expected a mapping of VehicleModelConfig fields")
+    known = {f.name for f in fields(VehicleModelConfig)}
+    out = base or VehicleModelConfig()
+    changes: dict[str, float] = {}
+    for key, value in data.items():
+        if key not in known:
+            raise TwopointError(f"{p}: {key}: unknown key; known: {', '.join(sorted(known))}")
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float))
+            or not math.isfinite(value)
+        ):
+            raise TwopointError(f"{p}: {key}: {value!r} is not a finite number")
+        lo, lo_open, hi = _RANGES.get(key, (0.0, True, math.inf))
+        if not ((value > lo if lo_open else value >= lo) and value <= hi):
+            rng = f"{'(' if lo_open else '['}{lo}, {hi}]"
+            raise TwopointError(f"{p}: {key}: {value} is out of range {rng}")
+        changes[key] = float(value)
+    return replace(out, **changes)
+
+
+# key -> (low, low open, high) of the loader's check
+_RANGES: dict[str, tuple[float, bool, float]] = {
+    "steering_offset_rad": (-0.2, False, 0.2),
+    "steering_gain": (0.5, False, 2.0),
+    "actuation_delay_s": (0.0, False, 1.0),
+    "servo_tau_s": (0.0, True, 1.0),
+    "max_steer_deg": (0.0, True, 90.0),
+}

@@ -8,6 +8,9 @@ A bundle is one directory (optionally also a ``.tar.gz`` of it)::
       detector.onnx   the leading-car detector (optional; runtime.mode=follow needs it)
       vehicle.yaml    the VehicleConfig: controller (Table I, steering map), car stack, runtime
       camera.yaml     ROS camera_info intrinsics + extrinsics (translation_m, rpy_deg, frame_id)
+      net_camera.yaml the camera the networks were trained on, in the same format (optional: only
+                      when it is not camera.yaml's; the runtime then warps each frame into it,
+                      twopoint.rectify)
 
 ``camera.yaml`` is read by both :func:`twopoint.camera.load_intrinsics` and
 :func:`twopoint.camera.load_extrinsics`. ``manifest.json`` lists every other file with its size
@@ -53,6 +56,7 @@ from twopoint.deploy.config import MODES, VehicleConfig, validate_vehicle
 from twopoint.errors import TwopointError
 from twopoint.outputs import OutputLock, check_replaceable
 from twopoint.provenance import git_commit
+from twopoint.rectify import same_camera
 
 FORMAT = "twopoint-bundle"
 FORMAT_VERSION = 1
@@ -62,6 +66,7 @@ LANECOST = "lanecost.onnx"
 DETECTOR = "detector.onnx"
 VEHICLE = "vehicle.yaml"
 CAMERA = "camera.yaml"
+NET_CAMERA = "net_camera.yaml"
 REQUIRED = (LANECOST, VEHICLE, CAMERA)
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
@@ -113,6 +118,7 @@ class Bundle:
     detector_onnx: Path | None
     vehicle: VehicleConfig
     camera: CameraModel
+    net_camera: CameraModel | None = None  # the nets' training camera, where not ``camera``
 
 
 # ----- building ------------------------------------------------------------------------------------
@@ -141,12 +147,16 @@ def _build_bundle(
     vehicle: VehicleConfig,
     camera: CameraModel,
     *,
+    net_camera: CameraModel | None = None,
     tar: bool = False,
     force: bool = False,
     name: str | None = None,
     version: str = "1",
 ) -> Path:
     """Write the bundle directory ``out`` (and ``<out>.tar.gz`` if ``tar``); return ``out``.
+
+    ``net_camera``: the camera the networks were trained on; written as ``net_camera.yaml`` when
+    it is not ``camera`` (:func:`twopoint.rectify.same_camera`).
 
     The ONNX files are checked with ``onnx.checker``; ``name`` defaults to ``out``'s name. An
     existing ``out`` (or tarball) is refused unless ``force``, and then replaced only once the
@@ -160,7 +170,10 @@ def _build_bundle(
         _check_onnx(detector, "detector")
     vehicle_text = _vehicle_yaml(vehicle, has_detector=detector is not None)
     camera_text = _camera_yaml(camera)
-    check_runnable(lanecost, detector, vehicle, camera, "vehicle.")
+    if net_camera is not None and same_camera(net_camera, camera):
+        net_camera = None
+    net_text = None if net_camera is None else _camera_yaml(net_camera, "net_camera")
+    check_runnable(lanecost, detector, vehicle, camera, "vehicle.", net_camera)
     tar_out = tarball_path(out) if tar else None
     _check_replaceable(out, tar_out, force)
 
@@ -175,6 +188,8 @@ def _build_bundle(
             shutil.copyfile(detector, partial / DETECTOR)
         (partial / VEHICLE).write_text(vehicle_text)
         (partial / CAMERA).write_text(camera_text)
+        if net_text is not None:
+            (partial / NET_CAMERA).write_text(net_text)
         created = datetime.now(UTC).replace(microsecond=0)
         files = {n: _entry(partial / n) for n in sorted(os.listdir(partial))}
         manifest = Manifest(
@@ -244,22 +259,22 @@ def _check_mode(vehicle: VehicleConfig, has_detector: bool, where: str) -> None:
         raise TwopointError(f"{where}: runtime.mode=follow needs a detector ({DETECTOR})")
 
 
-def _camera_yaml(camera: CameraModel) -> str:
+def _camera_yaml(camera: CameraModel, what: str = "camera") -> str:
     """``camera.yaml``: ROS camera_info intrinsics and the extrinsics of configs/camera/autorally.yaml."""
     K = np.asarray(camera.K, dtype=float)
     T = np.asarray(camera.base_T_cam, dtype=float)
     D = np.asarray(camera.D, dtype=float).reshape(-1)
     if K.shape != (3, 3) or not np.all(np.isfinite(K)) or not (K[0, 0] > 0 and K[1, 1] > 0):
-        raise TwopointError(f"camera: K must be a finite 3x3 matrix with focal lengths, got {K}")
+        raise TwopointError(f"{what}: K must be a finite 3x3 matrix with focal lengths, got {K}")
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise TwopointError("camera: base_T_cam must be a finite 4x4 matrix")
+        raise TwopointError(f"{what}: base_T_cam must be a finite 4x4 matrix")
     body_R = T[:3, :3] @ BODY_R_OPTICAL.T
     if not np.allclose(body_R @ body_R.T, np.eye(3), atol=1e-9) or np.linalg.det(body_R) < 0:
-        raise TwopointError("camera: base_T_cam is not a rigid transform (rotation + translation)")
+        raise TwopointError(f"{what}: base_T_cam is not a rigid transform (rotation + translation)")
     rpy_deg = [round(v, 10) for v in mount_rpy_deg(T)]  # 8.0, not 8.00..01
     translation = [float(v) for v in T[:3, 3]]
     if not np.allclose(mount_matrix(translation, np.deg2rad(rpy_deg)), T, atol=1e-9):
-        raise TwopointError("camera: base_T_cam is not a rigid transform (rotation + translation)")
+        raise TwopointError(f"{what}: base_T_cam is not a rigid transform (rotation + translation)")
     P = np.hstack([K, np.zeros((3, 1))])
 
     def mat(a: np.ndarray, rows: int, cols: int) -> dict[str, Any]:
@@ -278,9 +293,10 @@ def _camera_yaml(camera: CameraModel) -> str:
         "translation_m": translation,
         "rpy_deg": rpy_deg,
     }
+    role = "the camera" if what == "camera" else "the camera the networks were trained on"
     head = (
-        "# twopoint vehicle bundle: the camera. Intrinsics as a ROS camera_info YAML; extrinsics as\n"
-        "# configs/camera/autorally.yaml (camera BODY frame in base_link, tf2 rpy in degrees).\n"
+        f"# twopoint vehicle bundle: {role}. Intrinsics as a ROS camera_info YAML; extrinsics as\n"
+        f"# configs/camera/autorally.yaml (camera BODY frame in base_link, tf2 rpy in degrees).\n"
     )
     return head + yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
 
@@ -456,6 +472,7 @@ def _check_contents(root: Path, prefix: str, manifest: Manifest) -> None:
     vehicle = load_vehicle_yaml(root / VEHICLE, f"{prefix}{VEHICLE}")
     _check_mode(vehicle, has_detector, f"{prefix}{VEHICLE}")
     camera = _load_camera(root / CAMERA, f"{prefix}{CAMERA}")
+    net_camera = _load_net_camera(root, prefix, manifest)
     try:
         check_runnable(
             root / LANECOST,
@@ -463,6 +480,7 @@ def _check_contents(root: Path, prefix: str, manifest: Manifest) -> None:
             vehicle,
             camera,
             f"{prefix}{VEHICLE}: ",
+            net_camera,
         )
     except TwopointError as exc:
         raise TwopointError(str(exc).replace(f"{root}/", prefix)) from None
@@ -474,6 +492,7 @@ def check_runnable(
     vehicle: VehicleConfig,
     camera: CameraModel,
     where: str,
+    net_camera: CameraModel | None = None,
 ) -> None:
     """TwopointError (one line) unless the runtime can be built from these and run a frame.
 
@@ -510,7 +529,12 @@ def check_runnable(
     speed = vehicle.runtime.speed_mps
     controller = build_controller(vehicle.controller, vehicle.car, speed)
     VisionRuntime(
-        vehicle, controller, lane, camera, det if vehicle.runtime.mode == "follow" else None
+        vehicle,
+        controller,
+        lane,
+        camera,
+        det if vehicle.runtime.mode == "follow" else None,
+        net_camera=net_camera,
     )
 
 
@@ -629,6 +653,7 @@ def _load_root(root: Path, prefix: str, manifest: Manifest) -> Bundle:
         detector_onnx=root / DETECTOR if has_detector else None,
         vehicle=vehicle,
         camera=_load_camera(root / CAMERA, f"{prefix}{CAMERA}"),
+        net_camera=_load_net_camera(root, prefix, manifest),
     )
 
 
@@ -683,6 +708,13 @@ def _load_camera(path: Path, where: str) -> CameraModel:
         return load_intrinsics(path, load_extrinsics(path))
     except TwopointError as exc:
         raise TwopointError(str(exc).replace(str(path), where)) from None
+
+
+def _load_net_camera(root: Path, prefix: str, manifest: Manifest) -> CameraModel | None:
+    """``net_camera.yaml``'s CameraModel, None when the bundle has none."""
+    if NET_CAMERA not in manifest.files:
+        return None
+    return _load_camera(root / NET_CAMERA, f"{prefix}{NET_CAMERA}")
 
 
 # ----- messages ------------------------------------------------------------------------------------

@@ -8,6 +8,7 @@ from twopoint.app import hydra_command
 from twopoint.autorally import TOPIC_CAMERA_INFO
 from twopoint.camera import CameraModel, camera_from_bag, load_extrinsics, load_intrinsics
 from twopoint.deploy.bundle import Manifest, build_bundle, tarball_path, verify_bundle
+from twopoint.control.vehicle_model import load_vehicle_overrides
 from twopoint.deploy.config import MODES, VehicleConfig
 from twopoint.errors import TwopointError
 
@@ -22,6 +23,14 @@ class BundleBuildConfig:
     bag: str = ""  # ... or the first CameraInfo of a bag on camera_topic
     camera_topic: str = TOPIC_CAMERA_INFO
     extrinsics: str = ""  # "": the packaged configs/camera/autorally.yaml
+    # the camera the networks were trained on: nominal (the AutoRally calibration and mount at
+    # the camera's size, what twopoint corpus records) | self (this camera) | a camera YAML (ROS
+    # camera_info + translation_m/rpy_deg, as a bundle's camera.yaml); where it is not this
+    # camera, the runtime warps each frame into it (net_camera.yaml, twopoint.rectify)
+    trained_on: str = "nominal"
+    # the car's calibrated vehicle model (twopoint calibrate vehicle): its keys replace
+    # vehicle.car.vehicle.*; "": the nominal model (and any vehicle.car.vehicle.* given)
+    vehicle_file: str = ""
     mode: str = "lanecost"  # -> vehicle.runtime.mode (configs/bundle_build.yaml)
     speed: float = 4.0  # -> vehicle.runtime.speed_mps and vehicle.car.speed_pid.target_mps
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
@@ -50,6 +59,21 @@ def _camera(cfg: BundleBuildConfig) -> CameraModel:
     return load_intrinsics(cfg.camera_info, load_extrinsics(extrinsics))
 
 
+def _net_camera(cfg: BundleBuildConfig, camera: CameraModel) -> CameraModel:
+    """The camera the bundle's networks were trained on (``trained_on=``)."""
+    if cfg.trained_on == "self":
+        return camera
+    if cfg.trained_on == "nominal":
+        return CameraModel.autorally(camera.width, camera.height)
+    net = load_intrinsics(cfg.trained_on, load_extrinsics(cfg.trained_on))
+    if (net.width, net.height) != (camera.width, camera.height):
+        raise TwopointError(
+            f"trained_on={cfg.trained_on}: {net.width}x{net.height}, the car's camera is "
+            f"{camera.width}x{camera.height}"
+        )
+    return net
+
+
 def _files_table(manifest: Manifest) -> list[str]:
     width = max(len(n) for n in manifest.files)
     return [
@@ -65,12 +89,16 @@ def bundle_build_main(cfg: BundleBuildConfig) -> None:
         raise TwopointError(f"mode={cfg.vehicle.runtime.mode}: choose one of {', '.join(MODES)}")
     if cfg.vehicle.runtime.mode == "follow" and not cfg.detector:
         raise TwopointError("mode=follow needs the detector: detector=<onnx>")
+    if cfg.vehicle_file:
+        cfg.vehicle.car.vehicle = load_vehicle_overrides(cfg.vehicle_file, cfg.vehicle.car.vehicle)
+    camera = _camera(cfg)
     out = build_bundle(
         cfg.out,
         cfg.lanecost,
         cfg.detector or None,
         cfg.vehicle,
-        _camera(cfg),
+        camera,
+        net_camera=_net_camera(cfg, camera),
         tar=cfg.tar,
         force=cfg.force,
         name=cfg.name or None,

@@ -67,6 +67,7 @@ from twopoint.deploy.motion import MOTION_SOURCES, RecordedMotion
 from twopoint.deploy.tracking import FILTERS, FeatureTracks
 from twopoint.errors import TwopointError
 from twopoint.images import decode_image
+from twopoint.rectify import GroundRectifier, same_camera
 
 PX_PER_M = 15.0  # the cost map's scale (autolabel's geometry, docs/autolabel.md)
 PATH_ROWS = tuple(range(3, 100, 3))  # rows (from the bottom) whose minima make the lane centre
@@ -118,6 +119,7 @@ class FrameLog:
     steering: float = math.nan
     latency_ms: float = math.nan
     decode_ms: float = math.nan
+    rectify_ms: float = math.nan  # the warp into the nets' camera (nan: none, the same camera)
     lane_ms: float = math.nan
     features_ms: float = math.nan
     detector_ms: float = math.nan
@@ -298,7 +300,11 @@ class VisionSource:
         lane_net: LaneNet,
         camera: CameraModel,
         detector: Detector | None = None,
+        net_camera: CameraModel | None = None,
     ) -> None:
+        """``camera``: the car's calibrated camera; ``net_camera``: the one the nets were trained
+        on, if another (each frame is then warped into it, :class:`twopoint.rectify.GroundRectifier`,
+        and the boxes and cost maps are read as its)."""
         rt = vehicle.runtime
         if rt.mode not in MODES:
             raise TwopointError(f"runtime.mode={rt.mode}: expected lanecost or follow")
@@ -310,11 +316,18 @@ class VisionSource:
             )
         self.cfg = rt
         self.ahead = vehicle.car.features  # l_n, l_f and the validity gate (m)
-        self.lane_net, self.detector, self.camera = lane_net, detector, camera
+        self.lane_net, self.detector = lane_net, detector
+        self.car_camera = camera
+        # the camera whose pixels the nets see: boxes, bearings and ground ranges are read in it
+        self.camera: CameraModel = camera
+        self.rectifier: GroundRectifier | None = None
+        if net_camera is not None and not same_camera(camera, net_camera):
+            self.rectifier = GroundRectifier(camera, net_camera)
+            self.camera = net_camera
         self.motion: Any = None  # CarStack.relative_motion, set by VisionRuntime
         self.horizon: Any = lambda: 0.0  # CarStack.horizon_s (s past the tick the command acts)
         stations = np.array([(r + 0.5) / PX_PER_M for r in PATH_ROWS])
-        self.tracks = FeatureTracks(rt.features, stations, camera, rt.lead_timeout_s)
+        self.tracks = FeatureTracks(rt.features, stations, self.camera, rt.lead_timeout_s)
         self.angles = (math.nan,) * 4  # the last tick's raw near/far, track near/far (rad)
         self.far_source = ""  # where the last features' theta_far came from
         self.frame: FrameResult | None = None  # the newest processed frame
@@ -349,7 +362,13 @@ class VisionSource:
         rgb: np.ndarray,
         decode_ms: float = 0.0,
     ) -> None:
-        """One decoded frame (uint8 RGB) exposed at ``exposure_ns``, arrived at ``received_ns``."""
+        """One decoded frame (uint8 RGB of the car's camera) exposed at ``exposure_ns``, arrived
+        at ``received_ns``."""
+        rectify_ms = math.nan
+        if self.rectifier is not None:
+            t0 = time.perf_counter()
+            rgb = self.rectifier.apply(rgb)
+            rectify_ms = (time.perf_counter() - t0) * 1e3
         t0 = time.perf_counter()
         cost = np.asarray(self.lane_net.predict(rgb), dtype=np.float32)
         t1 = time.perf_counter()
@@ -358,7 +377,9 @@ class VisionSource:
         path = meas.path_m
         gated = self.tracks.on_lane(exposure_ns, meas)
         t2 = time.perf_counter()
-        log = FrameLog(exposure_ns, decode_ms=decode_ms, lane_ms=(t1 - t0) * 1e3)
+        log = FrameLog(
+            exposure_ns, decode_ms=decode_ms, rectify_ms=rectify_ms, lane_ms=(t1 - t0) * 1e3
+        )
         log.lane_gated = gated
         log.features_ms = (t2 - t1) * 1e3
         log.theta_near_frame_rad = near.theta_rad if near.valid else math.nan
@@ -481,7 +502,15 @@ class RuntimeTick:
 
 
 LEAD_SOURCES = ("detector", "lead_track")  # far_source values that mean the leading car
-LATENCY_STAGES = ("decode_ms", "lane_ms", "features_ms", "detector_ms", "control_ms", "latency_ms")
+LATENCY_STAGES = (
+    "decode_ms",
+    "rectify_ms",
+    "lane_ms",
+    "features_ms",
+    "detector_ms",
+    "control_ms",
+    "latency_ms",
+)
 
 
 def latency_summary(rows: list[FrameLog]) -> dict[str, float]:
@@ -525,6 +554,7 @@ class VisionRuntime:
         lane_net: LaneNet,
         camera: CameraModel,
         detector: Detector | None = None,
+        net_camera: CameraModel | None = None,
     ) -> None:
         if not vehicle.runtime.watchdog_s > 0:
             raise TwopointError(f"runtime.watchdog_s={vehicle.runtime.watchdog_s}: must be > 0")
@@ -533,7 +563,7 @@ class VisionRuntime:
                 f"runtime.motion={vehicle.runtime.motion}: expected one of {', '.join(MOTION_SOURCES)}"
             )
         self.cfg = vehicle.runtime
-        self.source = VisionSource(vehicle, lane_net, camera, detector)
+        self.source = VisionSource(vehicle, lane_net, camera, detector, net_camera)
         self.stack = CarStack(vehicle.car, controller, self.source, None)
         self.recorded = RecordedMotion(vehicle.car.vehicle)
         self.source.motion = self.relative_motion

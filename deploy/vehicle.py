@@ -57,4 +57,4 @@ def runtime_from_bundle(
             nms_iou=rt.nms_iou,
         )
     controller = build_controller(veh.controller, veh.car, speed_mps)
-    return VisionRuntime(veh, controller, lane, b.camera, det)
+    return VisionRuntime(veh, controller, lane, b.camera, det, net_camera=b.net_camera)

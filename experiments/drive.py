@@ -63,6 +63,9 @@ class DriveConfig(LoopConfig, WorldConfig):
         MISSING  # group configs/controller/: tpvdcm | pure_pursuit | stanley
     )
     car: CarConfig = field(default_factory=CarConfig)  # what the car-side stack is told
+    # mode=centerline: the car's calibrated vehicle model (twopoint calibrate vehicle), its keys
+    # replacing car.vehicle.*; the vision modes take the bundle's (bundle build vehicle_file=)
+    vehicle_file: str = ""
     localizer: SensorsConfig = field(default_factory=SensorsConfig)  # the car's sensor set
     estimator: EstimatorConfig = field(default_factory=lambda: EstimatorConfig(progress=False))
 
@@ -77,6 +80,11 @@ def check_drive_config(cfg: DriveConfig) -> None:
         raise TwopointError(f"perturb.*: applies to mode=centerline only, not mode={cfg.mode}")
     if cfg.mode not in VISION_MODES and cfg.perturb.frame_drop_fraction > 0:
         raise TwopointError("perturb.frame_drop_fraction: applies to mode=lanecost|follow only")
+    if cfg.vehicle_file and cfg.mode in VISION_MODES:
+        raise TwopointError(
+            f"vehicle_file=: mode={cfg.mode} drives the bundle's vehicle model; give the file to "
+            "twopoint bundle build vehicle_file="
+        )
     if cfg.filter and cfg.mode not in VISION_MODES:
         raise TwopointError(f"filter={cfg.filter}: applies to mode=lanecost|follow only")
     if not isinstance(cfg.controller, ControllerConfig):
@@ -184,6 +192,10 @@ def drive(cfg: DriveConfig, remote: Any = None, scene: str = "") -> DriveOutcome
     """
     if remote is None:
         check_drive_config(cfg)
+    if cfg.vehicle_file:
+        from twopoint.control.vehicle_model import load_vehicle_overrides
+
+        cfg.car.vehicle = load_vehicle_overrides(cfg.vehicle_file, cfg.car.vehicle)
     out = Path(cfg.out)
     if out.exists() and not out.is_dir():
         raise TwopointError(f"out={out}: exists and is not a directory")
@@ -324,6 +336,7 @@ def _drive(
         "world": cfg.world_name,
         "label": cfg.label,
         "delay_estimation": cfg.car.delay_estimation.enabled,
+        "vehicle_file": cfg.vehicle_file,
         "assumed_actuation_delay_s": cfg.car.vehicle.actuation_delay_s,
         "pose_available_at_s": result.estimator_init_s,
         "pose_error_rms_m": float(np.sqrt(np.mean(est_err**2))),

@@ -15,13 +15,9 @@ import yaml
 from cli_helpers import error_line, files_under, twopoint
 
 from twopoint.autorally import ChassisCommand
-from twopoint.calibration.vehicle import (
-    load_vehicle_overrides,
-    rear_stiffness_for,
-    understeer_of,
-)
+from twopoint.calibration.vehicle import rear_stiffness_for, understeer_of
 from twopoint.control.steering import SteeringMap
-from twopoint.control.vehicle_model import VehicleModelConfig
+from twopoint.control.vehicle_model import VehicleModelConfig, load_vehicle_overrides
 from twopoint.errors import TwopointError
 
 # the calibration drive: a human lapping paper_oval at deliberately varied speeds (2.4-5.2 m/s)

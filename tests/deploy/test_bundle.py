@@ -699,3 +699,67 @@ def test_out_naming_a_file_is_refused_without_offering_force(tmp_path, inputs, c
             _build(f, inputs, camera, force=force)
         assert "force=true" not in str(exc.value)
     assert f.read_text() == "mine"
+
+
+# ----- a calibrated car ----------------------------------------------------------------------------
+DRAWN_INFO = """\
+image_width: 640
+image_height: 512
+camera_name: left_camera
+camera_matrix: {rows: 3, cols: 3, data: [415.0, 0.0, 325.0, 0.0, 403.0, 251.0, 0.0, 0.0, 1.0]}
+distortion_model: plumb_bob
+distortion_coefficients: {rows: 1, cols: 5, data: [-0.22, 0.04, 0.0, 0.0, 0.0]}
+"""
+DRAWN_MOUNT = (
+    "frame_id: left_camera\ntranslation_m: [0.14, -0.01, 0.2]\nrpy_deg: [0.4, 9.1, -0.6]\n"
+)
+
+
+def test_a_calibrated_car_bundle_warps_its_frames_into_the_nets_camera(tmp_path, inputs) -> None:
+    """bundle build with another car's calibration: the nets' nominal camera goes in as
+    net_camera.yaml, the runtime warps each frame into it and reads boxes in it; trained_on=self
+    keeps today's bundle; vehicle_file= puts the calibrated steering into vehicle.yaml."""
+    from twopoint.deploy.vehicle import runtime_from_bundle
+
+    (tmp_path / "info.yaml").write_text(DRAWN_INFO)
+    (tmp_path / "mount.yaml").write_text(DRAWN_MOUNT)
+    (tmp_path / "veh.yaml").write_text("steering_gain: 1.07\nsteering_offset_rad: -0.011\n")
+    common = [
+        "bundle",
+        "build",
+        f"lanecost={inputs['lanecost']}",
+        f"detector={inputs['detector']}",
+        f"camera_info={tmp_path / 'info.yaml'}",
+        f"extrinsics={tmp_path / 'mount.yaml'}",
+        "mode=follow",
+    ]
+    r = twopoint(None, *common, f"out={tmp_path / 'car'}", f"vehicle_file={tmp_path / 'veh.yaml'}")
+    assert r.returncode == 0, r.stderr
+    b = load_bundle(tmp_path / "car")
+    assert b.net_camera is not None
+    _assert_same_camera(b.net_camera, CameraModel.autorally(640, 512))
+    assert b.camera.D[0] == pytest.approx(-0.22) and b.camera.K[0, 0] == 415.0
+    veh = b.vehicle.car.vehicle
+    assert (veh.steering_gain, veh.steering_offset_rad) == (1.07, -0.011)
+    rt = runtime_from_bundle(str(tmp_path / "car"), "follow", 4.0)
+    try:
+        src = rt.source
+        assert src.rectifier is not None
+        _assert_same_camera(src.camera, b.net_camera)
+        _assert_same_camera(src.car_camera, b.camera)
+        frame = np.full((512, 640, 3), 90, np.uint8)
+        frame[300:, :320] = 200  # something for the warp to move
+        src.on_frame(1_000_000_000, 1_000_000_000, frame)
+        log = src.logs[-1]
+        assert np.isfinite(log.rectify_ms) and np.isfinite(log.lane_ms)
+    finally:
+        rt.close()
+
+    r = twopoint(None, *common, f"out={tmp_path / 'self'}", "trained_on=self")
+    assert r.returncode == 0, r.stderr
+    assert "net_camera.yaml" not in verify_bundle(tmp_path / "self").files
+    assert load_bundle(tmp_path / "self").net_camera is None
+
+    r = twopoint(None, *common, f"out={tmp_path / 'bad'}", f"trained_on={tmp_path / 'nope.yaml'}")
+    assert r.returncode == 2 and "nope.yaml" in error_line(r, "bundle build")
+    assert not (tmp_path / "bad").exists()
