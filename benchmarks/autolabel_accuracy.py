@@ -11,6 +11,11 @@ then labels the run four ways with ``twopoint autolabel``:
   mount's height: what such calibration errors cost in box IoU;
 and reports the distance of the surveyed centerline from the true one. Table + JSON
 (``benchmarks/results/autolabel_accuracy.json``).
+
+A drawn car (issue 19): ``--car-id N --calibration <calibrate camera out dir>`` simulates car N
+(``car_id=N``) and labels the estimated poses twice, with the calibration's camera and with the
+nominal one (the bag's CameraInfo and the packaged mount), against labels of the ground truth
+through the truth's camera (``truth.json``, read here only).
 """
 
 from __future__ import annotations
@@ -36,8 +41,11 @@ CALIBRATION_ERRORS = {
 }
 
 
-def one_seed(work: Path, seed: int, laps: float, track: str) -> dict:
-    d = work / f"seed{seed}"
+def one_seed(
+    work: Path, seed: int, laps: float, track: str, car_id: str = "", calibration: str = ""
+) -> dict:
+    d = work / (f"car{car_id}_seed{seed}" if car_id else f"seed{seed}")
+    car = [f"car_id={car_id}"] if car_id else []
     log = d / "log.txt"
     d.mkdir(parents=True, exist_ok=True)
     run, survey = d / "run", d / "survey"
@@ -46,6 +54,7 @@ def one_seed(work: Path, seed: int, laps: float, track: str) -> dict:
             [
                 "simulate",
                 "scenario=follow",
+                *car,
                 f"laps={laps}",
                 f"seed={seed}",
                 f"track={track}",
@@ -59,6 +68,7 @@ def one_seed(work: Path, seed: int, laps: float, track: str) -> dict:
             [
                 "simulate",
                 "scenario=survey",
+                *car,
                 f"seed={seed + 100}",
                 f"track={track}",
                 f"out={survey}",
@@ -103,6 +113,33 @@ def one_seed(work: Path, seed: int, laps: float, track: str) -> dict:
         )
         return out
 
+    if car_id:
+        from bench_calibrate_camera import _truth_files
+
+        truth = json.loads((run / "truth.json").read_text())["camera"]
+        t_info, t_ext = _truth_files(truth, d)
+        gt = label("ground_truth", "gt", f"intrinsics={t_info}", f"extrinsics={t_ext}")
+        res: dict = {}
+        if calibration:
+            cal = Path(calibration)
+            est = label(
+                "estimated",
+                "poses",
+                f"intrinsics={cal / 'camera_info.yaml'}",
+                f"extrinsics={cal / 'extrinsics.yaml'}",
+            )
+            res["estimated_vs_ground_truth"] = compare_runs(CompareConfig(a=str(est), b=str(gt)))
+        nominal = label("estimated_nominal_camera", "poses")
+        res["nominal_camera_vs_ground_truth"] = compare_runs(
+            CompareConfig(a=str(nominal), b=str(gt))
+        )
+        true, surveyed = load_track(track), Track.from_csv(centerline)
+        dist = np.abs(true.project(surveyed.xy_m).lateral_m)
+        res["surveyed_centerline_from_true_m"] = {
+            "mean": float(dist.mean()),
+            "max": float(dist.max()),
+        }
+        return res
     est, gt = label("estimated", "poses"), label("ground_truth", "gt")
     res = {"estimated_vs_ground_truth": compare_runs(CompareConfig(a=str(est), b=str(gt)))}
     for name, text in CALIBRATION_ERRORS.items():
@@ -125,10 +162,40 @@ def main() -> None:
     ap.add_argument("--laps", type=float, default=5.0)
     ap.add_argument("--track", default="paper_oval")
     ap.add_argument("--work", default="")
+    ap.add_argument("--car-id", default="", help="a drawn car (issue 19); default the nominal")
+    ap.add_argument("--calibration", default="", help="its twopoint calibrate camera out dir")
     ap.add_argument("--results", default="benchmarks/results/autolabel_accuracy.json")
     a = ap.parse_args()
     work = Path(a.work or tempfile.mkdtemp(prefix="autolabel_accuracy_"))
-    rows = {int(s): one_seed(work, int(s), a.laps, a.track) for s in a.seeds.split(",")}
+    rows = {
+        int(s): one_seed(work, int(s), a.laps, a.track, a.car_id, a.calibration)
+        for s in a.seeds.split(",")
+    }
+    if a.car_id:
+        print(f"car {a.car_id}, {a.track}: estimated poses, calibrated / nominal camera vs truth")
+        print(f"{'seed':>4} {'rows<=1px %':>11} {'IoU cal':>8} {'min':>6} {'IoU nominal':>11}")
+        for s, r in rows.items():
+            e = r.get("estimated_vs_ground_truth")
+            n = r["nominal_camera_vs_ground_truth"]
+            cm = (e or n)["costmap"]["fraction_within_tolerance"]
+            print(
+                f"{s:>4} {100 * cm:>11.2f} {e['boxes']['mean_iou'] if e else float('nan'):>8.4f} "
+                f"{e['boxes']['min_iou'] if e else float('nan'):>6.3f} "
+                f"{n['boxes']['mean_iou']:>11.4f}"
+            )
+        write_json(
+            a.results,
+            {
+                "machine": platform.processor() or platform.machine(),
+                "laps": a.laps,
+                "track": a.track,
+                "car_id": a.car_id,
+                "calibration": a.calibration,
+                "seeds": rows,
+            },
+        )
+        print(f"-> {a.results}")
+        return
     print(
         f"{'seed':>4} {'rows<=1px %':>11} {'mean px':>7} {'IoU est':>8} {'min':>6} {'one only':>8} "
         f"{'IoU +1deg':>9} {'IoU +2cm':>8} {'survey mean m':>13}"

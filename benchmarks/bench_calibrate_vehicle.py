@@ -25,9 +25,18 @@ RESULTS = Path(__file__).parent / "results" / "bench_calibrate_vehicle.json"
 # the calibration drive: laps at speeds a human varies on purpose (2.4-5.2 m/s)
 DRIVE = ["driver.human_speed_mps=3.8", "driver.human_speed_sigma_mps=1.2"]
 LIMITS = {"offset_rad": 0.005, "k_us_rel": 0.10, "delay_s": 0.010}
+# where the calibration drive is done: the field track itself (its undulating ground and dirt
+# patches), or a flat, even lot beside it (what a lab would use for steady-turn tests, as the
+# SAE J266 constant-radius test is run on a level pad)
+GROUNDS = {
+    "track": [],
+    "lot": ["terrain.undulation_m=0", "terrain.bump_m=0", "surface.friction_variation=0"],
+}
 
 
-def one(car: str, seed: int, duration_s: float, work: Path) -> dict[str, object]:
+def one(
+    car: str, seed: int, duration_s: float, work: Path, ground: str = "track"
+) -> dict[str, object]:
     out = work / f"car{car}"
     out.mkdir(parents=True, exist_ok=True)
     log = work / f"car{car}.log"
@@ -44,6 +53,7 @@ def one(car: str, seed: int, duration_s: float, work: Path) -> dict[str, object]
             "progress=false",
             f"out={out}",
             *DRIVE,
+            *GROUNDS[ground],
         ],
         log,
     )
@@ -99,12 +109,15 @@ def main() -> int:
     )
     ap.add_argument("--duration", type=float, default=90.0, help="drive length (s)")
     ap.add_argument("--work", type=Path, default=None, help="keep the runs here")
+    ap.add_argument("--ground", choices=sorted(GROUNDS), default="track")
+    ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args()
     cars = [c.strip() for c in args.cars.split(",") if c.strip()]
     with tempfile.TemporaryDirectory() as tmp:
         work = args.work or Path(tmp)
         rows = [
-            one(c, int(c) if args.seed is None else args.seed, args.duration, work) for c in cars
+            one(c, int(c) if args.seed is None else args.seed, args.duration, work, args.ground)
+            for c in cars
         ]
     head = (
         f"{'car':>4} {'seed':>4} {'offset true/fit mrad':>21} {'gain true/fit':>14} "
@@ -131,10 +144,17 @@ def main() -> int:
         f"{worst['k_us_err_rel'] * 100:.1f} % (limit 10), delay {worst['delay_err_s'] * 1e3:.1f} ms (limit 10)"
     )
     write_json(
-        RESULTS,
+        args.out,
         {
             "command": " ".join(["python", *sys.argv]),
-            "drive": ["scenario=solo", "world=field", f"duration_s={args.duration}", *DRIVE],
+            "drive": [
+                "scenario=solo",
+                "world=field",
+                f"duration_s={args.duration}",
+                *DRIVE,
+                *GROUNDS[args.ground],
+            ],
+            "ground": args.ground,
             "seeds": "the car's number" if args.seed is None else args.seed,
             "machine": platform.platform(),
             "limits": LIMITS,

@@ -37,10 +37,14 @@ RESULTS = Path(__file__).parent / "results" / "bench_calibrated_drives.json"
 LINES = {"centerline": 0.10, "lanecost": 0.15, "follow": 0.25, "full_lock_fraction": 0.02}
 
 
+QUIET = ("simulate", "drive", "camera")  # the commands (or subcommands) with a progress= key
+
+
 def _run(args: list[str], log: Path, done: Path) -> None:
     """``twopoint <args>`` unless ``done`` exists (a finished earlier run)."""
     if not done.exists():
-        run_or_raise([*args, "progress=false"], log)
+        quiet = ["progress=false"] if args[0] in QUIET or args[1] in QUIET else []
+        run_or_raise([*args, *quiet], log)
 
 
 def calibrate_car(work: Path, car: int, nets: Path) -> dict[str, Path]:

@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 from twopoint.app import hydra_command
 from twopoint.autorally import TOPIC_CAMERA_INFO
 from twopoint.camera import CameraModel, camera_from_bag, load_extrinsics, load_intrinsics
-from twopoint.deploy.bundle import Manifest, build_bundle, tarball_path, verify_bundle
 from twopoint.control.vehicle_model import load_vehicle_overrides
+from twopoint.deploy.bundle import Manifest, build_bundle, tarball_path, verify_bundle
 from twopoint.deploy.config import MODES, VehicleConfig
 from twopoint.errors import TwopointError
 

@@ -191,3 +191,54 @@ def test_without_a_command_topic_it_takes_the_chassis_state(drive: Path, tmp_pat
     assert fit["source_topic"] == "/chassisState"
     assert fit["actuation_delay_s"] < truth["actuation_delay_s"] - 0.02
     assert abs(fit["fit"]["steering_offset_rad"] - truth["steering_offset_rad"]) <= 0.005
+
+
+def _steady_yaw_per_speed(car_id: str, u: float, speed: float) -> float:
+    """The drawn car's steady yaw rate over speed (1/m) at steering command ``u``, through the
+    simulator's own actuator (its gain, trim, deadband, play) and chassis."""
+    from twopoint.config import compose
+    from twopoint.sim.actuation import Actuator
+    from twopoint.sim.car_identity import draw_car
+    from twopoint.sim.vehicle import Vehicle
+
+    w = compose("simulate", ["world=field", f"car_id={car_id}"])
+    drawn = draw_car(car_id, w.car_draw, w.vehicle, w.actuation, 640, 512)
+    assert drawn.actuation is not None
+    p = drawn.vehicle
+    act = Actuator(w.actuation, drawn.actuation, p.max_steer_deg, drawn.steering_gain)
+    car = Vehicle(p, 0.0, 0.0, 0.0, speed)
+    t_ns, dt_ns = 0, round(p.dt_s * 1e9)
+    for _ in range(int(6.0 / p.dt_s)):
+        act.issue(t_ns, ChassisCommand(steering=u, throttle=0.35 + 0.5 * (speed - car.s[3])))
+        cmd = act.due(t_ns)
+        if cmd is not None:
+            car.set_command(cmd)
+        car.step(p.dt_s)
+        t_ns += dt_ns
+    return float(car.s[5] / car.s[3])
+
+
+def test_the_calibrated_model_predicts_the_drawn_cars_turns_better_than_the_nominal(
+    calibrated: Path,
+) -> None:
+    """The car-side model differs from the simulated chassis by construction; calibrated (the
+    fixture's ``calibrate vehicle`` of this car) it predicts the car's steady yaw rate per command
+    closer than the nominal model, at every speed and both ways."""
+    from twopoint.control.steering import yaw_response
+
+    nominal, cal = VehicleModelConfig(), load_vehicle_overrides(calibrated)
+    worst = {"nominal": 0.0, "calibrated": 0.0}
+    for speed in (3.0, 4.0, 5.0):
+        for u in (-0.15, 0.15):
+            seen = _steady_yaw_per_speed(CAR, u, speed)
+            for name, m in (("nominal", nominal), ("calibrated", cal)):
+                delta = (
+                    m.steering_gain * (-u * math.radians(m.max_steer_deg)) + m.steering_offset_rad
+                )
+                yr = yaw_response(m, speed)
+                want = delta / ((m.lf_m + m.lr_m) * yr.understeer_factor)
+                worst[name] = max(worst[name], abs(want - seen) / abs(seen))
+    # car 2 (seed 2): nominal off by 13-26 %, calibrated by 4-8 % (the rest is mostly the
+    # linkage's play, which holds the wheel 2.6 mrad short of the servo: 4 % of these turns)
+    assert worst["calibrated"] < 0.5 * worst["nominal"], worst
+    assert worst["calibrated"] < 0.10, worst

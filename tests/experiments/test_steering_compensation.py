@@ -1,12 +1,13 @@
-"""The loop's model-based compensation matches the simulated chassis it compensates."""
+"""The servo pre-compensation puts the simulated wheel where it means to. (The car-side yaw
+model no longer equals the simulated chassis: tests/calibration/test_vehicle.py shows a calibrated
+model predicts a drawn car's turns better than the nominal one.)"""
 
 import math
 
 import pytest
 
 from twopoint.autorally import ChassisCommand
-from twopoint.control.steering import ServoPrecomp, yaw_response
-from twopoint.control.vehicle_model import VehicleModelConfig
+from twopoint.control.steering import ServoPrecomp
 from twopoint.sim.vehicle import Vehicle, VehicleParams
 
 DT_S = 0.025  # 40 Hz control period
@@ -52,26 +53,3 @@ def test_servo_precompensation_puts_the_wheel_on_target(delay_s: float) -> None:
     assert with_pre < 2e-3  # rad
     assert without > 10 * with_pre  # the servo lag it removes is real
     assert model_err < 1e-3  # the model's wheel follows the real one
-
-
-def test_yaw_response_matches_the_simulated_steady_turn() -> None:
-    p = VehicleParams()
-    v = 4.0
-    yr = yaw_response(VehicleModelConfig(), v)  # the car-side model, not the simulated chassis
-    car = Vehicle(p, 0.0, 0.0, 0.0, vx_mps=v)
-    delta = math.radians(2.0)
-    r = []
-    for i in range(int(6.0 / p.dt_s)):  # hold speed with a P throttle, steer a constant angle
-        vx = car.state.vx_mps
-        throttle = max(-1.0, min(1.0, 2.0 * (v - vx) + 0.3))
-        car.set_command(
-            ChassisCommand(steering=-delta / math.radians(p.max_steer_deg), throttle=throttle)
-        )
-        car.step(p.dt_s)
-        if i * p.dt_s > 4.0:
-            r.append(car.state.yaw_rate_rps / car.state.vx_mps)
-    kinematic = math.tan(delta) / p.wheelbase_m  # curvature per unit speed
-    measured = kinematic / (sum(r) / len(r))
-    assert yr.understeer_factor > 1.0
-    assert measured == pytest.approx(yr.understeer_factor, rel=0.02)
-    assert 0.01 < yr.lag_s < 0.1
