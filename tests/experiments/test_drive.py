@@ -190,3 +190,32 @@ def test_leaving_the_track_is_a_failed_run(tmp_path: Path) -> None:
     assert len(lines) == 1 and "boundary contact" in lines[0] and "Traceback" not in r.stderr
     data = json.loads((tmp_path / "fast" / "metrics.json").read_text())
     assert data["boundary_contacts"] > 0  # the outputs stay for a look at what happened
+
+
+def test_a_vehicle_file_is_the_car_sides_model(tmp_path: Path) -> None:
+    """vehicle_file= (twopoint calibrate vehicle's overrides) reaches the car-side stack: a
+    linkage that steers 20 mrad left at a zero command is steered right by the map (each command
+    about 0.02 rad / 21 deg = 0.055 further right at first), the assumed delay is the file's."""
+    cal = tmp_path / "vehicle.yaml"
+    cal.write_text("steering_offset_rad: 0.02\nactuation_delay_s: 0.07\n")
+    runs = {}
+    for name, extra in (("nominal", {}), ("calibrated", {"vehicle_file": str(cal)})):
+        o = drive(gt_pose_config(tmp_path / name, duration_s=3.0, **extra))
+        runs[name] = o.result.trace.array("steering")[o.result.trace.array("driving") > 0]
+        report = json.loads((tmp_path / name / "metrics.json").read_text())
+        assert report["vehicle_file"] == extra.get("vehicle_file", "")
+        assert report["assumed_actuation_delay_s"] == (0.07 if extra else 0.04)
+    first = slice(0, 10)  # the first 0.25 s of driving, before the loop answers the offset
+    shift = float(np.mean(runs["calibrated"][first] - runs["nominal"][first]))
+    assert 0.04 < shift < 0.07, shift
+
+
+def test_a_vehicle_file_is_refused_in_the_vision_modes_and_when_bad(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("steering_gain: 1.1\nwheel_radius_m: 0.1\n")
+    r = _cli(tmp_path, "mode=lanecost", "bundle=b", f"vehicle_file={bad}", f"out={tmp_path / 'o'}")
+    assert r.returncode == 2 and "vehicle_file=" in r.stderr and "bundle build" in r.stderr
+    r = _cli(tmp_path, f"vehicle_file={bad}", "duration_s=2", f"out={tmp_path / 'o'}")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "bad.yaml" in r.stderr and "wheel_radius_m" in r.stderr
+    assert not (tmp_path / "o").exists()
