@@ -123,9 +123,12 @@ def calibrate_car(work: Path, car: int, nets: Path) -> dict[str, Path]:
     }
 
 
-def drive(work: Path, car: int, track: str, mode: str, variant: str, laps: int) -> dict:
+def drive(
+    work: Path, car: int, track: str, mode: str, variant: str, laps: int, feature_filter: str = ""
+) -> dict:
     d = work / f"car{car}"
-    out = d / f"{track}_{mode}_{variant}"
+    tag = f"_{feature_filter}" if feature_filter and mode != "centerline" else ""
+    out = d / f"{track}_{mode}_{variant}{tag}"
     args = [
         "drive",
         "world=field",
@@ -145,8 +148,10 @@ def drive(work: Path, car: int, track: str, mode: str, variant: str, laps: int) 
             args.append(f"vehicle_file={d / 'vehicle.yaml'}")
     else:
         args.append(f"bundle={d / f'bundle_{variant}'}")
+        if feature_filter:
+            args.append(f"filter={feature_filter}")
     t0 = time.perf_counter()
-    _run(args, d / f"{track}_{mode}_{variant}.log", out / "metrics.json")
+    _run(args, d / f"{out.name}.log", out / "metrics.json")
     m = json.loads((out / "metrics.json").read_text())
     surveyed = out / "survey" / "centerline.csv"
     if mode == "centerline" and surveyed.exists() and not (d / f"{track}_survey.csv").exists():
@@ -161,6 +166,7 @@ def drive(work: Path, car: int, track: str, mode: str, variant: str, laps: int) 
         "track": track,
         "mode": mode,
         "variant": variant,
+        "filter": m.get("features_filter", ""),
         "error_m": err,
         "mean_abs_lateral_error_m": m["mean_abs_lateral_error_m"],
         "full_lock_fraction": m["full_lock_fraction"],
@@ -185,6 +191,11 @@ def main() -> int:
     ap.add_argument("--variants", default="calibrated,nominal")
     ap.add_argument("--laps", type=int, default=5)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument(
+        "--filter",
+        default="",
+        help="the vision drives' features.filter (track | none); default the bundle's (track)",
+    )
     ap.add_argument("--work", default="")
     ap.add_argument("--out", default=str(RESULTS))
     a = ap.parse_args()
@@ -198,8 +209,10 @@ def main() -> int:
         combos = list(
             itertools.product(a.variants.split(","), cars, a.tracks.split(","), a.modes.split(","))
         )
-        rows = list(pool.map(lambda c: drive(work, c[1], c[2], c[3], c[0], a.laps), combos))
-    rows.sort(key=lambda r: (r["car"], r["track"], r["mode"], r["variant"]))
+        rows = list(
+            pool.map(lambda c: drive(work, c[1], c[2], c[3], c[0], a.laps, a.filter), combos)
+        )
+    rows.sort(key=lambda r: (r["car"], r["track"], r["mode"], r["variant"], r["filter"]))
     print(
         f"\n{'car':>3} {'track':<13} {'mode':<10} {'variant':<10} {'error m':>8} {'lock %':>7} "
         f"{'contacts':>8} {'laps':>4} {'steer rate':>10}  pass"
