@@ -43,6 +43,10 @@ class CorpusRunConfig:
     out: str = "corpus"  # the corpus root; this run goes to <out>/<track>/{runs,data}/<name>
     stride: int = 1  # label every n-th frame
     sim_overrides: list[str] = field(default_factory=list)  # more `twopoint simulate` overrides
+    # the car's calibration the labels use (twopoint calibrate camera's camera_info.yaml and
+    # extrinsics.yaml); "": the bag's CameraInfo and the packaged AutoRally mount
+    intrinsics: str = ""
+    extrinsics: str = ""
 
 
 @dataclass
@@ -64,7 +68,10 @@ class CorpusConfig:
     out: str = "corpus"
     stride: int = 1
     n_jobs: int = 2  # joblib processes
-    sim_overrides: list[str] = field(default_factory=list)
+    sim_overrides: list[str] = field(default_factory=list)  # e.g. ["car_id=3"]
+    # the labels' camera calibration (as corpus run's); "": the nominal AutoRally camera
+    intrinsics: str = ""
+    extrinsics: str = ""
 
 
 def run_name(scenario: str, seed: int) -> str:
@@ -126,6 +133,9 @@ def corpus_run(cfg: CorpusRunConfig) -> Path:
     ]
     if cfg.scenario == "follow":
         args += [f"lead_bag={run_dir / bags[1]}", f"lead_poses={run_dir / 'follow_lead_poses.tum'}"]
+    args += [
+        f"{k}={v}" for k, v in (("intrinsics", cfg.intrinsics), ("extrinsics", cfg.extrinsics)) if v
+    ]
     run_or_raise(args, log)
     return data
 
@@ -185,6 +195,9 @@ def check_corpus(cfg: CorpusConfig) -> None:
     load_track(cfg.track)  # a bad name or CSV, in one line
     if cfg.centerline:
         load_track(cfg.centerline)  # missing or malformed: one line naming it
+    for key in ("intrinsics", "extrinsics"):
+        if getattr(cfg, key) and not Path(getattr(cfg, key)).is_file():
+            raise TwopointError(f"{key}={getattr(cfg, key)}: no such file")
     root = Path(cfg.out) / cfg.track
     check_parent_writable(root / "survey")
     if root.exists() and not root.is_dir():
@@ -260,8 +273,12 @@ def make_corpus(cfg: CorpusConfig) -> list[Path]:
             f"hydra.sweep.dir={root.resolve()}",  # its multirun.yaml beside the runs
             "hydra.sweep.subdir=.",
         ]
-        if cfg.sim_overrides:
-            args.append(f"sim_overrides=[{','.join(cfg.sim_overrides)}]")
+        if cfg.sim_overrides:  # quoted: an element holds "=" (car_id=3)
+            quoted = ",".join("'" + o.replace("'", "\\'") + "'" for o in cfg.sim_overrides)
+            args.append(f"sim_overrides=[{quoted}]")
+        for key in ("intrinsics", "extrinsics"):
+            if getattr(cfg, key):
+                args.append(f"{key}={Path(getattr(cfg, key)).resolve()}")
         r = run_logged(args[0].split() + args[1:], log)  # failed runs are found below, by name
         if r.returncode != 0 and not any(
             (root / "runs" / run_name(sc, s)).is_dir() for s in these for sc in cfg.scenarios

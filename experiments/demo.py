@@ -28,6 +28,12 @@ import numpy as np
 from twopoint.atomic import write_text
 from twopoint.errors import TwopointError
 from twopoint.experiments.cli_runs import run_or_raise
+from twopoint.experiments.demo_calibration import (
+    CALIBRATION_STAGES,
+    CarCalibration,
+    calibration_report,
+    run_calibration_stages,
+)
 from twopoint.sim.world import WorldConfig
 
 PAPER_MEAN_M = 0.2429
@@ -54,6 +60,14 @@ class DemoConfig(WorldConfig):
     speed: float = 4.0
     baselines: list[str] = field(default_factory=lambda: ["pure_pursuit", "stanley"])
     progress: bool = True
+    # the lab's calibration first (issue 19; experiments/demo_calibration.py): the car's camera
+    # from a checkerboard, its steering from a human drive at varied speed; the labels, the bundle
+    # and every drive take the files. auto: for a drawn car (car_id=<n>) only; the nominal
+    # AutoRally is the car the configs describe, and its actuation (delay, trim) is drawn per run,
+    # so a calibration drive's would not be the next run's. true | false: always | never
+    calibrate: str = "auto"
+    calibration_poses: int = 40  # the checkerboard's held poses (40-80 in practice)
+    calibration_drive_s: float = 90.0  # the steering calibration's human drive
     # experiments 2 and 3: the labelled corpus, the two networks, the bundle, the vision drives
     vision: bool = True  # false: experiment 1 only (the stages above)
     corpus_seeds: list[int] = field(default_factory=lambda: [1, 2])
@@ -154,12 +168,15 @@ def _centerline_deviation(surveyed_csv: Path, track: str) -> dict[str, float]:
 
 
 def _drive(
-    cfg: DemoConfig, controller: str, centerline: Path, out: Path, log: Path
+    cfg: DemoConfig, controller: str, centerline: Path, out: Path, log: Path, vehicle_file: str
 ) -> dict[str, Any]:
-    """``twopoint drive`` of one controller on the surveyed centerline; its metrics.json."""
+    """``twopoint drive`` of one controller on the surveyed centerline (the car's calibrated
+    vehicle model ``vehicle_file``, if any); its metrics.json."""
     run_or_raise(
         [
             "drive",
+            f"car_id={cfg.car_id}",
+            *([f"vehicle_file={vehicle_file}"] if vehicle_file else []),
             f"controller={controller}",
             f"laps={cfg.laps}",
             f"speed={cfg.speed}",
@@ -242,6 +259,7 @@ def write_report(cfg: DemoConfig, out: Path, runner: Runner) -> Path:
             "",
             "![signals](drive_tpvdcm/signals.png)",
         ]
+    L += calibration_report(runner)
     if cfg.vision:
         L += vision_report(runner)
     L += sim_to_real_report(cfg, runner)
@@ -392,6 +410,10 @@ def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
     runner = Runner(log, cfg.stages)
     sim = out / "sim"
     prog = "true" if cfg.progress else "false"
+    cal, drive_needs = CarCalibration(), ("survey",)
+    if calibrates(cfg):
+        cal = run_calibration_stages(cfg, out, runner, log)
+        drive_needs = ("survey", "calibrate vehicle")
 
     def simulate(scenario: str, laps: float) -> dict[str, Any]:
         bag = sim / f"{scenario}.bag"
@@ -406,6 +428,7 @@ def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
                 f"track={cfg.track}",
                 f"out={sim}",
                 f"world={cfg.world_name}",
+                f"car_id={cfg.car_id}",
                 "camera.enabled=false",
                 f"progress={prog}",
             ],
@@ -439,25 +462,38 @@ def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
     runner.run("survey", survey, needs=("simulate survey",))
     runner.run(
         "drive tpvdcm",
-        lambda: _drive(cfg, "tpvdcm", centerline, out / "drive_tpvdcm", log),
-        needs=("survey",),
+        lambda: _drive(cfg, "tpvdcm", centerline, out / "drive_tpvdcm", log, cal.vehicle),
+        needs=drive_needs,
     )
     for b in cfg.baselines:
         runner.run(
             f"drive {b}",
-            lambda b=b: _drive(cfg, b, centerline, out / f"drive_{b}", log),
-            needs=("survey",),
+            lambda b=b: _drive(cfg, b, centerline, out / f"drive_{b}", log, cal.vehicle),
+            needs=drive_needs,
         )
     if cfg.vision:
         from twopoint.experiments.demo_vision import run_vision_stages
 
-        run_vision_stages(cfg, out, runner, centerline, log)
+        run_vision_stages(cfg, out, runner, centerline, log, cal)
     return runner, write_report(cfg, out, runner)
+
+
+def calibrates(cfg: DemoConfig) -> bool:
+    """Whether the demo runs its calibration stages (``calibrate=auto|true|false``)."""
+    v = str(cfg.calibrate).strip().lower()
+    if v == "auto":
+        from twopoint.sim.car_identity import parse_car_id
+
+        return parse_car_id(cfg.car_id) is not None
+    if v in ("true", "false"):
+        return v == "true"
+    raise TwopointError(f"calibrate={cfg.calibrate}: expected auto, true or false")
 
 
 def stage_names(cfg: DemoConfig) -> list[str]:
     """Every stage of the demo, in order."""
-    names = ["simulate survey", "simulate solo", "localize solo", "survey", "drive tpvdcm"]
+    names = list(CALIBRATION_STAGES) if calibrates(cfg) else []
+    names += ["simulate survey", "simulate solo", "localize solo", "survey", "drive tpvdcm"]
     names += [f"drive {b}" for b in cfg.baselines]
     if cfg.vision:
         from twopoint.experiments.demo_vision import VISION_STAGES

@@ -15,6 +15,7 @@ from typing import Any
 
 from twopoint.errors import TwopointError
 from twopoint.experiments.cli_runs import run_or_raise
+from twopoint.experiments.demo_calibration import CarCalibration
 
 VISION_STAGES = (
     "corpus",
@@ -38,8 +39,13 @@ def _summary(train_dir: Path) -> dict[str, Any]:
     return json.loads(path.read_text())
 
 
-def run_vision_stages(cfg: Any, out: Path, runner: Any, centerline: Path, log: Path) -> None:
-    """Append the vision stages to ``runner`` (see the module docstring)."""
+def run_vision_stages(
+    cfg: Any, out: Path, runner: Any, centerline: Path, log: Path, cal: CarCalibration
+) -> None:
+    """Append the vision stages to ``runner`` (see the module docstring); ``cal``: the car's
+    calibration (the labels', the bundle's camera and vehicle model), empty for the nominal car."""
+    car = [f"car_id={cfg.car_id}"]
+    labels_cam = [f"intrinsics={cal.camera_info}", f"extrinsics={cal.extrinsics}"]
     prog = "true" if cfg.progress else "false"
     data_root = out / "data"
     runs = data_root / cfg.track / "data"
@@ -60,6 +66,8 @@ def run_vision_stages(cfg: Any, out: Path, runner: Any, centerline: Path, log: P
                 f"laps={cfg.corpus_laps}",
                 f"sim_world={cfg.world_name}",
                 f"centerline={centerline.resolve()}",  # the demo's own survey, not a second one
+                f"sim_overrides=['car_id={cfg.car_id}']",
+                *(labels_cam if cal.camera_info else []),
             ],
             log,
         )
@@ -69,7 +77,8 @@ def run_vision_stages(cfg: Any, out: Path, runner: Any, centerline: Path, log: P
         )
         return {"runs": dirs, "frames": frames}
 
-    runner.run("corpus", corpus)
+    calibrated = any(st.name == "calibrate camera" for st in runner.stages)  # tried, ok or not
+    runner.run("corpus", corpus, needs=("calibrate camera",) if calibrated else ())
 
     def fit(model: str, steps: int, extra: list[str]) -> dict[str, Any]:
         d = train / model
@@ -120,13 +129,20 @@ def run_vision_stages(cfg: Any, out: Path, runner: Any, centerline: Path, log: P
         ex = runner.get("export")
         scen = "solo" if "solo" in cfg.corpus_scenarios else "follow"
         bag = runs.parent / "runs" / f"{scen}_s{cfg.corpus_seeds[0]}" / f"{scen}.bag"
+        # the camera the nets learnt (the corpus's: calibrated, or the bag's nominal one)
+        camera = (
+            [f"camera_info={cal.camera_info}", f"extrinsics={cal.extrinsics}"] + ["trained_on=self"]
+            if cal.camera_info
+            else [f"bag={bag}"]
+        )
         run_or_raise(
             [
                 "bundle",
                 "build",
                 f"lanecost={ex['lanecost']}",
                 f"detector={ex['yolov2']}",
-                f"bag={bag}",
+                *camera,
+                *([f"vehicle_file={cal.vehicle}"] if cal.vehicle else []),
                 f"speed={cfg.speed}",
                 f"out={bundle}",
                 "tar=true",
@@ -136,7 +152,9 @@ def run_vision_stages(cfg: Any, out: Path, runner: Any, centerline: Path, log: P
         )
         return {"bundle": str(bundle)}
 
-    runner.run("bundle", do_bundle, needs=("export",))
+    runner.run(
+        "bundle", do_bundle, needs=("export", "calibrate vehicle") if calibrated else ("export",)
+    )
 
     def drive(mode: str) -> dict[str, Any]:
         d = out / f"drive_{mode}"
@@ -145,6 +163,7 @@ def run_vision_stages(cfg: Any, out: Path, runner: Any, centerline: Path, log: P
                 "drive",
                 f"mode={mode}",
                 f"bundle={bundle}",
+                *car,
                 f"laps={cfg.laps}",
                 f"speed={cfg.speed}",
                 f"track={cfg.track}",

@@ -12,6 +12,8 @@ import pytest
 from cli_helpers import error_line, twopoint
 from yolo_helpers import micro_cfg
 
+from twopoint.control.vehicle_model import load_vehicle_overrides
+from twopoint.deploy.bundle import load_bundle
 from twopoint.sim.tracks import load_track
 
 
@@ -69,11 +71,13 @@ def test_demo_reports_a_failed_stage_and_exits_nonzero(tmp_path: Path) -> None:
 
 
 def test_demo_vision_stages_run_and_a_stage_reruns_alone(tmp_path: Path) -> None:
-    """The whole paper, shrunk to seconds: a short corpus of follow runs only, a few training
-    steps, tiny nets (a micro YOLOv2 of the tiny cfg's layers), 3 s vision drives (with nets this
-    untrained the drives are not expected to stay on the track)."""
+    """The whole paper, shrunk to seconds, on a drawn car (car_id=3) calibrated first: a short
+    corpus of follow runs only, a few training steps, tiny nets (a micro YOLOv2 of the tiny cfg's
+    layers), 3 s vision drives (with nets this untrained the drives are not expected to stay on
+    the track)."""
     out = tmp_path / "v"
     small = [
+        "car_id=3",
         "corpus_scenarios=[follow]",
         f"yolov2_cfg={micro_cfg(tmp_path / 'yolov2-micro.cfg')}",
         "laps=1",
@@ -87,7 +91,7 @@ def test_demo_vision_stages_run_and_a_stage_reruns_alone(tmp_path: Path) -> None
         "yolov2_size=[64,64]",
         "drive_overrides=['duration_s=3','fail_on_contact=false','write_bag=false']",
     ]
-    r = twopoint(None, "demo", f"out={out}", "progress=false", *small, timeout=900)
+    r = twopoint(None, "demo", f"out={out}", "progress=false", *small, timeout=1200)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
     report = (out / "report.md").read_text()
     for stage in ("corpus", "train lanecost", "train yolov2", "export", "bundle", "drive follow"):
@@ -102,6 +106,21 @@ def test_demo_vision_stages_run_and_a_stage_reruns_alone(tmp_path: Path) -> None
     assert man["centerline"]["path"] == str((out / "survey" / "centerline.csv").resolve())
     follow = json.loads((out / "drive_follow" / "metrics.json").read_text())
     assert follow["mode"] == "follow" and "lead_mean_abs_lateral_error_m" in follow
+    # the calibration went everywhere: the labels' camera, the bundle's camera and vehicle model
+    # (the nets learnt this car's frames: no warp), the centerline drive's vehicle model
+    cal = out / "calibration"
+    for stage in ("calibrate camera", "calibrate vehicle"):
+        assert f"| {stage} | ok |" in report
+    assert "## Calibration: the car's camera and steering, measured" in report
+    assert man["intrinsics"] == str((cal / "camera" / "camera_info.yaml").resolve())
+    run_truth = json.loads(next((out / "data").rglob("truth.json")).read_text())
+    assert run_truth["car_id"] == "3"  # the corpus's runs are of the calibrated car
+    b = load_bundle(out / "bundle")
+    assert b.net_camera is None and b.camera.D[0] < -0.05  # car 3's barrel lens, calibrated
+    veh = load_vehicle_overrides(cal / "vehicle.yaml")
+    assert b.vehicle.car.vehicle.steering_offset_rad == veh.steering_offset_rad != 0.0
+    tpvdcm = json.loads((out / "drive_tpvdcm" / "metrics.json").read_text())
+    assert tpvdcm["vehicle_file"] == str(cal / "vehicle.yaml")
     assert f"{follow['lead_mean_abs_lateral_error_m']:.3f}" in report
     # rerun one stage: the others are reused, the report is rebuilt
     before = (out / "bundle" / "manifest.json").stat().st_mtime_ns
