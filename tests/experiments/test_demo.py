@@ -112,7 +112,7 @@ def test_demo_vision_stages_run_and_a_stage_reruns_alone(tmp_path: Path) -> None
     for stage in ("calibrate camera", "calibrate vehicle"):
         assert f"| {stage} | ok |" in report
     assert "## Calibration: the car's camera and steering, measured" in report
-    assert man["intrinsics"] == str((cal / "camera" / "camera_info.yaml").resolve())
+    assert man["calibration"]["intrinsics"] == str((cal / "camera" / "camera_info.yaml").resolve())
     run_truth = json.loads(next((out / "data").rglob("truth.json")).read_text())
     assert run_truth["car_id"] == "3"  # the corpus's runs are of the calibrated car
     b = load_bundle(out / "bundle")
