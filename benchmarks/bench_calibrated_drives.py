@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import math
 import platform
 import tempfile
 import time
@@ -30,6 +31,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from twopoint.atomic import write_json
+from twopoint.errors import TwopointError
 from twopoint.experiments.cli_runs import run_or_raise
 from twopoint.provenance import git_commit
 
@@ -151,7 +153,19 @@ def drive(
         if feature_filter:
             args.append(f"filter={feature_filter}")
     t0 = time.perf_counter()
-    _run(args, d / f"{out.name}.log", out / "metrics.json")
+    try:
+        _run(args, d / f"{out.name}.log", out / "metrics.json")
+    except TwopointError as exc:  # a drive that got nowhere (stuck off the track): a failed row
+        return {
+            "car": car,
+            "track": track,
+            "mode": mode,
+            "variant": variant,
+            "filter": feature_filter,
+            "error_m": math.nan,
+            "failed": str(exc),
+            "pass": False,
+        }
     m = json.loads((out / "metrics.json").read_text())
     surveyed = out / "survey" / "centerline.csv"
     if mode == "centerline" and surveyed.exists() and not (d / f"{track}_survey.csv").exists():
@@ -218,6 +232,11 @@ def main() -> int:
         f"{'contacts':>8} {'laps':>4} {'steer rate':>10}  pass"
     )
     for r in rows:
+        if "failed" in r:
+            print(
+                f"{r['car']:>3} {r['track']:<13} {r['mode']:<10} {r['variant']:<10} {r['failed']}"
+            )
+            continue
         print(
             f"{r['car']:>3} {r['track']:<13} {r['mode']:<10} {r['variant']:<10} "
             f"{r['error_m']:8.3f} {100 * r['full_lock_fraction']:7.2f} {r['boundary_contacts']:>8} "

@@ -170,7 +170,14 @@ class LaneTracker:
         if len(xs) < cfg.min_points:  # no lane in view: nothing to correct, nothing refused
             self.empty_frames += 1
             return LaneUpdate(0, 0, False, False)
-        healthy = bool(np.all(np.isfinite(self.y)) and np.all(np.isfinite(self.P)))
+        # a covariance rounding has driven indefinite (a station's variance <= 0: seen on tight
+        # curves, where extrapolated stations' variances span six decades) gates nothing and
+        # steers by nothing: the track starts over from this frame, as when it went non-finite
+        healthy = bool(
+            np.all(np.isfinite(self.y))
+            and np.all(np.isfinite(self.P))
+            and np.all(np.diag(self.P) > 0.0)
+        )
         restart = not self.initialised or self.refused_in_row >= cfg.reset_after or not healthy
         H = self._design(xs)
         R = self._noise(xs, sig)

@@ -291,3 +291,23 @@ def test_lane_track_restarts_from_a_state_that_is_no_longer_a_number(
     )
     assert tr.update(bad).accepted == len(meas.path_m)
     assert np.isfinite(tr.y).all()
+
+
+def test_lane_track_restarts_from_a_covariance_that_is_no_longer_positive(
+    circle_field: CenterlineField,
+) -> None:
+    """tight_peanut drives warned "invalid value encountered in sqrt" in the gate: rounding had
+    left a station's variance below zero, so the gate compared against nan and refused nothing,
+    and the read-out dropped every station from there on. Such a state restarts the track from
+    the frame, counted, and the angles come from it."""
+    rng = np.random.default_rng(6)
+    cfg = CostMapFeatureConfig()
+    tr = LaneTracker(STATIONS)
+    meas = lane_points(_noisy(circle_field.cost(planar_matrix(*_pose(0))), rng), cfg)
+    assert not tr.update(meas).gated
+    tr.P[4, 4] = -1e-4
+    with np.errstate(invalid="raise"):  # no sqrt of a negative number on the way
+        r = tr.update(meas)
+    assert r.reset and tr.resets == 1 and r.accepted == len(meas.path_m)
+    assert np.all(np.linalg.eigvalsh(tr.P) > 0)
+    assert np.isfinite(_angles(tr.path())).all() and len(tr.path()) > 10
