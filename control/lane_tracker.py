@@ -205,9 +205,16 @@ class LaneTracker:
             self.resets += 1
             self.frames -= 1  # counted again by the restart
             return self.update(meas)
-        self.y = self.y + G @ (ys - H @ self.y)
         I_GH = np.eye(len(self.x)) - G @ H
         P = I_GH @ self.P @ I_GH.T + G @ R @ G.T  # Joseph form
+        if not np.all(np.diag(P) > 0.0):  # rounding of an ill-conditioned gain: see above
+            if restart:
+                return self._refuse(len(xs))
+            self.initialised = False
+            self.resets += 1
+            self.frames -= 1  # counted again by the restart
+            return self.update(meas)
+        self.y = self.y + G @ (ys - H @ self.y)
         self.P = 0.5 * (P + P.T)
         if restart:
             self.resets += int(self.initialised)
