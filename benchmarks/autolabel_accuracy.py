@@ -133,26 +133,20 @@ def one_seed(
         res["nominal_camera_vs_ground_truth"] = compare_runs(
             CompareConfig(a=str(nominal), b=str(gt))
         )
-        true, surveyed = load_track(track), Track.from_csv(centerline)
-        dist = np.abs(true.project(surveyed.xy_m).lateral_m)
-        res["surveyed_centerline_from_true_m"] = {
-            "mean": float(dist.mean()),
-            "max": float(dist.max()),
-        }
-        return res
-    est, gt = label("estimated", "poses"), label("ground_truth", "gt")
-    res = {"estimated_vs_ground_truth": compare_runs(CompareConfig(a=str(est), b=str(gt)))}
-    for name, text in CALIBRATION_ERRORS.items():
-        ext = d / f"{name}.yaml"
-        ext.write_text(text)
-        off = label(name, "gt", f"extrinsics={ext}")
-        res[name] = compare_runs(CompareConfig(a=str(off), b=str(gt)))["boxes"]
+    else:
+        est, gt = label("estimated", "poses"), label("ground_truth", "gt")
+        res = {"estimated_vs_ground_truth": compare_runs(CompareConfig(a=str(est), b=str(gt)))}
+        for name, text in CALIBRATION_ERRORS.items():
+            ext = d / f"{name}.yaml"
+            ext.write_text(text)
+            off = label(name, "gt", f"extrinsics={ext}")
+            res[name] = compare_runs(CompareConfig(a=str(off), b=str(gt)))["boxes"]
+        res["lead_height_alignment"] = json.loads((est / "manifest.json").read_text()).get(
+            "lead_height_alignment"
+        )
     true, surveyed = load_track(track), Track.from_csv(centerline)
     dist = np.abs(true.project(surveyed.xy_m).lateral_m)
     res["surveyed_centerline_from_true_m"] = {"mean": float(dist.mean()), "max": float(dist.max())}
-    res["lead_height_alignment"] = json.loads((est / "manifest.json").read_text()).get(
-        "lead_height_alignment"
-    )
     return res
 
 

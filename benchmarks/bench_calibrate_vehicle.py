@@ -20,18 +20,16 @@ from pathlib import Path
 
 from twopoint.atomic import write_json
 from twopoint.experiments.cli_runs import run_or_raise
+from twopoint.experiments.demo_calibration import FLAT_LOT, VARIED_SPEED
 
 RESULTS = Path(__file__).parent / "results" / "bench_calibrate_vehicle.json"
 # the calibration drive: laps at speeds a human varies on purpose (2.4-5.2 m/s)
-DRIVE = ["driver.human_speed_mps=3.8", "driver.human_speed_sigma_mps=1.2"]
+DRIVE = VARIED_SPEED
 LIMITS = {"offset_rad": 0.005, "k_us_rel": 0.10, "delay_s": 0.010}
 # where the calibration drive is done: the field track itself (its undulating ground and dirt
 # patches), or a flat, even lot beside it (what a lab would use for steady-turn tests, as the
 # SAE J266 constant-radius test is run on a level pad)
-GROUNDS = {
-    "track": [],
-    "lot": ["terrain.undulation_m=0", "terrain.bump_m=0", "surface.friction_variation=0"],
-}
+GROUNDS = {"track": [], "lot": FLAT_LOT}
 
 
 def one(

@@ -33,6 +33,7 @@ from pathlib import Path
 from twopoint.atomic import write_json
 from twopoint.errors import TwopointError
 from twopoint.experiments.cli_runs import run_or_raise
+from twopoint.experiments.demo_calibration import VARIED_SPEED
 from twopoint.provenance import git_commit
 
 RESULTS = Path(__file__).parent / "results" / "bench_calibrated_drives.json"
@@ -77,8 +78,7 @@ def calibrate_car(work: Path, car: int, nets: Path) -> dict[str, Path]:
             *common,
             "duration_s=90",
             "camera.enabled=false",
-            "driver.human_speed_mps=3.8",
-            "driver.human_speed_sigma_mps=1.2",
+            *VARIED_SPEED,
             f"out={d / 'human'}",
         ],
         d / "calibrate.log",

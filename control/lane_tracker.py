@@ -201,19 +201,13 @@ class LaneTracker:
             if restart:  # the prior itself cannot take these points: refuse the frame
                 return self._refuse(len(xs))
             # a state the frames drove into a corner (a hairpin): start over from this frame
-            self.initialised = False
-            self.resets += 1
-            self.frames -= 1  # counted again by the restart
-            return self.update(meas)
+            return self._start_over(meas)
         I_GH = np.eye(len(self.x)) - G @ H
         P = I_GH @ self.P @ I_GH.T + G @ R @ G.T  # Joseph form
         if not np.all(np.diag(P) > 0.0):  # rounding of an ill-conditioned gain: see above
             if restart:
                 return self._refuse(len(xs))
-            self.initialised = False
-            self.resets += 1
-            self.frames -= 1  # counted again by the restart
-            return self.update(meas)
+            return self._start_over(meas)
         self.y = self.y + G @ (ys - H @ self.y)
         self.P = 0.5 * (P + P.T)
         if restart:
@@ -223,6 +217,13 @@ class LaneTracker:
         refused = len(pts[keep]) - n_ok
         self.refused_points += refused
         return LaneUpdate(n_ok, refused, False, restart)
+
+    def _start_over(self, meas: LaneMeasurement) -> LaneUpdate:
+        """Restart the track from ``meas`` (counted), dropping the state it could not update."""
+        self.initialised = False
+        self.resets += 1
+        self.frames -= 1  # counted again by the restart
+        return self.update(meas)
 
     def _refuse(self, n_points: int) -> LaneUpdate:
         self.gated_frames += 1

@@ -31,6 +31,7 @@ from twopoint.experiments.cli_runs import run_or_raise
 from twopoint.experiments.demo_calibration import (
     CALIBRATION_STAGES,
     CarCalibration,
+    calibrates,
     calibration_report,
     run_calibration_stages,
 )
@@ -476,18 +477,6 @@ def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
 
         run_vision_stages(cfg, out, runner, centerline, log, cal)
     return runner, write_report(cfg, out, runner)
-
-
-def calibrates(cfg: DemoConfig) -> bool:
-    """Whether the demo runs its calibration stages (``calibrate=auto|true|false``)."""
-    v = str(cfg.calibrate).strip().lower()
-    if v == "auto":
-        from twopoint.sim.car_identity import parse_car_id
-
-        return parse_car_id(cfg.car_id) is not None
-    if v in ("true", "false"):
-        return v == "true"
-    raise TwopointError(f"calibrate={cfg.calibrate}: expected auto, true or false")
 
 
 def stage_names(cfg: DemoConfig) -> list[str]:

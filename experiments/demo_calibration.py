@@ -18,20 +18,30 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from twopoint.errors import TwopointError
 from twopoint.experiments.cli_runs import run_or_raise
 
 CALIBRATION_STAGES = ("calibrate camera", "calibrate vehicle")
 TRUTH = "truth.json"  # the simulator's truth: read for the report's comparison, never passed on
 BOARD = ("9x6", 0.08)  # the printed board: inner corners, square (m); the scene's default
-# the steering calibration drive: a level, even lot (SAE J266-style steady turns), a human who
-# varies the speed (2.4-5.2 m/s: the understeer needs the spread of v^2, docs/calibration.md)
-CALIBRATION_DRIVE = [
-    "terrain.undulation_m=0",
-    "terrain.bump_m=0",
-    "surface.friction_variation=0",
-    "driver.human_speed_mps=3.8",
-    "driver.human_speed_sigma_mps=1.2",
-]
+# the steering calibration drive: a human who varies the speed (2.4-5.2 m/s: the understeer needs
+# the spread of v^2, docs/calibration.md), on a level, even lot (SAE J266-style steady turns)
+VARIED_SPEED = ["driver.human_speed_mps=3.8", "driver.human_speed_sigma_mps=1.2"]
+FLAT_LOT = ["terrain.undulation_m=0", "terrain.bump_m=0", "surface.friction_variation=0"]
+CALIBRATION_DRIVE = [*FLAT_LOT, *VARIED_SPEED]
+
+
+def calibrates(cfg: Any) -> bool:
+    """Whether a demo runs the calibration stages (its ``calibrate=auto|true|false``; auto: for
+    a drawn car only, docs/calibration.md)."""
+    v = str(cfg.calibrate).strip().lower()
+    if v == "auto":
+        from twopoint.sim.car_identity import parse_car_id
+
+        return parse_car_id(cfg.car_id) is not None
+    if v in ("true", "false"):
+        return v == "true"
+    raise TwopointError(f"calibrate={cfg.calibrate}: expected auto, true or false")
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from typing import Any
 
 from twopoint.errors import TwopointError
 from twopoint.experiments.cli_runs import run_or_raise
-from twopoint.experiments.demo_calibration import CarCalibration
+from twopoint.experiments.demo_calibration import CarCalibration, calibrates
 
 VISION_STAGES = (
     "corpus",
@@ -77,7 +77,7 @@ def run_vision_stages(
         )
         return {"runs": dirs, "frames": frames}
 
-    calibrated = any(st.name == "calibrate camera" for st in runner.stages)  # tried, ok or not
+    calibrated = calibrates(cfg)
     runner.run("corpus", corpus, needs=("calibrate camera",) if calibrated else ())
 
     def fit(model: str, steps: int, extra: list[str]) -> dict[str, Any]:
@@ -131,7 +131,7 @@ def run_vision_stages(
         bag = runs.parent / "runs" / f"{scen}_s{cfg.corpus_seeds[0]}" / f"{scen}.bag"
         # the camera the nets learnt (the corpus's: calibrated, or the bag's nominal one)
         camera = (
-            [f"camera_info={cal.camera_info}", f"extrinsics={cal.extrinsics}"] + ["trained_on=self"]
+            [f"camera_info={cal.camera_info}", f"extrinsics={cal.extrinsics}", "trained_on=self"]
             if cal.camera_info
             else [f"bag={bag}"]
         )
