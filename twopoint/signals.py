@@ -9,10 +9,16 @@ A step that must finish cleanly on a signal (train saving a resumable checkpoint
 :func:`deferred`: there a signal is only recorded (:func:`received`), and the step stops at a
 safe point of its own and raises :class:`Terminated` (or returns) itself; the exit status is
 still 128 + the signal.
+
+A signal that arrives while a module is being imported is raised once the import has finished
+(it is sent again every :data:`RETRY_S` until then): raised inside an import, the exception can
+unwind through an extension's C++ (torch's start-up calls back into Python through pybind11),
+which aborts the process (``terminate called after throwing ... error_already_set``, exit -6).
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 from collections.abc import Iterator
@@ -22,6 +28,9 @@ from types import FrameType
 HANDLED = (signal.SIGINT, signal.SIGTERM)
 _received: list[int] = []
 _deferred = 0
+RETRY_S = 0.05
+"""How soon a signal that arrived during an import is sent again (s)."""
+_IMPORT_MACHINERY = ("<frozen importlib._bootstrap", "importlib/_bootstrap")
 
 
 class Terminated(BaseException):
@@ -32,9 +41,28 @@ class Terminated(BaseException):
         self.signum = signum
 
 
+def _importing(frame: FrameType | None) -> bool:
+    """Whether ``frame`` (the interrupted one) runs inside an ``import``."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith(_IMPORT_MACHINERY):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _send_again(signum: int) -> None:
+    timer = threading.Timer(RETRY_S, os.kill, (os.getpid(), signum))
+    timer.daemon = True
+    timer.start()
+
+
 def _handler(signum: int, frame: FrameType | None) -> None:
-    _received.append(signum)
+    if signum not in _received:
+        _received.append(signum)
     if _deferred:
+        return
+    if _importing(frame):
+        _send_again(signum)
         return
     if signum == signal.SIGINT:
         raise KeyboardInterrupt
