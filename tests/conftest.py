@@ -96,8 +96,11 @@ def field_follow(
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Under pytest-xdist (``-n 2 --dist loadgroup``, pyproject's addopts) a module's tests stay
     on one worker, so its module fixtures are made once; the SLURM tests share one group, so one
-    worker starts the one-node cluster (two slurmd of the same node name would fight)."""
+    worker starts the one-node cluster (two slurmd of the same node name would fight), and the
+    tests of the real localization bag share one, so its session fixtures are computed once."""
     for item in items:
         path = Path(str(item.fspath))
         group = "slurm" if path.parent.name == "slurm" else str(path)
+        if {"real_all_gps", "real_no_gps"} & set(getattr(item, "fixturenames", ())):
+            group = "real_localization_bag"
         item.add_marker(pytest.mark.xdist_group(group))

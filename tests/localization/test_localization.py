@@ -274,8 +274,8 @@ def test_localize_command_writes_tum_json_bag(sim_bag, tmp_path: Path) -> None: 
 
 # ----- the real bag -------------------------------------------------------------------------------
 @pytest.mark.skipif(not REAL_BAG.is_file(), reason=f"real data not present at {REAL_BAG}")
-def test_real_bag_end_to_end_within_gps() -> None:
-    res = _run(REAL_BAG, "batch", "sensors=robot_localization")
+def test_real_bag_end_to_end_within_gps(real_all_gps) -> None:  # type: ignore[no-untyped-def]
+    res = real_all_gps
     tr = res.trajectory
     assert res.origin_lla[0] == pytest.approx(42.375812, abs=1e-5)  # first_fix origin
     fixes = []

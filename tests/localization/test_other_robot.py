@@ -234,7 +234,7 @@ def test_wrong_mount_is_flagged_in_one_warning_line(
 # ----- the real Husky bag, GPS withheld --------------------------------------------------------------
 @pytest.mark.skipif(not REAL_BAG.is_file(), reason=f"real data not present at {REAL_BAG}")
 def test_real_bag_without_gps_is_never_worse_than_dead_reckoning(
-    real_all_gps: LocalizationResult,
+    real_all_gps: LocalizationResult, real_no_gps: tuple[dict, Path]
 ) -> None:
     cfg = compose(
         "localize",
@@ -246,12 +246,12 @@ def test_real_bag_without_gps_is_never_worse_than_dead_reckoning(
             "sensors.topics.gps=null",
         ],
     )
-    samples, parser = read_samples(REAL_BAG, cfg.sensors, progress=False)
-    res = localize_samples(samples, parser, cfg.sensors, cfg.estimator, "batch")
+    samples, _ = read_samples(REAL_BAG, cfg.sensors, progress=False)
+    fused = read_tum(real_no_gps[1].with_suffix(".tum"))  # the command's withheld-GPS run
     sensors, m = resolve_mounting(samples, cfg.sensors)
     dr = dead_reckon(samples, sensors, m).trajectory
     ref = real_all_gps.trajectory
-    f_fu, path = first_pose_drift(res.trajectory, ref, True)
+    f_fu, path = first_pose_drift(fused, ref, True)
     f_dr, _ = first_pose_drift(dr, ref, True)
     print(f"\nHusky, GPS withheld: fused {f_fu:.2f} m, DR {f_dr:.2f} m of {path:.1f} m")
     assert f_fu <= 1.1 * f_dr + 0.05, (f_fu, f_dr)

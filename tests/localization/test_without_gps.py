@@ -298,13 +298,11 @@ def test_sim_imu_and_odometry_dead_reckon(
 # ----- the real bag, its GPS topic withheld ----------------------------------------------------------
 @pytest.mark.skipif(not REAL_BAG.is_file(), reason=NO_REAL_BAG)
 def test_real_bag_without_gps_against_the_all_gps_track(
-    real_all_gps: LocalizationResult, tmp_path: Path
+    real_all_gps: LocalizationResult, real_no_gps: tuple[dict, Path]
 ) -> None:
-    stem = tmp_path / "nogps"
-    over = ("sensors=robot_localization", "sensors.topics.gps=null")
-    cfg = localize_cfg(f"bag={REAL_BAG}", f"out={stem}", *over)
+    cfg = localize_cfg("sensors=robot_localization", "sensors.topics.gps=null")
     assert "/fix" not in MessageParser(cfg.sensors).topics  # withheld: the topic is not read
-    rep = localize_cmd.run(cfg)
+    rep, stem = real_no_gps
     assert rep["frame"] == "first_pose_initial_heading" and rep["enu_origin_lla"] is None
     assert rep["gps_fixes_used"] == rep["gps_fixes_no_fix"] == rep["gps_fixes_rejected"] == 0
     est = read_tum(stem.with_suffix(".tum"))
