@@ -78,12 +78,14 @@ def test_demo_vision_stages_run_and_a_stage_reruns_alone(tmp_path: Path) -> None
     out = tmp_path / "v"
     small = [
         "car_id=3",
+        "calibration_poses=16",
+        "calibration_drive_s=45",
         "corpus_scenarios=[follow]",
         f"yolov2_cfg={micro_cfg(tmp_path / 'yolov2-micro.cfg')}",
         "laps=1",
         "survey_laps=1",
         "baselines=[]",
-        "corpus_laps=0.4",
+        "corpus_laps=0.2",
         "corpus_seeds=[1]",
         "corpus_val_seeds=[2]",
         "lanecost_steps=4",
