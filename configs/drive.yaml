@@ -7,5 +7,6 @@ defaults:
   - sensors@localizer: autorally
   - hydra: default
   - world: field
+  - appearance: clean
   - _self_
   - optional experiment: null

@@ -3,4 +3,5 @@ defaults:
   - simulate_schema
   - hydra: default
   - world: field
+  - appearance: clean
   - _self_

@@ -175,6 +175,7 @@ def truth_record(car: DrawnCar, world: WorldConfig, actuation: DrawnActuation) -
     c_f, c_r = (t.mu * t.D * t.C * t.B for t in (v.tyre_front, v.tyre_rear))
     return {
         "car_id": car.car_id,
+        "appearance": world.camera.appearance.family,  # the look (sim/appearance.py)
         "camera": camera_truth(cam),
         "vehicle": {
             "mass_kg": v.mass_kg,

@@ -44,6 +44,7 @@ from twopoint.autorally import (
 from twopoint.camera import CameraModel
 from twopoint.errors import TwopointError
 from twopoint.poses import flatten
+from twopoint.sim.appearance import AppearanceConfig
 from twopoint.sim.car_model import NEAR_M, CarMesh, car_parts, clip_near
 from twopoint.sim.lighting import Lighting
 from twopoint.sim.texture import build_ground_texture, build_sky_panorama
@@ -55,7 +56,8 @@ class CameraRenderer:
 
     ``render(world_T_base, others, rng)`` returns a uint8 BGR (height, width, 3) frame; ``others``
     are world_T_base poses of other cars (drawn as boxes), ``rng`` draws the sensor noise.
-    ``cloud_shadows`` > 0 bakes the clouds' shadows into the ground, drawn from ``shadow_rng``.
+    ``cloud_shadows`` > 0 bakes the clouds' shadows into the ground, drawn from ``shadow_rng``;
+    ``appearance`` the family's factors (sim/appearance.py), drawn from ``appearance_rng``.
     """
 
     NOISE_BANK = 4
@@ -75,6 +77,8 @@ class CameraRenderer:
         noise_std: float = 2.5,
         cloud_shadows: float = 0.0,
         shadow_rng: np.random.Generator | None = None,
+        appearance: AppearanceConfig | None = None,
+        appearance_rng: np.random.Generator | None = None,
     ) -> None:
         self.track = track
         self.camera = camera
@@ -92,6 +96,8 @@ class CameraRenderer:
             ppm=texture_ppm,
             cloud_shadows=self.cloud_shadows,
             shadow_rng=shadow_rng,
+            appearance=appearance,
+            appearance_rng=appearance_rng,
         )
         self._far = self.ground.far_bgr
 

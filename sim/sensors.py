@@ -43,6 +43,7 @@ from twopoint.autorally import (
 )
 from twopoint.bags import header, odometry, typestore, vector3
 from twopoint.errors import TwopointError
+from twopoint.sim.appearance import AppearanceConfig
 from twopoint.sim.vehicle import VehicleState
 
 T0_NS = 1_600_000_000 * 1_000_000_000  # bag time of a simulated run's first message
@@ -610,6 +611,8 @@ class CameraConfig:
     max_blur_px: int = 15
     vignetting: float = 0.0  # gain loss in the corners (radial, r^2)
     cloud_shadows: float = 0.0  # clouds' shadows on the ground: share of the direct sun they block
+    # the track's look beyond clean dirt (sim/appearance.py; a family: appearance=<name>)
+    appearance: AppearanceConfig = field(default_factory=AppearanceConfig)
 
 
 class CameraSensor:
@@ -623,6 +626,8 @@ class CameraSensor:
         self, track: Any, cfg: CameraConfig, rng: np.random.Generator, true_model: Any = None
     ) -> None:
         from twopoint.camera import CameraModel
+        from twopoint.sim.appearance import apply_to_lighting
+        from twopoint.sim.appearance import check as check_appearance
         from twopoint.sim.image_effects import ImageEffects, any_effect
         from twopoint.sim.lens import LensWarp
         from twopoint.sim.lighting import Lighting
@@ -639,7 +644,9 @@ class CameraSensor:
         # after the existing streams, which stay as they were
         g_effects, self._g_delay = rng.spawn(2)
         (g_shadow,) = rng.spawn(1)  # after the above, which stay as they were
-        lighting = Lighting.random(g_light)
+        g_sun, g_paint = rng.spawn(2)  # the appearance family's (after the above)
+        check_appearance(cfg.appearance)
+        lighting = apply_to_lighting(Lighting.random(g_light), cfg.appearance, g_sun)
         self.lighting = lighting
         self.renderer = CameraRenderer(
             track,
@@ -648,6 +655,8 @@ class CameraSensor:
             int(g_render.integers(2**31)),
             cloud_shadows=cfg.cloud_shadows,
             shadow_rng=g_shadow,
+            appearance=cfg.appearance,
+            appearance_rng=g_paint,
         )
         self.effects = ImageEffects(cfg, drawn, g_effects) if any_effect(cfg) else None
         lo, hi = (float(v) for v in cfg.latency_s)

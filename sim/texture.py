@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from twopoint.sim.appearance import AppearanceConfig, any_factor
+from twopoint.sim.ground_factors import paint
 from twopoint.sim.lighting import Lighting
 from twopoint.track import Track
 
@@ -158,11 +160,15 @@ def build_ground_texture(
     max_levels: int = 8,
     cloud_shadows: float = 0.0,
     shadow_rng: np.random.Generator | None = None,
+    appearance: AppearanceConfig | None = None,
+    appearance_rng: np.random.Generator | None = None,
 ) -> GroundTexture:
     """Render the ground of ``track`` (dirt, grass, pipes) under ``lighting``; deterministic in seed.
 
     ``cloud_shadows`` > 0: the clouds' shadows (module docstring), their pattern drawn from
-    ``shadow_rng`` (required then); 0 leaves the texture exactly as without them."""
+    ``shadow_rng`` (required then); 0 leaves the texture exactly as without them. ``appearance``:
+    the family's factors (sim/appearance.py) drawn from ``appearance_rng``, baked under the clouds'
+    shadows; with every factor off the texture is exactly as without it."""
     rng = np.random.default_rng(seed)
     inner, outer = track.boundaries()
     lo = outer.min(axis=0) - margin_m
@@ -292,6 +298,10 @@ def build_ground_texture(
     gains = tuple(float(g) for g in lighting.channel_gain) + (0.0,)
     values = np.repeat(np.arange(256, dtype=np.uint8).reshape(256, 1, 1), 3, axis=2)
     level0 = cv2.LUT(ground_u8, cv2.multiply(values, gains, dtype=cv2.CV_8U), dst=ground_u8)
+    if any_factor(appearance):
+        if appearance_rng is None:
+            raise ValueError("build_ground_texture: appearance needs an appearance_rng")
+        paint(level0, track, x0, y1, ppm, lighting, appearance, appearance_rng)
     if cloud_shadows > 0.0:
         if shadow_rng is None:
             raise ValueError("build_ground_texture: cloud_shadows needs a shadow_rng")

@@ -1,0 +1,138 @@
+"""A contact sheet of every appearance family (configs/appearance/): the same poses of one track
+rendered through the nominal camera in each family, one row per family, one column per pose; and
+what each family costs: the ground texture's build (once per run) and a 640 x 512 frame (per
+frame, one OpenCV thread), with ``twopoint simulate``'s real-time factor on one core.
+
+    python benchmarks/appearance_sheet.py --track paper_oval --out appearance_sheet.png \
+        --json benchmarks/results/appearance_sheet.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+from omegaconf import OmegaConf
+
+from twopoint.camera import CameraModel
+from twopoint.configs import __file__ as _configs_init
+from twopoint.poses import planar_matrix
+from twopoint.sim.appearance import AppearanceConfig, apply_to_lighting, check
+from twopoint.sim.lighting import Lighting
+from twopoint.sim.render import CameraRenderer
+from twopoint.sim.tracks import load_track
+
+FAMILIES = Path(_configs_init).parent / "appearance"
+
+
+def family(name: str) -> AppearanceConfig:
+    """``configs/appearance/<name>.yaml`` over the dataclass defaults."""
+    cfg = OmegaConf.merge(
+        OmegaConf.structured(AppearanceConfig), OmegaConf.load(FAMILIES / f"{name}.yaml")
+    )
+    out: AppearanceConfig = OmegaConf.to_object(cfg)  # type: ignore[assignment]
+    check(out)
+    return out
+
+
+def simulate_realtime(name: str, seconds: float, seed: int) -> float:
+    """``twopoint simulate appearance=<name>`` of ``seconds`` on one core: simulated seconds per
+    wall-clock second, start-up included."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "twopoint.cli", "simulate", f"appearance={name}"]
+        cmd += [f"duration_s={seconds}", f"seed={seed}", f"out={tmp}/run"]
+        if sys.platform.startswith("linux"):
+            cmd = ["taskset", "-c", "0", *cmd]
+        t0 = time.perf_counter()
+        subprocess.run(
+            cmd, check=True, capture_output=True, env={**os.environ, "OMP_NUM_THREADS": "1"}
+        )
+        return seconds / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--track", default="paper_oval")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--poses", type=int, default=3, help="columns: poses spread along the track")
+    ap.add_argument("--frames", type=int, default=40, help="640 x 512 frames timed per family")
+    ap.add_argument("--simulate-s", type=float, default=20.0, help="0: skip the simulate runs")
+    ap.add_argument("--out", type=Path, default=Path("appearance_sheet.png"))
+    ap.add_argument("--json", type=Path, default=None)
+    a = ap.parse_args()
+    cv2.setNumThreads(1)
+    track = load_track(a.track)
+    small, full = CameraModel.autorally(320, 256), CameraModel.autorally()
+    names = sorted(p.stem for p in FAMILIES.glob("*.yaml"))
+    names = ["clean"] + [n for n in names if n != "clean"]
+    rows, table = [], []
+    for name in names:
+        cfg = family(name)
+        renderers = {}
+        for key, cam in (("small", small), ("full", full)):
+            rng = np.random.default_rng(a.seed)
+            g_light, g_sun, g_paint = rng.spawn(3)
+            light = apply_to_lighting(Lighting.random(g_light), cfg, g_sun)
+            t0 = time.perf_counter()
+            renderers[key] = CameraRenderer(
+                track, cam, light, seed=a.seed, appearance=cfg, appearance_rng=g_paint
+            )
+            build_s = time.perf_counter() - t0
+        poses = [
+            planar_matrix(
+                float(track.position(s)[0]), float(track.position(s)[1]), float(track.heading(s))
+            )
+            for s in np.linspace(0.0, track.length_m, max(a.poses, a.frames), endpoint=False)
+        ]
+        tiles = [
+            renderers["small"].render(p, [], None)
+            for p in poses[:: max(1, len(poses) // a.poses)][: a.poses]
+        ]
+        row = np.concatenate(tiles, axis=1)
+        cv2.putText(
+            row, name, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2, cv2.LINE_AA
+        )
+        rows.append(row)
+        rng = np.random.default_rng(0)
+        t0 = time.perf_counter()
+        for p in poses[: a.frames]:
+            renderers["full"].render(p, [], rng)
+        frame_ms = 1e3 * (time.perf_counter() - t0) / a.frames
+        rt = simulate_realtime(name, a.simulate_s, a.seed) if a.simulate_s > 0 else float("nan")
+        table.append(
+            {
+                "family": name,
+                "sun_elevation_deg": round(float(np.degrees(light.sun_elevation_rad)), 1),
+                "texture_build_s": round(build_s, 2),
+                "frame_ms": round(frame_ms, 2),
+                "simulate_realtime_x": round(rt, 2),
+            }
+        )
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(a.out), np.concatenate(rows, axis=0))
+    head = f"{'family':24s} {'sun deg':>8s} {'texture s':>10s} {'frame ms':>9s} {'simulate x':>11s}"
+    print(head)
+    for r in table:
+        print(
+            f"{r['family']:24s} {r['sun_elevation_deg']:8.1f} {r['texture_build_s']:10.2f} "
+            f"{r['frame_ms']:9.2f} {r['simulate_realtime_x']:11.2f}"
+        )
+    print(f"wrote {a.out}")
+    if a.json is not None:
+        meta = {"track": a.track, "seed": a.seed, "frames": a.frames, "simulate_s": a.simulate_s}
+        meta |= {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
+        a.json.write_text(json.dumps({"meta": meta, "families": table}, indent=1) + "\n")
+        print(f"wrote {a.json}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,12 @@
+# @package camera.appearance
+# Held out: evening sun 5-12 degrees high, shadows of trees and poles reaching across the track
+# (up to 30 m), light tyre tracks. No training family has a sun this low.
+family: heldout_low_sun
+tyre_tracks:
+  strength: 0.15
+  wander_m: 0.3
+tree_shadows:
+  per_100m: 20.0
+  height_m: [2.0, 6.0]
+  crown_radius_m: [0.5, 1.5]
+sun_elevation_deg: [5.0, 12.0]

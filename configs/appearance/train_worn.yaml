@@ -1,0 +1,11 @@
+# @package camera.appearance
+# Training family: a worn track after rain. Tyre tracks wandering about the middle (not always
+# parallel to it), a few puddles, the sun as Lighting.random draws it, no hard shadows.
+family: train_worn
+tyre_tracks:
+  strength: 0.22
+  offset_m: 0.0
+  wander_m: 0.35
+  passes: 3
+puddles:
+  per_100m: 5.0
