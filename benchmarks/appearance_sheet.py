@@ -1,7 +1,8 @@
 """A contact sheet of every appearance family (configs/appearance/): the same poses of one track
 rendered through the nominal camera in each family, one row per family, one column per pose; and
 what each family costs: the ground texture's build (once per run) and a 640 x 512 frame (per
-frame, one OpenCV thread), with ``twopoint simulate``'s real-time factor on one core.
+frame, one OpenCV thread). The simulator's real-time factor in a family: ``bench_sim.py
+--appearance <family>``.
 
     python benchmarks/appearance_sheet.py --track paper_oval --out appearance_sheet.png \
         --json benchmarks/results/appearance_sheet.json
@@ -13,9 +14,6 @@ import argparse
 import json
 import os
 import platform
-import subprocess
-import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -44,28 +42,12 @@ def family(name: str) -> AppearanceConfig:
     return out
 
 
-def simulate_realtime(name: str, seconds: float, seed: int) -> float:
-    """``twopoint simulate appearance=<name>`` of ``seconds`` on one core: simulated seconds per
-    wall-clock second, start-up included."""
-    with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "twopoint.cli", "simulate", f"appearance={name}"]
-        cmd += [f"duration_s={seconds}", f"seed={seed}", f"out={tmp}/run"]
-        if sys.platform.startswith("linux"):
-            cmd = ["taskset", "-c", "0", *cmd]
-        t0 = time.perf_counter()
-        subprocess.run(
-            cmd, check=True, capture_output=True, env={**os.environ, "OMP_NUM_THREADS": "1"}
-        )
-        return seconds / (time.perf_counter() - t0)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--track", default="paper_oval")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--poses", type=int, default=3, help="columns: poses spread along the track")
     ap.add_argument("--frames", type=int, default=40, help="640 x 512 frames timed per family")
-    ap.add_argument("--simulate-s", type=float, default=20.0, help="0: skip the simulate runs")
     ap.add_argument("--out", type=Path, default=Path("appearance_sheet.png"))
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args()
@@ -107,28 +89,26 @@ def main() -> None:
         for p in poses[: a.frames]:
             renderers["full"].render(p, [], rng)
         frame_ms = 1e3 * (time.perf_counter() - t0) / a.frames
-        rt = simulate_realtime(name, a.simulate_s, a.seed) if a.simulate_s > 0 else float("nan")
         table.append(
             {
                 "family": name,
                 "sun_elevation_deg": round(float(np.degrees(light.sun_elevation_rad)), 1),
                 "texture_build_s": round(build_s, 2),
                 "frame_ms": round(frame_ms, 2),
-                "simulate_realtime_x": round(rt, 2),
             }
         )
     a.out.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(a.out), np.concatenate(rows, axis=0))
-    head = f"{'family':24s} {'sun deg':>8s} {'texture s':>10s} {'frame ms':>9s} {'simulate x':>11s}"
+    head = f"{'family':24s} {'sun deg':>8s} {'texture s':>10s} {'frame ms':>9s}"
     print(head)
     for r in table:
         print(
             f"{r['family']:24s} {r['sun_elevation_deg']:8.1f} {r['texture_build_s']:10.2f} "
-            f"{r['frame_ms']:9.2f} {r['simulate_realtime_x']:11.2f}"
+            f"{r['frame_ms']:9.2f}"
         )
     print(f"wrote {a.out}")
     if a.json is not None:
-        meta = {"track": a.track, "seed": a.seed, "frames": a.frames, "simulate_s": a.simulate_s}
+        meta = {"track": a.track, "seed": a.seed, "frames": a.frames}
         meta |= {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
         a.json.write_text(json.dumps({"meta": meta, "families": table}, indent=1) + "\n")
         print(f"wrote {a.json}")

@@ -6,11 +6,14 @@ end-to-end multiple (setup incl. texture generation + simulation + bag writing) 
 multiple (without the one-off setup), and the multiple on CPU time (end to end), which is what an
 uncontended core would give when the machine is shared (``--repeats N``: the fastest of N runs per
 row). Prints a table, writes benchmarks/results/sim.json
-(``--world field``: the field world's sensors, camera effects and people; writes sim_field.json).
+(``--world field``: the field world's sensors, camera effects and people; writes sim_field.json;
+``--appearance <family>``: configs/appearance/, docs/appearance.md).
 
     taskset -c 1 python benchmarks/bench_sim.py --seconds 60
     taskset -c 1 python benchmarks/bench_sim.py --world field --seconds 20
     taskset -c 1 python benchmarks/bench_sim.py --seconds 20 --results /tmp/sim_ideal.json  # reference
+    taskset -c 1 python benchmarks/bench_sim.py --world field --appearance heldout_wet_shadows \
+        --no-follow --seconds 20 --results benchmarks/results/sim_field_heldout_wet_shadows.json
 """
 
 from __future__ import annotations
@@ -32,9 +35,14 @@ RESULTS = Path(__file__).parent / "results" / "sim.json"
 
 
 def config(
-    scenario: str, camera: bool, seconds: float, out: Path, world: str = "ideal"
+    scenario: str,
+    camera: bool,
+    seconds: float,
+    out: Path,
+    world: str = "ideal",
+    appearance: str = "clean",
 ) -> SimulateConfig:
-    cfg: SimulateConfig = compose("simulate", [f"world={world}"])
+    cfg: SimulateConfig = compose("simulate", [f"world={world}", f"appearance={appearance}"])
     cfg.scenario, cfg.duration_s, cfg.out, cfg.progress = scenario, seconds, str(out), False
     cfg.seed = 0
     cfg.camera.enabled = camera
@@ -42,9 +50,14 @@ def config(
 
 
 def measure(
-    scenario: str, camera: bool, seconds: float, tmp: Path, world: str = "ideal"
+    scenario: str,
+    camera: bool,
+    seconds: float,
+    tmp: Path,
+    world: str = "ideal",
+    appearance: str = "clean",
 ) -> dict[str, float | str | bool]:
-    cfg = config(scenario, camera, seconds, tmp / f"{scenario}_{camera}", world)
+    cfg = config(scenario, camera, seconds, tmp / f"{scenario}_{camera}", world, appearance)
     t0 = time.perf_counter()
     build_cars(cfg.scenario, load_track(cfg.track), cfg, 0)
     setup_s = time.perf_counter() - t0
@@ -55,6 +68,7 @@ def measure(
     loop_s = max(total_s - setup_s, 1e-9)
     return {
         "world": world,
+        "appearance": appearance,
         "scenario": scenario,
         "camera": f"{cfg.camera.width}x{cfg.camera.height} jpeg q{cfg.camera.jpeg_quality}"
         if camera
@@ -75,6 +89,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per run")
     ap.add_argument("--no-follow", action="store_true", help="skip the follow scenario")
     ap.add_argument("--world", default="ideal", help="world=ideal|field (configs/world/)")
+    ap.add_argument("--appearance", default="clean", help="a family of configs/appearance/")
     ap.add_argument(
         "--repeats", type=int, default=1, help="runs per row; the fastest is kept (shared cores)"
     )
@@ -87,12 +102,15 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         for scenario, camera in runs:
             tries = [
-                measure(scenario, camera, args.seconds, Path(d) / str(k), args.world)
+                measure(
+                    scenario, camera, args.seconds, Path(d) / str(k), args.world, args.appearance
+                )
                 for k in range(max(1, args.repeats))
             ]
             rows.append(min(tries, key=lambda r: float(r["wall_s"])))
     head = [
         "world",
+        "appearance",
         "scenario",
         "camera",
         "sim_s",
