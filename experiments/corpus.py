@@ -25,6 +25,7 @@ from pathlib import Path
 from twopoint.autolabel.dataset import MANIFEST, is_finished
 from twopoint.errors import TwopointError
 from twopoint.experiments.cli_runs import _HYDRA_HINT, run_logged, run_or_raise
+from twopoint.sim.appearance import check_families, family_of_seed
 
 SCENARIOS = ("solo", "follow")
 
@@ -43,6 +44,8 @@ class CorpusRunConfig:
     out: str = "corpus"  # the corpus root; this run goes to <out>/<track>/{runs,data}/<name>
     stride: int = 1  # label every n-th frame
     sim_overrides: list[str] = field(default_factory=list)  # more `twopoint simulate` overrides
+    # the appearance families (configs/appearance/): this run's is the seed's turn among them
+    appearances: list[str] = field(default_factory=lambda: ["clean"])
     # the car's calibration the labels use (twopoint calibrate camera's camera_info.yaml and
     # extrinsics.yaml); "": the bag's CameraInfo and the packaged AutoRally mount
     intrinsics: str = ""
@@ -69,6 +72,10 @@ class CorpusConfig:
     stride: int = 1
     n_jobs: int = 2  # joblib processes
     sim_overrides: list[str] = field(default_factory=list)  # e.g. ["car_id=3"]
+    # the appearance families of the training and validation runs (training families only; the
+    # seeds take turns among them), and of the test runs (empty: the same)
+    appearances: list[str] = field(default_factory=lambda: ["clean"])
+    test_appearances: list[str] = field(default_factory=list)
     # the labels' camera calibration (as corpus run's); "": the nominal AutoRally camera
     intrinsics: str = ""
     extrinsics: str = ""
@@ -84,6 +91,7 @@ def corpus_run(cfg: CorpusRunConfig) -> Path:
         raise TwopointError(
             f"scenario={cfg.scenario}: a corpus run is one of {', '.join(SCENARIOS)}"
         )
+    check_families("appearances", list(cfg.appearances), training=cfg.split != "test")
     name = run_name(cfg.scenario, cfg.seed)
     root = Path(cfg.out) / cfg.track
     run_dir, data = root / "runs" / name, root / "data" / name
@@ -102,6 +110,7 @@ def corpus_run(cfg: CorpusRunConfig) -> Path:
                 f"laps={cfg.laps}",
                 f"seed={cfg.seed}",
                 f"world={cfg.sim_world}",
+                f"appearance={family_of_seed(list(cfg.appearances), cfg.seed)}",
                 f"out={run_dir}",
                 "progress=false",
                 *cfg.sim_overrides,
@@ -168,12 +177,21 @@ def _check_corpus(cfg: CorpusConfig) -> None:
                 raise TwopointError(f"seed {both[0]} is in {a} and {b}: a run belongs to one split")
     if cfg.n_jobs == 0:
         raise TwopointError("n_jobs=0: the joblib processes, at least 1 (or -1: one per core)")
+    check_families("appearances", list(cfg.appearances), training=True)
+    if cfg.test_appearances:
+        check_families("test_appearances", list(cfg.test_appearances), training=False)
     root = Path(cfg.out) / cfg.track
     for seed in dict.fromkeys([*cfg.seeds, *cfg.val_seeds, *cfg.test_seeds]):
         for sc in cfg.scenarios:
             data = root / "data" / run_name(sc, seed)
             if is_finished(data):
                 _check_split(data, _split_of(seed, cfg))
+
+
+def _families(cfg: CorpusConfig, split: str) -> str:
+    """The ``appearances=[...]`` of a split's runs."""
+    names = cfg.test_appearances if split == "test" and cfg.test_appearances else cfg.appearances
+    return "[" + ",".join(names) + "]"
 
 
 def _split_of(seed: int, cfg: CorpusConfig) -> str:
@@ -269,6 +287,7 @@ def make_corpus(cfg: CorpusConfig) -> list[Path]:
             f"centerline={centerline.resolve()}",
             f"out={Path(cfg.out).resolve()}",
             f"stride={cfg.stride}",
+            f"appearances={_families(cfg, split)}",
             *_launcher(cfg.n_jobs),
             f"hydra.sweep.dir={root.resolve()}",  # its multirun.yaml beside the runs
             "hydra.sweep.subdir=.",

@@ -35,6 +35,7 @@ from twopoint.experiments.demo_calibration import (
     calibration_report,
     run_calibration_stages,
 )
+from twopoint.sim.appearance import check_families
 from twopoint.sim.world import WorldConfig
 
 PAPER_MEAN_M = 0.2429
@@ -77,6 +78,8 @@ class DemoConfig(WorldConfig):
     # the corpus's runs: a human driver alone (lane labels) and behind a leading car (lane labels
     # and the boxes the detector learns); ``follow`` is needed, ``solo`` may be left out
     corpus_scenarios: list[str] = field(default_factory=lambda: ["solo", "follow"])
+    # the corpus's appearance families (configs/appearance/; training families only)
+    corpus_appearances: list[str] = field(default_factory=lambda: ["clean"])
     lanecost_steps: int = 3000  # sized for 2 CPU cores (the paper's recipe: experiment=paper_*)
     yolov2_steps: int = 800
     yolov2_size: list[int] = field(default_factory=lambda: [160, 128])  # width, height
@@ -397,6 +400,8 @@ def run_demo(cfg: DemoConfig) -> tuple[Runner, Path]:
             f"corpus_scenarios={scen}: follow and optionally solo (the detector learns the "
             "leading car of the follow runs)"
         )
+    if cfg.vision:  # the nets learn the training families only
+        check_families("corpus_appearances", list(cfg.corpus_appearances), training=True)
     if out.exists() and not out.is_dir():
         raise TwopointError(f"out={out}: exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)

@@ -63,6 +63,7 @@ def run_vision_stages(
                 f"seeds={_list(cfg.corpus_seeds)}",
                 f"val_seeds={_list(cfg.corpus_val_seeds)}",
                 f"scenarios={_list(cfg.corpus_scenarios)}",
+                f"appearances={_list(cfg.corpus_appearances)}",
                 f"laps={cfg.corpus_laps}",
                 f"sim_world={cfg.world_name}",
                 f"centerline={centerline.resolve()}",  # the demo's own survey, not a second one

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -118,3 +119,37 @@ def apply_to_lighting(
         return lighting
     lo, hi = (math.radians(float(v)) for v in cfg.sun_elevation_deg)
     return replace(lighting, sun_elevation_rad=float(rng.uniform(lo, hi)))
+
+
+HELD_OUT_PREFIX = "heldout_"
+
+
+def family_names() -> list[str]:
+    """The families of ``configs/appearance/``, sorted."""
+    from twopoint.configs import __file__ as configs_init
+
+    return sorted(p.stem for p in (Path(configs_init).parent / "appearance").glob("*.yaml"))
+
+
+def check_families(key: str, names: list[str], training: bool) -> None:
+    """``names`` (the value of ``key``) are known families; held-out ones only where
+    ``training`` is false (the nets are judged on them, never trained on them)."""
+    known = family_names()
+    if not names:
+        raise TwopointError(f"{key}=[]: name at least one family ({', '.join(known)})")
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise TwopointError(
+            f"{key}: no family {unknown[0]} in configs/appearance ({', '.join(known)})"
+        )
+    held = [n for n in names if n.startswith(HELD_OUT_PREFIX)]
+    if training and held:
+        raise TwopointError(
+            f"{key}: {held[0]} is held out: the training and validation runs take training "
+            "families only (held-out ones go to test runs: corpus test_appearances=)"
+        )
+
+
+def family_of_seed(names: list[str], seed: int) -> str:
+    """The family of a corpus run of ``seed``: the families take turns by seed."""
+    return names[int(seed) % len(names)]

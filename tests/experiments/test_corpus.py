@@ -19,6 +19,7 @@ def test_corpus_of_two_runs(tmp_path: Path) -> None:
         "laps=0.25",
         "survey_laps=1",  # the survey's accuracy is tests/localization/test_survey.py's
         "sim_world=ideal",
+        "appearances=[train_worn,train_shaded]",  # the seeds take turns: 3 shaded, 4 worn
     ]
     res = twopoint(tmp_path, *args, timeout=600)
     assert res.returncode == 0, res.stderr
@@ -32,6 +33,9 @@ def test_corpus_of_two_runs(tmp_path: Path) -> None:
     a = json.loads((root / "data" / "follow_s3" / "manifest.json").read_text())["sources"]["bag"]
     b = json.loads((root / "data" / "follow_s4" / "manifest.json").read_text())["sources"]["bag"]
     assert a["sha256"] != b["sha256"]  # the seed draws another run
+    for seed, family in ((3, "train_shaded"), (4, "train_worn")):
+        truth = json.loads((root / "runs" / f"follow_s{seed}" / "truth.json").read_text())
+        assert truth["appearance"] == family
     outputs = sorted(
         p for p in root.rglob("*") if p.is_file() and p.suffix in (".bag", ".tum", ".json", ".csv")
     )
@@ -55,6 +59,10 @@ def test_overlapping_seeds_zero_jobs_and_a_finished_run_of_another_split_are_ref
 ) -> None:
     line = _refused(tmp_path, "seeds=[1,2]", "val_seeds=[2]")
     assert line.endswith("seed 2 is in seeds and val_seeds: a run belongs to one split")
+    line = _refused(tmp_path, "appearances=[train_worn,heldout_low_sun]")
+    assert "appearances: heldout_low_sun is held out" in line  # never trained on
+    line = _refused(tmp_path, "test_seeds=[5]", "test_appearances=[no_such]")
+    assert "test_appearances: no family no_such in configs/appearance" in line
     assert "n_jobs=0: the joblib processes" in _refused(tmp_path, "n_jobs=0")
     # a run labelled for training under this out=; the seed is now a validation seed
     data = tmp_path / "paper_oval" / "data" / "solo_s4"

@@ -60,6 +60,9 @@ def test_demo_refuses_a_corpus_without_follow_runs(tmp_path: Path) -> None:
     r = twopoint(None, "demo", f"out={tmp_path / 'd'}", "corpus_scenarios=[solo]", timeout=120)
     assert "corpus_scenarios=['solo']: follow and optionally solo" in error_line(r, "demo")
     assert not (tmp_path / "d").exists()
+    r = twopoint(None, "demo", f"out={tmp_path / 'd'}", "corpus_appearances=[heldout_low_sun]")
+    assert "corpus_appearances: heldout_low_sun is held out" in error_line(r, "demo")
+    assert not (tmp_path / "d").exists()
 
 
 def test_demo_reports_a_failed_stage_and_exits_nonzero(tmp_path: Path) -> None:
@@ -81,6 +84,7 @@ def test_demo_vision_stages_run_and_a_stage_reruns_alone(tmp_path: Path) -> None
         "calibration_poses=16",
         "calibration_drive_s=45",
         "corpus_scenarios=[follow]",
+        "corpus_appearances=[train_worn]",
         f"yolov2_cfg={micro_cfg(tmp_path / 'yolov2-micro.cfg')}",
         "laps=1",
         "survey_laps=1",
@@ -117,6 +121,7 @@ def test_demo_vision_stages_run_and_a_stage_reruns_alone(tmp_path: Path) -> None
     assert man["calibration"]["intrinsics"] == str((cal / "camera" / "camera_info.yaml").resolve())
     run_truth = json.loads(next((out / "data").rglob("truth.json")).read_text())
     assert run_truth["car_id"] == "3"  # the corpus's runs are of the calibrated car
+    assert run_truth["appearance"] == "train_worn"  # and in the family the demo was given
     b = load_bundle(out / "bundle")
     assert b.net_camera is None and b.camera.D[0] < -0.05  # car 3's barrel lens, calibrated
     veh = load_vehicle_overrides(cal / "vehicle.yaml")
