@@ -98,7 +98,7 @@ def main() -> None:
             }
         )
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(a.out), np.concatenate(rows, axis=0))
+    cv2.imwrite(str(a.out), np.concatenate(rows, axis=0), [cv2.IMWRITE_JPEG_QUALITY, 80])
     head = f"{'family':24s} {'sun deg':>8s} {'texture s':>10s} {'frame ms':>9s}"
     print(head)
     for r in table:
