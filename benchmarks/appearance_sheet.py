@@ -19,27 +19,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from omegaconf import OmegaConf
 
 from twopoint.camera import CameraModel
-from twopoint.configs import __file__ as _configs_init
 from twopoint.poses import planar_matrix
-from twopoint.sim.appearance import AppearanceConfig, apply_to_lighting, check
+from twopoint.sim.appearance import apply_to_lighting, family_names, load_family
 from twopoint.sim.lighting import Lighting
 from twopoint.sim.render import CameraRenderer
 from twopoint.sim.tracks import load_track
-
-FAMILIES = Path(_configs_init).parent / "appearance"
-
-
-def family(name: str) -> AppearanceConfig:
-    """``configs/appearance/<name>.yaml`` over the dataclass defaults."""
-    cfg = OmegaConf.merge(
-        OmegaConf.structured(AppearanceConfig), OmegaConf.load(FAMILIES / f"{name}.yaml")
-    )
-    out: AppearanceConfig = OmegaConf.to_object(cfg)  # type: ignore[assignment]
-    check(out)
-    return out
 
 
 def main() -> None:
@@ -54,11 +40,10 @@ def main() -> None:
     cv2.setNumThreads(1)
     track = load_track(a.track)
     small, full = CameraModel.autorally(320, 256), CameraModel.autorally()
-    names = sorted(p.stem for p in FAMILIES.glob("*.yaml"))
-    names = ["clean"] + [n for n in names if n != "clean"]
+    names = ["clean"] + [n for n in family_names() if n != "clean"]
     rows, table = [], []
     for name in names:
-        cfg = family(name)
+        cfg = load_family(name)
         renderers = {}
         for key, cam in (("small", small), ("full", full)):
             rng = np.random.default_rng(a.seed)

@@ -124,11 +124,28 @@ def apply_to_lighting(
 HELD_OUT_PREFIX = "heldout_"
 
 
-def family_names() -> list[str]:
-    """The families of ``configs/appearance/``, sorted."""
+def _families_dir() -> Path:
     from twopoint.configs import __file__ as configs_init
 
-    return sorted(p.stem for p in (Path(configs_init).parent / "appearance").glob("*.yaml"))
+    return Path(configs_init).parent / "appearance"
+
+
+def family_names() -> list[str]:
+    """The families of ``configs/appearance/``, sorted."""
+    return sorted(p.stem for p in _families_dir().glob("*.yaml"))
+
+
+def load_family(name: str) -> AppearanceConfig:
+    """``configs/appearance/<name>.yaml`` over the dataclass defaults, checked (what
+    ``appearance=<name>`` composes, for code outside Hydra)."""
+    from omegaconf import OmegaConf
+
+    node = OmegaConf.merge(
+        OmegaConf.structured(AppearanceConfig), OmegaConf.load(_families_dir() / f"{name}.yaml")
+    )
+    cfg: AppearanceConfig = OmegaConf.to_object(node)  # type: ignore[assignment]
+    check(cfg)
+    return cfg
 
 
 def check_families(key: str, names: list[str], training: bool) -> None:

@@ -43,7 +43,8 @@ from twopoint.autorally import (
 )
 from twopoint.bags import header, odometry, typestore, vector3
 from twopoint.errors import TwopointError
-from twopoint.sim.appearance import AppearanceConfig
+from twopoint.sim.appearance import AppearanceConfig, apply_to_lighting
+from twopoint.sim.appearance import check as check_appearance
 from twopoint.sim.vehicle import VehicleState
 
 T0_NS = 1_600_000_000 * 1_000_000_000  # bag time of a simulated run's first message
@@ -626,8 +627,6 @@ class CameraSensor:
         self, track: Any, cfg: CameraConfig, rng: np.random.Generator, true_model: Any = None
     ) -> None:
         from twopoint.camera import CameraModel
-        from twopoint.sim.appearance import apply_to_lighting
-        from twopoint.sim.appearance import check as check_appearance
         from twopoint.sim.image_effects import ImageEffects, any_effect
         from twopoint.sim.lens import LensWarp
         from twopoint.sim.lighting import Lighting

@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from twopoint.sim.appearance import AppearanceConfig, any_factor
-from twopoint.sim.ground_factors import paint
+from twopoint.sim.ground_factors import GroundPainter, paint
 from twopoint.sim.lighting import Lighting
 from twopoint.track import Track
 
@@ -177,10 +177,8 @@ def build_ground_texture(
     h = int(np.ceil((hi[1] - lo[1]) * ppm)) + 1
     x0, y1 = float(lo[0]), float(hi[1])
 
-    def to_px(xy: np.ndarray) -> np.ndarray:
-        """World (N, 2) -> texel coordinates with 4 fractional bits for cv2 drawing."""
-        uv = np.c_[(xy[:, 0] - x0) * ppm, (y1 - xy[:, 1]) * ppm]
-        return np.round(uv * 16.0).astype(np.int32)
+    painter = GroundPainter(track, x0, y1, ppm, (h, w))
+    to_px = painter.px  # world (N, 2) -> texel coordinates with 4 fractional bits for cv2
 
     # driving surface mask: inside the outer boundary and outside the inner one (CCW track)
     surface = np.zeros((h, w), np.uint8)
@@ -301,7 +299,7 @@ def build_ground_texture(
     if any_factor(appearance):
         if appearance_rng is None:
             raise ValueError("build_ground_texture: appearance needs an appearance_rng")
-        paint(level0, track, x0, y1, ppm, lighting, appearance, appearance_rng)
+        paint(level0, painter, lighting, appearance, appearance_rng)
     if cloud_shadows > 0.0:
         if shadow_rng is None:
             raise ValueError("build_ground_texture: cloud_shadows needs a shadow_rng")

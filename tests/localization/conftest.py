@@ -13,7 +13,6 @@ from twopoint.config import compose
 from twopoint.localization.pipeline import LocalizationResult, localize_samples, read_samples
 
 REAL_BAG = Path(__file__).resolve().parents[3] / "shared" / "data" / "robot_localization_test1.bag"
-NO_GPS = ("estimator.progress=false", "sensors=robot_localization", "sensors.topics.gps=null")
 
 
 @pytest.fixture(scope="session")
@@ -35,5 +34,6 @@ def real_no_gps(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
     if not REAL_BAG.is_file():
         pytest.skip(f"real data not present at {REAL_BAG}")
     stem = tmp_path_factory.mktemp("real_no_gps") / "nogps"
-    cfg = compose("localize", [*NO_GPS, f"bag={REAL_BAG}", f"out={stem}"])
+    over = ["estimator.progress=false", "sensors=robot_localization", "sensors.topics.gps=null"]
+    cfg = compose("localize", [*over, f"bag={REAL_BAG}", f"out={stem}"])
     return localize_cmd.run(cfg), stem

@@ -11,7 +11,6 @@ import cv2
 import numpy as np
 import pytest
 from cli_helpers import error_line, twopoint
-from omegaconf import OmegaConf
 
 from twopoint.camera import CameraModel
 from twopoint.configs import __file__ as configs_init
@@ -24,6 +23,8 @@ from twopoint.sim.appearance import (
     TyreTracksConfig,
     apply_to_lighting,
     check,
+    family_names,
+    load_family,
 )
 from twopoint.sim.lighting import Lighting
 from twopoint.sim.render import CameraRenderer
@@ -133,18 +134,14 @@ def test_tree_shadows_fall_away_from_the_sun_longer_as_it_sinks(
 
 
 def test_a_family_sets_the_sun_and_every_family_file_composes_and_checks() -> None:
-    names = sorted(p.stem for p in FAMILIES.glob("*.yaml"))
+    names = family_names()
+    assert names == sorted(p.stem for p in FAMILIES.glob("*.yaml"))
     assert "clean" in names
     assert sum(n.startswith("heldout_") for n in names) >= 2
     assert sum(n.startswith("train_") for n in names) >= 2
     for n in names:
-        cfg = OmegaConf.to_object(
-            OmegaConf.merge(
-                OmegaConf.structured(AppearanceConfig), OmegaConf.load(FAMILIES / f"{n}.yaml")
-            )
-        )
-        check(cfg)  # type: ignore[arg-type]
-        assert cfg.family == n  # type: ignore[attr-defined]
+        cfg = load_family(n)
+        assert cfg.family == n  # load_family checked it
     low = AppearanceConfig(sun_elevation_deg=[5.0, 12.0])
     for seed in range(5):
         lit = apply_to_lighting(LIGHT, low, np.random.default_rng(seed))
@@ -158,11 +155,7 @@ def test_a_held_out_family_shows_in_the_frame_below_the_horizon_only() -> None:
     pose = planar_matrix(float(xy[0]), float(xy[1]), float(TRACK.heading(10.0)))
     frames = {}
     for name in ("clean", "heldout_offset_tracks"):
-        cfg = OmegaConf.to_object(
-            OmegaConf.merge(
-                OmegaConf.structured(AppearanceConfig), OmegaConf.load(FAMILIES / f"{name}.yaml")
-            )
-        )
+        cfg = load_family(name)
         r = CameraRenderer(
             TRACK,
             cam,
@@ -171,7 +164,7 @@ def test_a_held_out_family_shows_in_the_frame_below_the_horizon_only() -> None:
             noise_std=0.0,
             texture_ppm=PPM,
             appearance=cfg,
-            appearance_rng=np.random.default_rng(1),  # type: ignore[arg-type]
+            appearance_rng=np.random.default_rng(1),
         )
         frames[name] = r.render(pose, [], None).astype(float)
     diff = np.abs(frames["clean"] - frames["heldout_offset_tracks"]).sum(axis=2)
