@@ -683,6 +683,11 @@ RETIRED_KEYS = {
         ("sigma_u_px", "sigma_v_px", "gate_chi2"),
         "the earlier lead tracker's (one pixel's ray to the ground); the box model's defaults are used",
     ),
+    ("runtime", "features", "lane"): (
+        ("extrapolation_rad",),
+        "the earlier lane tracker's (offsets at fixed forward distances); the arc-length track's "
+        "defaults are used",
+    ),
 }
 
 

@@ -143,6 +143,10 @@ TRACE_WINDOW_PX = 8  # a row's trough is searched within this many columns of th
 START_WINDOW_PX = 40  # the lowest row's within this many of the centre (the car is on its lane)
 TROUGH_DELTA = 0.05  # a trough: the columns within this much cost of the row's minimum
 MAX_TROUGH_PX = 30  # wider than this (2 m): no clear lane in the row
+# a trough whose bottom is higher than this (cost units; 0.15 is 0.58 m off the centre of a 3 m
+# track) is not the lane crossing the row but the nearest part of a lane that does not reach it:
+# the rows beyond a hairpin's apex
+MAX_TROUGH_FLOOR = 0.15
 
 
 def lane_path(cost: np.ndarray, cfg: CostMapFeatureConfig) -> np.ndarray:
@@ -204,7 +208,7 @@ def trough(
     j = lo + int(np.argmin(row[lo:hi]))
     low = float(row[j])
     contrast = float(np.median(row)) - low
-    if contrast < cfg.min_contrast:
+    if contrast < cfg.min_contrast or low > MAX_TROUGH_FLOOR:
         return none
     level = low + TROUGH_DELTA
     a = j
@@ -326,8 +330,7 @@ class VisionSource:
             self.camera = net_camera
         self.motion: Any = None  # CarStack.relative_motion, set by VisionRuntime
         self.horizon: Any = lambda: 0.0  # CarStack.horizon_s (s past the tick the command acts)
-        stations = np.array([(r + 0.5) / PX_PER_M for r in PATH_ROWS])
-        self.tracks = FeatureTracks(rt.features, stations, self.camera, rt.lead_timeout_s)
+        self.tracks = FeatureTracks(rt.features, self.camera, rt.lead_timeout_s)
         self.angles = (math.nan,) * 4  # the last tick's raw near/far, track near/far (rad)
         self.far_source = ""  # where the last features' theta_far came from
         self.frame: FrameResult | None = None  # the newest processed frame

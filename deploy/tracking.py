@@ -41,19 +41,15 @@ class FeatureFilterConfig:
 
 
 class FeatureTracks:
-    """See the module docstring. ``stations_m``: the cost-map path's forward distances."""
+    """See the module docstring."""
 
     def __init__(
-        self,
-        cfg: FeatureFilterConfig,
-        stations_m: np.ndarray,
-        camera: CameraModel,
-        lead_timeout_s: float,
+        self, cfg: FeatureFilterConfig, camera: CameraModel, lead_timeout_s: float
     ) -> None:
         self.cfg = cfg
         self.camera = camera
         self.odom = Odometry()
-        self.lane = LaneTracker(stations_m, cfg.lane)
+        self.lane = LaneTracker(cfg.lane)
         self.lead = LeadTracker(camera, cfg.lead, lead_timeout_s)
         self.lane_t_ns: int | None = None  # the lane track's time (the newest frame's exposure)
         self.last_gated = False  # whether the newest frame was refused

@@ -327,22 +327,29 @@ def test_verify_refuses_a_resigned_vehicle_yaml_the_runtime_cannot_run(
     assert verify_bundle(b, contents=False).files  # the manifest alone still agrees
 
 
-def test_a_bundle_from_the_earlier_lead_tracker_loads_and_names_its_retired_keys(
+def test_a_bundle_from_the_earlier_trackers_loads_and_names_its_retired_keys(
     tmp_path, inputs, camera, capsys
 ) -> None:
     """vehicle.yaml of a bundle built before the box-model lead tracker (sigma_u_px, sigma_v_px,
-    gate_chi2): loads with today's defaults for the lead track, one stderr line names the keys."""
+    gate_chi2) and the arc-length lane track (extrapolation_rad): loads with today's defaults for
+    both tracks, one stderr line per tracker names its keys."""
     b = _build(tmp_path / "bundle", inputs, camera)
     text = (b / "vehicle.yaml").read_text()
-    old = "      sigma_px: 3.0\n"
-    assert old in text
+    old, old_lane = "      sigma_px: 3.0\n", "      gate_sigma: 5.0\n"
+    assert old in text and text.count(old_lane) == 1
     retired = "      sigma_u_px: 2.5\n      sigma_v_px: 2.5\n      gate_chi2: 13.8\n"
-    (b / "vehicle.yaml").write_text(text.replace(old, retired, 1))
+    retired_lane = old_lane + "      extrapolation_rad: 0.3\n"
+    (b / "vehicle.yaml").write_text(
+        text.replace(old, retired, 1).replace(old_lane, retired_lane, 1)
+    )
     _rehash(b, "vehicle.yaml")
     loaded = load_bundle(b)
     assert loaded.vehicle.runtime.features.lead.sigma_px == 3.0
+    assert loaded.vehicle.runtime.features.lane.gate_sigma == 5.0
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "runtime.features.lead.sigma_u_px" in err[0] and "gate_chi2" in err[0]
+    assert len(err) == 2
+    assert "runtime.features.lead.sigma_u_px" in err[0] and "gate_chi2" in err[0]
+    assert "runtime.features.lane.extrapolation_rad" in err[1]
     # a key no release wrote is still refused
     (b / "vehicle.yaml").write_text(text.replace(old, "      sigma_w_px: 1.0\n", 1))
     _rehash(b, "vehicle.yaml")

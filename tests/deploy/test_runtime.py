@@ -273,11 +273,10 @@ def test_lane_track_predicts_the_next_frame_of_a_field_run(
     from twopoint.autolabel.costmap import decode_png16
     from twopoint.deploy.tracking import FeatureFilterConfig, FeatureTracks
 
-    stations = np.array([(r + 0.5) / 15.0 for r in range(3, 100, 3)])
     cfg = CostMapFeatureConfig()
     errors: dict[bool, list] = {True: [], False: []}
     for moving in (True, False):
-        tr = FeatureTracks(FeatureFilterConfig(), stations, CameraModel.autorally(), 0.5)
+        tr = FeatureTracks(FeatureFilterConfig(), CameraModel.autorally(), 0.5)
         if not moving:
             tr.odom.motion = lambda a, b: (0.0, 0.0, 0.0)  # type: ignore[method-assign]
         for m in _messages(field_follow.bag):

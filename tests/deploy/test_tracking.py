@@ -50,29 +50,70 @@ def _angles(path: np.ndarray) -> tuple[float, float]:
 
 
 def test_lane_track_is_smoother_than_each_frame_and_not_late(circle_field: CenterlineField) -> None:
-    """On noisy maps of a 8 m circle the tracked angles at 1 m and 3 m are at least twice as close
-    to the noise-free map's as each frame's own, and carry no lag (mean error under 0.3 deg)."""
-    rng = np.random.default_rng(0)
+    """On noisy maps of a 8 m circle (3 noise seeds) the tracked angles at 1 m and 3 m are at least
+    twice as close to the noise-free map's as each frame's own, and carry no lag (their mean error
+    over the seeds is under 0.3 deg: one seed's, over 100 frames, is still a slow wander)."""
     cfg = CostMapFeatureConfig()
-    tracker = LaneTracker(STATIONS)
     raw_err, track_err = [], []
-    for i in range(120):
-        pose = planar_matrix(*_pose(i))
-        clean = circle_field.cost(pose)
-        truth = _angles(lane_points(clean, cfg).path_m)
-        meas = lane_points(_noisy(clean, rng), cfg)
-        if i:
-            tracker.predict(relative_pose(_pose(i - 1), _pose(i)))  # what the odometry says
-        assert not tracker.update(meas).gated
-        if i >= 20:  # the track has settled
-            raw_err.append(np.subtract(_angles(meas.path_m), truth))
-            track_err.append(np.subtract(_angles(tracker.path()), truth))
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        tracker = LaneTracker()
+        for i in range(120):
+            pose = planar_matrix(*_pose(i))
+            clean = circle_field.cost(pose)
+            truth = _angles(lane_points(clean, cfg).path_m)
+            meas = lane_points(_noisy(clean, rng), cfg)
+            if i:
+                tracker.predict(relative_pose(_pose(i - 1), _pose(i)))  # what the odometry says
+            assert not tracker.update(meas).gated
+            if i >= 20:  # the track has settled
+                raw_err.append(np.subtract(_angles(meas.path_m), truth))
+                track_err.append(np.subtract(_angles(tracker.path()), truth))
+        assert tracker.gated_frames == 0
     raw, trk = np.degrees(raw_err), np.degrees(track_err)
     raw_rms, trk_rms = np.sqrt(np.nanmean(raw**2, axis=0)), np.sqrt(np.mean(trk**2, axis=0))
     assert np.all(raw_rms > 0.5)  # the noise is real: half a degree and more
     assert np.all(trk_rms < 0.5 * raw_rms), (raw_rms, trk_rms)
-    assert np.all(np.abs(trk.mean(axis=0)) < 0.3)
-    assert tracker.gated_frames == 0
+    assert np.all(np.abs(trk.mean(axis=0)) < 0.3), trk.mean(axis=0)
+
+
+def test_lane_track_follows_a_hairpin_past_its_apex() -> None:
+    """tight_peanut's curves (3.4 m radius): the lane runs sideways across the view 3.4 m ahead.
+    The track, a curve along its own arc, follows it past the apex (its heading relative to the
+    car passes 90 deg; offsets at fixed forward distances could not) and its angles stay closer
+    to the noise-free map's than each noisy frame's, with no frame refused (3 noise seeds)."""
+    radius, inside = 3.4, 0.3
+    t = np.linspace(0, 2 * np.pi, 3000, endpoint=False)
+    field = CenterlineField(Track(np.c_[radius * np.cos(t), radius * np.sin(t)], 3.0))
+
+    def pose(i: int) -> tuple[float, float, float]:
+        r = radius - inside
+        phi = i * 0.1 / r
+        return r * math.cos(phi), r * math.sin(phi), phi + math.pi / 2
+
+    cfg = CostMapFeatureConfig()
+    raw_err, track_err, reach_deg = [], [], []
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        tracker = LaneTracker()
+        for i in range(120):
+            clean = field.cost(planar_matrix(*pose(i)))
+            truth = _angles(lane_points(clean, cfg).path_m)
+            meas = lane_points(_noisy(clean, rng), cfg)
+            if i:
+                tracker.predict(relative_pose(pose(i - 1), pose(i)))
+            assert not tracker.update(meas).gated
+            if i >= 20:
+                path = tracker.path()
+                raw_err.append(np.subtract(_angles(meas.path_m), truth))
+                track_err.append(np.subtract(_angles(path), truth))
+                d = np.diff(path, axis=0)
+                reach_deg.append(np.degrees(np.abs(np.arctan2(d[:, 1], d[:, 0]))).max())
+    raw, trk = np.degrees(raw_err), np.degrees(track_err)
+    assert np.isfinite(trk).all()
+    raw_rms, trk_rms = np.sqrt(np.nanmean(raw**2, axis=0)), np.sqrt(np.mean(trk**2, axis=0))
+    assert np.all(trk_rms < 0.9 * raw_rms), (raw_rms, trk_rms)
+    assert np.median(reach_deg) > 90.0, np.median(reach_deg)
 
 
 def test_a_frame_showing_another_stretch_of_track_is_gated(circle_field: CenterlineField) -> None:
@@ -81,7 +122,7 @@ def test_a_frame_showing_another_stretch_of_track_is_gated(circle_field: Centerl
     does) would turn the raw near angle by tens of degrees; the tracker refuses and counts it, its
     lane stays where it was, and the next true frame is taken again."""
     cfg = CostMapFeatureConfig()
-    tracker = LaneTracker(STATIONS)
+    tracker = LaneTracker()
     for i in range(30):
         if i:
             tracker.predict(relative_pose(_pose(i - 1), _pose(i)))
@@ -107,7 +148,7 @@ def test_lane_track_restarts_after_frames_refused_in_a_row(circle_field: Centerl
     """A track that is itself wrong (the car put down elsewhere) is not held for ever: after
     ``reset_after`` refused frames the next one restarts it there."""
     cfg = CostMapFeatureConfig()
-    tracker = LaneTracker(STATIONS)
+    tracker = LaneTracker()
     tracker.update(lane_points(circle_field.cost(planar_matrix(*_pose(0))), cfg))
     moved = lane_points(circle_field.cost(planar_matrix(*_pose(0, offset_m=2.3))), cfg)
     # a frame without a lane (a flat map) is empty, not refused: it does not count to the reset
@@ -275,14 +316,14 @@ def test_lane_track_restarts_from_a_state_that_is_no_longer_a_number(
     non-finite points are left out."""
     rng = np.random.default_rng(5)
     cfg = CostMapFeatureConfig()
-    tr = LaneTracker(STATIONS)
+    tr = LaneTracker()
     meas = lane_points(_noisy(circle_field.cost(planar_matrix(*_pose(0))), rng), cfg)
     assert not tr.update(meas).gated
     tr.P[3, :] = np.inf  # a state the frames drove into a corner
     tr.P[:, 3] = np.inf
     r = tr.update(meas)
     assert r.reset and tr.resets == 1
-    assert np.isfinite(tr.P).all() and np.isfinite(tr.y).all()
+    assert np.isfinite(tr.P).all() and np.isfinite(tr.z).all()
     assert np.isfinite(_angles(tr.path())).all() and len(tr.path()) > 10
     bad = LaneMeasurement(
         np.r_[meas.path_m[:1], [[np.nan, 0.1]], meas.path_m[1:]],
@@ -290,7 +331,7 @@ def test_lane_track_restarts_from_a_state_that_is_no_longer_a_number(
         np.r_[meas.contrast[:1], [0.4], meas.contrast[1:]],
     )
     assert tr.update(bad).accepted == len(meas.path_m)
-    assert np.isfinite(tr.y).all()
+    assert np.isfinite(tr.z).all()
 
 
 def test_lane_track_restarts_from_a_covariance_that_is_no_longer_positive(
@@ -302,7 +343,7 @@ def test_lane_track_restarts_from_a_covariance_that_is_no_longer_positive(
     the frame, counted, and the angles come from it."""
     rng = np.random.default_rng(6)
     cfg = CostMapFeatureConfig()
-    tr = LaneTracker(STATIONS)
+    tr = LaneTracker()
     meas = lane_points(_noisy(circle_field.cost(planar_matrix(*_pose(0))), rng), cfg)
     assert not tr.update(meas).gated
     tr.P[4, 4] = -1e-4
