@@ -1,8 +1,8 @@
 """Steering smoothness of the vision drives, raw per-frame features against the tracks (issue 23).
 
 ``python benchmarks/steering_sweep.py --bundle <dir> [--tracks paper_oval tight_peanut]
-[--seeds 0 1 2] [--variants nominal delay drop] [--laps 5] [--work <dir>] [--centerline
-TRACK=CSV ...] [--jobs N]``
+[--seeds 0 1 2] [--variants nominal delay drop] [--modes lanecost follow] [--laps 5]
+[--work <dir>] [--centerline TRACK=CSV ...] [--jobs N]``
 
 For every track and seed, ``twopoint drive`` (field world, ``--laps`` laps at 4 m/s, no bag) in
 centerline mode and in lane-cost and following mode with ``filter=none`` (each frame's own angles,
@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import subprocess
@@ -131,6 +132,13 @@ def main() -> None:
         "--centerline-only", action="store_true", help="only the reference drives (no bundle yet)"
     )
     ap.add_argument("--jobs", type=int, default=1, help="drives run at once (one core each)")
+    ap.add_argument(
+        "--modes",
+        nargs="+",
+        default=["lanecost", "follow"],
+        choices=["lanecost", "follow"],
+        help="the vision modes driven (each raw and tracked)",
+    )
     a = ap.parse_args()
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -138,7 +146,7 @@ def main() -> None:
     t_start = time.perf_counter()
     # seed-major: a stopped sweep has every variant of the first seeds
     cells = [(s, v, t) for s in a.seeds for v in a.variants for t in a.tracks]
-    modes = [] if a.centerline_only else VISION
+    modes = [] if a.centerline_only else [(m, f) for m, f in VISION if m in a.modes]
 
     def drives_of(cell: tuple[int, str, str]) -> list[tuple[str, int, str, str, str]]:
         seed, variant, track = cell
@@ -190,7 +198,8 @@ def checks(row: dict[str, Any]) -> dict[str, Any]:
             continue
         ratio = trk["steering_rate_rms_per_s"] / ref
         err = trk["mean_abs_lateral_error_m"]
-        raw_err = raw.get("mean_abs_lateral_error_m", float("nan"))
+        # a raw drive that did not finish (left the track) is worse than any finished one
+        raw_err = raw.get("mean_abs_lateral_error_m", math.inf if "failed" in raw else math.nan)
         c = {
             "rate_ratio": ratio,
             "rate_ratio_raw": raw.get("steering_rate_rms_per_s", float("nan")) / ref,

@@ -138,14 +138,14 @@ class LaneTracker:
         self.n = K + 2
         self.s = np.arange(0.0, self.knots[-1] + 1e-9, c.step_m)
         M = len(self.s)
-        self._B = _hat_basis(self.s, self.knots)  # curvature at the samples
         # cumulative trapezoid along the samples: (C v)[m] = integral of v from 0 to s_m
         C = np.zeros((M, M))
         for m in range(1, M):
             C[m, :m] += 0.5 * c.step_m
             C[m, 1 : m + 1] += 0.5 * c.step_m
         self._C = C
-        self._Apsi = C @ self._B  # heading change along the arc per knot curvature
+        # heading change along the arc per knot curvature (the knots interpolated at the samples)
+        self._Apsi = C @ _hat_basis(self.s, self.knots)
         d = self.knots[:, None] - self.knots[None, :]
         self._Kk = np.exp(-0.5 * (d / c.curvature_correlation_m) ** 2)
         self.z = np.zeros(self.n)
@@ -264,8 +264,9 @@ class LaneTracker:
             s_cut = -xn[0] / max(math.cos(cv.psi[0] - dyaw), 0.1)
         else:
             up = np.flatnonzero((xn[:-1] < 0.0) & (xn[1:] >= 0.0))
-            if up.size == 0:  # the car has driven off the end of what is tracked
+            if up.size == 0:  # the car has driven off the end of what is tracked: start over
                 self.initialised = False
+                self.resets += 1
                 return
             i = int(up[0])
             s_cut = float(cv.s[i] + (0.0 - xn[i]) / (xn[i + 1] - xn[i]) * (cv.s[i + 1] - cv.s[i]))
