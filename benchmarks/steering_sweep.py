@@ -135,8 +135,8 @@ def main() -> None:
     ap.add_argument(
         "--modes",
         nargs="+",
-        default=["lanecost", "follow"],
-        choices=["lanecost", "follow"],
+        default=list(dict.fromkeys(m for m, _ in VISION)),
+        choices=list(dict.fromkeys(m for m, _ in VISION)),
         help="the vision modes driven (each raw and tracked)",
     )
     a = ap.parse_args()

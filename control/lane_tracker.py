@@ -19,9 +19,10 @@ extrapolation (docs/runtime.md, "The lane track").
 - **Update** with the frame's path points, each a measurement of its normal distance from the
   curve (iterated: the curve is re-linearised at the updated state, ``iterations``). A point's
   noise comes from its trough in the cost map: ``sigma_px = hypot(sigma_floor_px,
-  sigma_width_factor * width_px)`` times ``max(1, contrast_ref / contrast)``, taken along the row
-  and so times the cosine of the lane's heading there across it; ``meas_correlation`` of it is
-  shared between neighbouring points (a net's error is smooth along the lane, not white).
+  sigma_width_factor * width_px)`` times ``max(1, contrast_ref / contrast)``, measured along the
+  row and taken whole as the error across the lane (docs/runtime.md says why it is not shrunk by
+  the lane's heading); ``meas_correlation`` of it is shared between neighbouring points (a net's
+  error is smooth along the lane, not white). A point past the curve's far end is no measurement.
 - **Gate**: points are tested from the nearest up, against the predicted lane (innovation over
   its standard deviation, ``gate_sigma``); the first one out of the gate and every point beyond it
   (the map's trace continues from there: another stretch of track in view, a blot the net got
@@ -126,6 +127,20 @@ def _hat_basis(s: np.ndarray, knots: np.ndarray) -> np.ndarray:
     return B
 
 
+def _between_samples(
+    cv: Curve, j: np.ndarray, t: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Point, heading and their state derivatives a share ``t`` of the way from sample ``j`` to
+    sample ``j + 1`` (linear; ``t`` outside [0, 1] extends the segment)."""
+    w = t[:, None]
+    return (
+        cv.xy[j] + w * (cv.xy[j + 1] - cv.xy[j]),
+        cv.psi[j] + t * (cv.psi[j + 1] - cv.psi[j]),
+        cv.J[j] + w[:, :, None] * (cv.J[j + 1] - cv.J[j]),
+        cv.Jpsi[j] + w * (cv.Jpsi[j + 1] - cv.Jpsi[j]),
+    )
+
+
 class LaneTracker:
     """See the module docstring."""
 
@@ -190,14 +205,9 @@ class LaneTracker:
         i = int(np.clip(math.floor(s / step), 0, M - 2))
         w = s / step - i
         if 0.0 <= w <= 1.0:
-            xy = (1 - w) * cv.xy[i] + w * cv.xy[i + 1]
-            psi = (1 - w) * cv.psi[i] + w * cv.psi[i + 1]
-            return (
-                xy,
-                psi,
-                (1 - w) * cv.J[i] + w * cv.J[i + 1],
-                (1 - w) * cv.Jpsi[i] + w * cv.Jpsi[i + 1],
-            )
+            j, t = np.array([i]), np.array([w])
+            q, psi, Jq, Jpsi = _between_samples(cv, j, t)
+            return q[0], float(psi[0]), Jq[0], Jpsi[0]
         j = 0 if s < 0 else M - 1  # off an end: along the end's tangent
         ds = s - cv.s[j]
         t = np.array([math.cos(cv.psi[j]), math.sin(cv.psi[j])])
@@ -234,10 +244,7 @@ class LaneTracker:
         t = ((pts - a) * seg).sum(axis=1) / np.maximum((seg * seg).sum(axis=1), 1e-12)
         t = np.where(j > 0, np.maximum(t, 0.0), t)  # before the start: the first one extended
         t = np.where(j < M - 2, np.minimum(t, 1.0), t)
-        w1 = t[:, None]
-        q = a + w1 * seg
-        psi = cv.psi[j] + t * (cv.psi[j + 1] - cv.psi[j])
-        Jq = cv.J[j] + w1[:, :, None] * (cv.J[j + 1] - cv.J[j])
+        q, psi, Jq, _ = _between_samples(cv, j, t)
         nrm = np.c_[-np.sin(psi), np.cos(psi)]
         dist = (nrm * (pts - q)).sum(axis=1)
         H = (nrm[:, :, None] * Jq).sum(axis=1)  # d (n . q) / dz: the curve's normal place moves
@@ -352,15 +359,14 @@ class LaneTracker:
         else:
             z0, P0, zi = self.z, self.P, self.z
             first = self._project(self.curve(), pts)
-            s_pts, psi, nu, H = first
             # points past the tracked length's end are not measurements of it (not refused)
-            within = np.isfinite(s_pts)
+            within = np.isfinite(first[0])
             if within.sum() < cfg.min_points:
                 self.empty_frames += 1
                 return LaneUpdate(0, 0, False, False)
             pts, sig = pts[within], sig[within]
             first = tuple(v[within] for v in first)
-            s_pts, psi, nu, H = first
+            _, _, nu, H = first
             s_ii = np.sum((H @ P0) * H, axis=1) + sig**2
             with np.errstate(invalid="ignore"):
                 bad = np.abs(nu) > cfg.gate_sigma * np.sqrt(s_ii)
@@ -404,9 +410,9 @@ class LaneTracker:
         H = R = G = None
         for it in range(max(iterations, 1)):
             if it == 0 and first is not None:
-                s_pts, psi, nu, H = first
+                s_pts, _, nu, H = first
             else:
-                s_pts, psi, nu, H = self._project(self.curve(z), pts)
+                s_pts, _, nu, H = self._project(self.curve(z), pts)
             ok = np.isfinite(s_pts)
             if ok.sum() < self.cfg.min_points:
                 return None, None

@@ -23,15 +23,20 @@ STATIONS = np.array([(r + 0.5) / PX_PER_M for r in PATH_ROWS])
 RADIUS_M = 8.0
 
 
+def _circle(radius_m: float, points: int) -> CenterlineField:
+    """The cost-map field of a 3 m-wide track whose centreline is a circle about the origin."""
+    t = np.linspace(0, 2 * np.pi, points, endpoint=False)
+    return CenterlineField(Track(np.c_[radius_m * np.cos(t), radius_m * np.sin(t)], 3.0))
+
+
 @pytest.fixture(scope="module")
 def circle_field() -> CenterlineField:
-    t = np.linspace(0, 2 * np.pi, 2000, endpoint=False)
-    return CenterlineField(Track(np.c_[RADIUS_M * np.cos(t), RADIUS_M * np.sin(t)], 3.0))
+    return _circle(RADIUS_M, 2000)
 
 
-def _pose(i: int, offset_m: float = 0.3) -> tuple[float, float, float]:
+def _pose(i: int, offset_m: float = 0.3, radius_m: float = RADIUS_M) -> tuple[float, float, float]:
     """Frame i of a CCW drive round the circle at 4 m/s, 40 Hz, ``offset_m`` inside the line."""
-    r = RADIUS_M - offset_m
+    r = radius_m - offset_m
     phi = i * 0.1 / r
     return r * math.cos(phi), r * math.sin(phi), phi + math.pi / 2
 
@@ -82,14 +87,10 @@ def test_lane_track_follows_a_hairpin_past_its_apex() -> None:
     The track, a curve along its own arc, follows it past the apex (its heading relative to the
     car passes 90 deg; offsets at fixed forward distances could not) and its angles stay closer
     to the noise-free map's than each noisy frame's, with no frame refused (3 noise seeds)."""
-    radius, inside = 3.4, 0.3
-    t = np.linspace(0, 2 * np.pi, 3000, endpoint=False)
-    field = CenterlineField(Track(np.c_[radius * np.cos(t), radius * np.sin(t)], 3.0))
+    field = _circle(3.4, 3000)
 
     def pose(i: int) -> tuple[float, float, float]:
-        r = radius - inside
-        phi = i * 0.1 / r
-        return r * math.cos(phi), r * math.sin(phi), phi + math.pi / 2
+        return _pose(i, radius_m=3.4)
 
     cfg = CostMapFeatureConfig()
     raw_err, track_err, reach_deg = [], [], []
