@@ -66,7 +66,7 @@ from twopoint.deploy.config import MODES, VehicleConfig
 from twopoint.deploy.motion import MOTION_SOURCES, RecordedMotion
 from twopoint.deploy.tracking import FILTERS, FeatureTracks
 from twopoint.errors import TwopointError
-from twopoint.images import decode_image
+from twopoint.images import REDUCTIONS, decode_image
 from twopoint.rectify import GroundRectifier, same_camera
 
 PX_PER_M = 15.0  # the cost map's scale (autolabel's geometry, docs/autolabel.md)
@@ -166,17 +166,22 @@ def lane_points(cost: np.ndarray, cfg: CostMapFeatureConfig) -> LaneMeasurement:
     around it) wanders or fails, while their centre stays on the lane (docs/runtime.md).
     """
     h, w = cost.shape
+    rows = [r for r in PATH_ROWS if r < h]
+    block = np.asarray(cost)[[h - 1 - r for r in rows]]  # one fancy index, then per-row work
+    medians = np.median(block, axis=1)
+    finite = np.isfinite(block).all(axis=1)
     pts: list[tuple[float, float]] = []
     shape: list[tuple[float, float]] = []  # each point's trough: width (px), contrast
     prev: float | None = None
-    for r in PATH_ROWS:
-        if r >= h:
-            break
-        row = cost[h - 1 - r]
+    for k, r in enumerate(rows):
+        if not finite[k]:
+            continue
         if prev is None:
-            col, width, contrast = trough(row, (w - 1) / 2.0, START_WINDOW_PX, cfg)
+            col, width, contrast = _trough(
+                block[k], medians[k], (w - 1) / 2.0, START_WINDOW_PX, cfg
+            )
         else:
-            col, width, contrast = trough(row, prev, TRACE_WINDOW_PX, cfg)
+            col, width, contrast = _trough(block[k], medians[k], prev, TRACE_WINDOW_PX, cfg)
         if math.isfinite(col):
             pts.append(((r + 0.5) / PX_PER_M, ((w - 1) / 2.0 - col) / PX_PER_M))
             shape.append((width, contrast))
@@ -199,24 +204,34 @@ def trough(
 ) -> tuple[float, float, float]:
     """:func:`trough_centre` with the trough's width (px) and contrast (median - minimum), the
     shape the lane tracker's measurement noise comes from; (nan, nan, nan) without one."""
+    if not np.all(np.isfinite(row)):
+        return (math.nan, math.nan, math.nan)
+    return _trough(row, float(np.median(row)), near_col, window_px, cfg)
+
+
+def _trough(
+    row: np.ndarray, median: float, near_col: float, window_px: int, cfg: CostMapFeatureConfig
+) -> tuple[float, float, float]:
+    """:func:`trough` of a finite ``row`` whose median is given (the runtime's hot path: the
+    medians of all rows come from one call, the trough's ends from two searches, no Python loop
+    over columns)."""
     none = (math.nan, math.nan, math.nan)
     n = len(row)
     lo = max(int(math.floor(near_col)) - window_px, 0)
     hi = min(int(math.ceil(near_col)) + window_px + 1, n)
-    if hi - lo < 3 or not np.all(np.isfinite(row)):
+    if hi - lo < 3:
         return none
     j = lo + int(np.argmin(row[lo:hi]))
     low = float(row[j])
-    contrast = float(np.median(row)) - low
+    contrast = float(median) - low
     if contrast < cfg.min_contrast or low > MAX_TROUGH_FLOOR:
         return none
     level = low + TROUGH_DELTA
-    a = j
-    while a > 0 and row[a - 1] <= level:
-        a -= 1
-    b = j
-    while b < n - 1 and row[b + 1] <= level:
-        b += 1
+    above = row > level  # the trough: the columns about j at or below the level
+    left = np.flatnonzero(above[:j])
+    a = int(left[-1]) + 1 if left.size else 0
+    right = np.flatnonzero(above[j + 1 :])
+    b = j + int(right[0]) if right.size else n - 1
     margin = max(1, cfg.edge_margin_px)
     if a < margin or b > n - 1 - margin or b - a + 1 > MAX_TROUGH_PX:
         return none
@@ -331,6 +346,7 @@ class VisionSource:
         self.motion: Any = None  # CarStack.relative_motion, set by VisionRuntime
         self.horizon: Any = lambda: 0.0  # CarStack.horizon_s (s past the tick the command acts)
         self.tracks = FeatureTracks(rt.features, self.camera, rt.lead_timeout_s)
+        self.decode_reduce = self._decode_reduce()
         self.angles = (math.nan,) * 4  # the last tick's raw near/far, track near/far (rad)
         self.far_source = ""  # where the last features' theta_far came from
         self.frame: FrameResult | None = None  # the newest processed frame
@@ -345,17 +361,34 @@ class VisionSource:
             else None
         )
 
+    def _decode_reduce(self) -> int:
+        """The JPEG scale (1/n) frames are decoded at: the largest whose frame still covers the
+        lane net's input, in lane-cost mode without rectification (the detector and the warp
+        read full-size pixels); 1 otherwise."""
+        hw = getattr(self.lane_net, "input_hw", None)
+        if not self.cfg.reduced_decode or self.cfg.mode != "lanecost" or self.rectifier is not None:
+            return 1
+        if hw is None:
+            return 1
+        h, w = self.car_camera.height, self.car_camera.width
+        fits = [r for r in REDUCTIONS if -(-h // r) >= hw[0] and -(-w // r) >= hw[1]]
+        return max(fits, default=1)
+
     # ----- frames ----------------------------------------------------------------------------------
+    def decode(self, msg: Any) -> np.ndarray:
+        """uint8 RGB of a camera message, at the scale the nets need (:meth:`_decode_reduce`)."""
+        bgr = decode_image(msg, self.decode_reduce)
+        return np.ascontiguousarray(bgr[..., ::-1])
+
     def receive(self, topic: str, t_ns: int, msg: Any) -> None:
         if topic != TOPIC_IMAGE_COMPRESSED:
             self.tracks.receive(topic, t_ns, msg)
             return
         t0 = time.perf_counter()
         try:
-            bgr = decode_image(msg)
+            rgb = self.decode(msg)
         except TwopointError as exc:
             raise TwopointError(f"{topic}: the frame at {t_ns} ns: {exc}") from None
-        rgb = np.ascontiguousarray(bgr[..., ::-1])
         self.on_frame(stamp_ns(msg.header), t_ns, rgb, (time.perf_counter() - t0) * 1e3)
 
     def on_frame(

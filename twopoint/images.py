@@ -53,13 +53,21 @@ def encode_raw(img: np.ndarray, t_ns: int, frame_id: str = FRAME_CAMERA) -> Any:
 _RAW_CHANNELS = {"bgr8": 3, "rgb8": 3, "bgra8": 4, "rgba8": 4, "mono8": 1, "8UC3": 3, "8UC1": 1}
 
 
-def decode_image(message: Any) -> np.ndarray:
+_REDUCED = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4}
+REDUCTIONS = tuple(_REDUCED)  # the JPEG scales decode_image can decode at (1/n)
+
+
+def decode_image(message: Any, reduce: int = 1) -> np.ndarray:
     """BGR uint8 (H, W, 3) frame of a sensor_msgs/CompressedImage or sensor_msgs/Image message.
 
-    Raw encodings: bgr8, rgb8, bgra8, rgba8, mono8 (and 8UC3 as bgr8, 8UC1 as mono8).
+    Raw encodings: bgr8, rgb8, bgra8, rgba8, mono8 (and 8UC3 as bgr8, 8UC1 as mono8). ``reduce``
+    (1, 2 or 4): a JPEG is decoded at 1/reduce of its size by libjpeg's scaled inverse DCT (about
+    2.5x faster at 1/2; each side rounded up); a raw image is returned whole.
     """
+    if reduce not in _REDUCED:
+        raise TwopointError(f"decode_image: reduce={reduce}: expected one of {REDUCTIONS}")
     if hasattr(message, "format"):  # CompressedImage
-        img = cv2.imdecode(np.frombuffer(bytes(message.data), np.uint8), cv2.IMREAD_COLOR)
+        img = cv2.imdecode(np.frombuffer(bytes(message.data), np.uint8), _REDUCED[reduce])
         if img is None:
             raise TwopointError(f"CompressedImage: cannot decode data of format '{message.format}'")
         return img

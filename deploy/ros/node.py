@@ -27,8 +27,6 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from twopoint.atomic import atomic_path
 from twopoint.autorally import (
     TOPIC_CHASSIS_STATE,
@@ -39,7 +37,6 @@ from twopoint.autorally import (
     command_topic,
 )
 from twopoint.errors import TwopointError
-from twopoint.images import decode_image
 
 LOG_COLUMNS = (
     "stamp_ns",  # the frame's exposure (header stamp, ROS time)
@@ -147,14 +144,13 @@ class CarNode:
 
     def process_frame(self, msg: Any, received: int, wall: float) -> None:
         try:
-            bgr = decode_image(msg)
+            rgb = self.runtime.source.decode(msg)
         except TwopointError as exc:
             self.skipped += 1
             self.rospy.logwarn_throttle(
                 WARN_PERIOD_S, f"camera: frame skipped ({exc}); {self.skipped} so far"
             )
             return
-        rgb = np.ascontiguousarray(bgr[..., ::-1])
         exposure = _ns(msg.header.stamp)
         with self.lock:
             self.arrivals[exposure] = (received, wall)

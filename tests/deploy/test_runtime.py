@@ -38,7 +38,7 @@ from twopoint.control.features import CostMapFeatureConfig
 from twopoint.control.stack import build_controller
 from twopoint.deploy.bundle import build_bundle
 from twopoint.deploy.config import VehicleConfig
-from twopoint.deploy.onnx_models import LaneCostOnnx
+from twopoint.deploy.onnx_models import DetectorOnnx, LaneCostOnnx
 from twopoint.deploy.runtime import (
     VisionRuntime,
     ground_range_m,
@@ -160,6 +160,45 @@ def test_ground_range_of_a_box_bottom() -> None:
     u, v = float(uv[0, 0]), float(uv[0, 1])
     assert ground_range_m((u - 30, v - 40, u + 30, v), cam) == pytest.approx(3.5, abs=1e-6)
     assert math.isnan(ground_range_m((0, 0, 10, 100), cam))  # above the horizon
+
+
+# ----- the frame's decode --------------------------------------------------------------------------
+def test_lane_mode_decodes_each_jpeg_at_the_lane_nets_size(
+    nets: tuple[Path, Path], field_follow: FollowRun
+) -> None:
+    """In lane-cost mode a 640x512 JPEG is decoded at 1/4 (160x128, the lane net's input: libjpeg's
+    scaled inverse DCT); the net's input then differs from the full decode's area resize by under
+    half a grey level on average and 2 at the 99th percentile. Following mode (the detector reads
+    full-size pixels) and ``runtime.reduced_decode=false`` decode whole."""
+    from twopoint.images import decode_image
+    from twopoint.models.common.onnx_runtime import prepare
+
+    lane = LaneCostOnnx(nets[0])
+    assert lane.input_hw == (128, 160)
+    veh = VehicleConfig()
+    rt = VisionRuntime(veh, _controller(veh), lane, CameraModel.autorally())
+    assert rt.source.decode_reduce == 4
+    veh_off = VehicleConfig()
+    veh_off.runtime.reduced_decode = False
+    off = VisionRuntime(veh_off, _controller(veh_off), lane, CameraModel.autorally())
+    assert off.source.decode_reduce == 1
+    frames = [m.msg for m in _messages(field_follow.bag) if m.topic == TOPIC_IMAGE_COMPRESSED]
+    diffs = []
+    for msg in frames[::20]:
+        small = rt.source.decode(msg)
+        assert small.shape == (128, 160, 3)
+        full = np.ascontiguousarray(decode_image(msg)[..., ::-1])
+        a, b = prepare("lanecost", small, 128, 160), prepare("lanecost", full, 128, 160)
+        diffs.append(np.abs(a - b).ravel() * 255.0)
+    d = np.concatenate(diffs)
+    assert d.mean() < 0.5 and np.percentile(d, 99) <= 2.0 + 1e-3
+    veh_f = VehicleConfig()
+    veh_f.runtime.mode = "follow"
+    det = DetectorOnnx(nets[1])
+    follow = VisionRuntime(veh_f, _controller(veh_f), lane, CameraModel.autorally(), det)
+    assert follow.source.decode_reduce == 1
+    assert follow.source.decode(frames[0]).shape == (512, 640, 3)
+    follow.close()
 
 
 # ----- the watchdog and the fallback ----------------------------------------------------------------
@@ -488,8 +527,6 @@ def _vision_run(nets: tuple[Path, Path], msgs: list) -> tuple[VisionRuntime, lis
     """A follow-mode runtime (lane net and detector inline, so repeatable) over ``msgs``. The
     per-frame angles steer (``features.filter=none``; the tracks still run beside them): the
     untrained detector's box is the whole image, which the lead track rightly refuses."""
-    from twopoint.deploy.onnx_models import DetectorOnnx
-
     veh = VehicleConfig()
     veh.runtime.mode, veh.runtime.detector_async = "follow", False
     veh.runtime.features.filter = "none"
