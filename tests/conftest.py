@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -93,14 +94,51 @@ def field_follow(
     return FollowRun(bag, lead, gt, lead_gt, centerline)
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Two xdist workers share CI's two cores, so each of them and every command a test starts
+    (they inherit the environment, SLURM jobs too) computes on one thread: torch's and OpenBLAS's
+    default of one per core put four busy threads on two cores. Set here, before the workers
+    start and before any test imports torch; a test that wants threads asks for them."""
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
+# The slowest groups, worker-seconds of a 2-core run (2026-12-24; `benchmarks/suite_durations.py`).
+# They are handed out first (pyproject's ``--no-loadscope-reorder`` keeps this order; xdist's own
+# orders by the number of tests), so the two workers finish together instead of one running the
+# SLURM tests alone at the end. A stale figure only costs balance, never a test.
+SLOW_GROUPS_S = {
+    "tests/experiments/test_demo.py": 230.0,
+    "slurm": 167.0,
+    "tests/deploy/test_runtime.py": 132.0,
+    "tests/localization/test_without_gps.py": 74.0,
+    "tests/experiments/test_corpus.py": 72.0,
+    "tests/models/test_train_outputs.py": 65.0,
+    "tests/ros/test_open_loop.py": 56.0,
+    "tests/autolabel/test_dataset.py": 52.0,
+    "tests/experiments/test_sensitivity.py": 40.0,
+    "tests/deploy/test_car_install.py": 39.0,
+    "tests/calibration/test_camera.py": 37.0,
+    "tests/experiments/test_drive.py": 36.0,
+    "tests/ros/test_car_node.py": 33.0,
+    "tests/calibration/test_vehicle.py": 30.0,
+}
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Under pytest-xdist (``-n 2 --dist loadgroup``, pyproject's addopts) a module's tests stay
     on one worker, so its module fixtures are made once; the SLURM tests share one group, so one
     worker starts the one-node cluster (two slurmd of the same node name would fight), and the
-    tests of the real localization bag share one, so its session fixtures are computed once."""
+    tests of the real localization bag share one, so its session fixtures are computed once.
+    The groups are ordered slowest first (``SLOW_GROUPS_S``), each group's tests in their order."""
+    root = Path(str(config.rootpath))
+    weight: dict[str, float] = {}
     for item in items:
         path = Path(str(item.fspath))
         group = "slurm" if path.parent.name == "slurm" else str(path)
         if {"real_all_gps", "real_no_gps"} & set(getattr(item, "fixturenames", ())):
             group = "real_localization_bag"
         item.add_marker(pytest.mark.xdist_group(group))
+        rel = path.relative_to(root).as_posix() if path.is_relative_to(root) else str(path)
+        weight[item.nodeid] = SLOW_GROUPS_S.get("slurm" if group == "slurm" else rel, 0.0)
+    items.sort(key=lambda it: -weight[it.nodeid])  # stable: the rest keep the collection's order
