@@ -366,9 +366,12 @@ class VisionSource:
         lane net's input, in lane-cost mode without rectification (the detector and the warp
         read full-size pixels); 1 otherwise."""
         hw = getattr(self.lane_net, "input_hw", None)
-        if not self.cfg.reduced_decode or self.cfg.mode != "lanecost" or self.rectifier is not None:
-            return 1
-        if hw is None:
+        if (
+            hw is None
+            or not self.cfg.reduced_decode
+            or self.cfg.mode != "lanecost"
+            or self.rectifier is not None
+        ):
             return 1
         h, w = self.car_camera.height, self.car_camera.width
         fits = [r for r in REDUCTIONS if -(-h // r) >= hw[0] and -(-w // r) >= hw[1]]

@@ -61,8 +61,10 @@ def _run_cli(args: list[str], cwd: str, env: dict[str, str], out: str, err: str)
         sys.stderr.flush()
 
 
-def _forked(args: list[str], cwd: Path | None, timeout: float) -> subprocess.CompletedProcess[str]:
-    cmd = [sys.executable, "-m", "twopoint.cli", *args]
+def _forked(
+    cmd: list[str], args: list[str], cwd: Path | None, timeout: float
+) -> subprocess.CompletedProcess[str]:
+    """``cmd`` (what a new interpreter would run) as a fork of the preloaded forkserver."""
     with tempfile.TemporaryDirectory(prefix="twopoint_cli_") as d:
         out, err = os.path.join(d, "stdout"), os.path.join(d, "stderr")
         for path in (out, err):
@@ -88,15 +90,10 @@ def twopoint(
 ) -> subprocess.CompletedProcess[str]:
     """Run ``twopoint <args>`` as a user would, in ``cwd`` (None: here), capturing its output
     (a fork of the preloaded interpreter above, or a new one)."""
+    cmd = [sys.executable, "-m", "twopoint.cli", *args]
     if os.environ.get("TWOPOINT_TEST_FRESH_PROCESS") == "1":
-        return subprocess.run(
-            [sys.executable, "-m", "twopoint.cli", *args],
-            capture_output=True,
-            text=True,
-            cwd=cwd,
-            timeout=timeout,
-        )
-    return _forked(list(args), cwd, timeout)
+        return subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, timeout=timeout)
+    return _forked(cmd, list(args), cwd, timeout)
 
 
 def error_line(res: subprocess.CompletedProcess[str], command: str) -> str:
