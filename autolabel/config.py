@@ -32,6 +32,9 @@ class AutolabelConfig:
     lead_bag: str = ""  # following runs: the leading car's bag ...
     lead_poses: str = ""  # ... and its localization (same clock and frame)
     split: str = "train"  # train | val | test: splits are by run, never by frame
+    # what the recording looked like, as whoever recorded it notes it (e.g. an appearance family,
+    # "wet, low sun"); written to the manifest, where `twopoint eval` groups its runs by it
+    conditions: str = ""
     force: bool = False  # relabel a finished run directory
     topic: str = ""  # camera topic (default: the compressed AutoRally one, else the raw one)
     camera_info_topic: str = TOPIC_CAMERA_INFO

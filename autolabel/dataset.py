@@ -305,6 +305,7 @@ def _manifest(
         "format": FORMAT,
         "version": __version__,
         "split": cfg.split,
+        "conditions": cfg.conditions,
         "mode": "follow" if cfg.lead_bag else "solo",
         "sources": sources,
         "centerline": {

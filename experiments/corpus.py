@@ -93,6 +93,7 @@ def corpus_run(cfg: CorpusRunConfig) -> Path:
         )
     check_families("appearances", list(cfg.appearances), training=cfg.split != "test")
     name = run_name(cfg.scenario, cfg.seed)
+    family = family_of_seed(list(cfg.appearances), cfg.seed)
     root = Path(cfg.out) / cfg.track
     run_dir, data = root / "runs" / name, root / "data" / name
     if is_finished(data):
@@ -110,7 +111,7 @@ def corpus_run(cfg: CorpusRunConfig) -> Path:
                 f"laps={cfg.laps}",
                 f"seed={cfg.seed}",
                 f"world={cfg.sim_world}",
-                f"appearance={family_of_seed(list(cfg.appearances), cfg.seed)}",
+                f"appearance={family}",
                 f"out={run_dir}",
                 "progress=false",
                 *cfg.sim_overrides,
@@ -138,6 +139,7 @@ def corpus_run(cfg: CorpusRunConfig) -> Path:
         f"out={data}",
         f"split={cfg.split}",
         f"stride={cfg.stride}",
+        f"conditions={family}",
         "progress=false",
     ]
     if cfg.scenario == "follow":

@@ -250,7 +250,7 @@ def eval_main(cfg: DictConfig) -> None:
     """Score a checkpoint on a split: a metrics table, metrics.json and examples.png."""
     from pathlib import Path
 
-    from twopoint.models.common.run import evaluate, table
+    from twopoint.models.common.run import conditions_table, evaluate, table
 
     res = evaluate(cfg)
     test = (res.get("data") or {}).get("test") or {}
@@ -258,6 +258,9 @@ def eval_main(cfg: DictConfig) -> None:
         f"{res['model']} step {res['global_step']} on {test.get('frames')} frames of {len(test.get('runs', []))} runs ({cfg.split})"
     )
     print(table(res["metrics"]))
+    if res.get("by_conditions"):
+        print("\nby the runs' conditions (autolabel conditions=):")
+        print(conditions_table(res["by_conditions"]))
     out = Path(cfg.paths.output_dir)
     print(
         f"-> {out / 'metrics.json'}" + (f", {res['examples_png']}" if "examples_png" in res else "")

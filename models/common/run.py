@@ -164,7 +164,11 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Score checkpoint ``cfg.ckpt`` on ``cfg.split`` of ``cfg.data``: the metrics, written to
-    ``<out>/metrics.json``, and ``<out>/examples.png`` where the model draws one."""
+    ``<out>/metrics.json``, and ``<out>/examples.png`` where the model draws one.
+
+    Where the scored runs' manifests note their ``conditions`` (``autolabel conditions=``; the
+    corpus notes each run's appearance family), each set of conditions is scored again on its
+    own: ``by_conditions`` {conditions: {runs, metrics}} in the result."""
     out = Path(cfg.paths.output_dir)
     set_threads(cfg)
     if cfg.get("seed") is not None:
@@ -173,25 +177,27 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     ckpt = load_checkpoint(cfg.ckpt)
     check_compatible(ckpt, model, cfg.ckpt)
     model.load_state_dict(ckpt["state_dict"])
-    datamodule = build(cfg.data, "data")
-    if hasattr(datamodule, "use_for_test"):
-        datamodule.use_for_test(cfg.split)
-    datamodule.setup("test")
-    trainer: L.Trainer = build(
-        trainer_node(cfg)[0], "trainer", callbacks=[], logger=False, enable_checkpointing=False
-    )
     t0 = time.perf_counter()
-    trainer.test(model, datamodule=datamodule, verbose=False)
+    metrics, datamodule, trainer = _test(cfg, model, build(cfg.data, "data"), str(cfg.split))
     result: dict[str, Any] = {
         "model": model.hparams.get("model_name"),
         "ckpt": str(cfg.ckpt),
         "global_step": ckpt.get("global_step"),
         "split": cfg.split,
-        "metrics": dict(getattr(model, "last_metrics", {})) or _metrics(trainer),
+        "metrics": metrics,
         "eval_s": round(time.perf_counter() - t0, 1),
     }
     if hasattr(datamodule, "summary"):
         result["data"] = datamodule.summary()
+    groups = _runs_by_conditions(datamodule)
+    if groups:
+        result["by_conditions"] = {}
+        for name, runs in groups.items():
+            again = build(cfg.data, "data", **_only_runs(cfg.data, runs))
+            result["by_conditions"][name] = {
+                "runs": [r.name for r in runs],
+                "metrics": _test(cfg, model, again, "all")[0],
+            }
     if trainer.is_global_zero:
         if hasattr(model, "save_examples") and cfg.get("examples", 0):
             model.eval()
@@ -200,6 +206,51 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
             result["examples_png"] = str(path)
         write_json(out / "metrics.json", result)
     return result
+
+
+def _test(
+    cfg: DictConfig, model: L.LightningModule, datamodule: Any, split: str
+) -> tuple[dict[str, float], Any, L.Trainer]:
+    """``model``'s test metrics on ``split`` of ``datamodule`` (set up here), the module and
+    the trainer that scored it."""
+    if hasattr(datamodule, "use_for_test"):
+        datamodule.use_for_test(split)
+    datamodule.setup("test")
+    trainer: L.Trainer = build(
+        trainer_node(cfg)[0], "trainer", callbacks=[], logger=False, enable_checkpointing=False
+    )
+    if hasattr(model, "last_metrics"):
+        model.last_metrics = {}
+    trainer.test(model, datamodule=datamodule, verbose=False)
+    return dict(getattr(model, "last_metrics", {})) or _metrics(trainer), datamodule, trainer
+
+
+def _runs_by_conditions(datamodule: Any) -> dict[str, list[Path]]:
+    """The scored runs grouped by their manifests' ``conditions``, where any run notes some
+    (sorted by name; runs noting none under ``""``); {} where none does or the module cannot
+    name its test runs (a shard corpus)."""
+    import json
+
+    paths = getattr(datamodule, "test_run_paths", lambda: [])()
+    groups: dict[str, list[Path]] = {}
+    for p in paths:
+        try:
+            cond = json.loads((Path(p) / "manifest.json").read_text()).get("conditions") or ""
+        except (OSError, ValueError, AttributeError):
+            cond = ""
+        groups.setdefault(str(cond), []).append(Path(p))
+    if set(groups) <= {""}:
+        return {}
+    return dict(sorted(groups.items()))
+
+
+def _only_runs(data: DictConfig, runs: list[Path]) -> dict[str, Any]:
+    """Overrides of the data node that make it read just ``runs``."""
+    over: dict[str, Any] = {"dirs": [str(r) for r in runs]}
+    for key in ("train_runs", "val_runs", "test_runs"):
+        if key in data:
+            over[key] = None
+    return over
 
 
 def table(metrics: dict[str, float]) -> str:
@@ -220,6 +271,30 @@ def table(metrics: dict[str, float]) -> str:
     w = max([len(r[0]) for r in rows] + [6])
     lines = [f"{'metric':<{w}}  {'value/median':>12}  {'mean':>10}", "-" * (w + 26)]
     lines += [f"{a:<{w}}  {b:>12}  {c:>10}" for a, b, c in rows]
+    return "\n".join(lines)
+
+
+CONDITION_COLUMNS = (
+    "score",
+    "theta_near_deg_median",
+    "theta_far_deg_median",
+    "recall",
+    "precision",
+    "iou",
+    "ap50",
+)
+
+
+def conditions_table(by: dict[str, dict[str, Any]]) -> str:
+    """``evaluate``'s ``by_conditions`` as one row per set of conditions (its runs and the
+    headline metrics the model reports)."""
+    cols = [c for c in CONDITION_COLUMNS if any(c in g["metrics"] for g in by.values())]
+    w = max([len(k or "(none)") for k in by] + [10])
+    lines = [f"{'conditions':<{w}}  {'runs':>4}  " + "  ".join(f"{c:>10}" for c in cols)]
+    lines.append("-" * len(lines[0]))
+    for name, g in by.items():
+        vals = "  ".join(f"{g['metrics'].get(c, math.nan):>10.4f}" for c in cols)
+        lines.append(f"{name or '(none)':<{w}}  {len(g['runs']):>4}  {vals}")
     return "\n".join(lines)
 
 

@@ -463,6 +463,10 @@ class LaneCostDataModule(L.LightningDataModule):
             self.runs = [Run(r.path, "test", r.manifest) for r in chosen]
         self.datasets.pop("test", None)
 
+    def test_run_paths(self) -> list[Path]:
+        """The directories of the runs the test split scores (after :meth:`use_for_test`)."""
+        return [r.path for r in self.runs_of("test")]
+
     def summary(self) -> dict[str, Any]:
         """Runs and frames per split; the frames left out as damaged or missing (skip_damaged)."""
         out: dict[str, Any] = {

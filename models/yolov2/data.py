@@ -447,6 +447,13 @@ class BoxDataModule(L.LightningDataModule):
             raise TwopointError(f"split={split}: expected one of {', '.join(SPLITS)}, all")
         self.test_split = split
 
+    def test_run_paths(self) -> list[Path]:
+        """The directories of the runs the test split scores (as :meth:`use_for_test` set it)."""
+        self.setup()
+        split = self.test_split
+        frames = [f for s in SPLITS for f in self.frames[s]] if split == "all" else self.frames[split]
+        return sorted({Path(f.run) for f in frames})
+
     @property
     def datasets(self) -> dict[str, BoxDataset]:
         """The unaugmented test dataset (for the evaluation figure)."""

@@ -36,6 +36,8 @@ def test_corpus_of_two_runs(tmp_path: Path) -> None:
     for seed, family in ((3, "train_shaded"), (4, "train_worn")):
         truth = json.loads((root / "runs" / f"follow_s{seed}" / "truth.json").read_text())
         assert truth["appearance"] == family
+        man = json.loads((root / "data" / f"follow_s{seed}" / "manifest.json").read_text())
+        assert man["conditions"] == family  # what eval groups the runs by
     outputs = sorted(
         p for p in root.rglob("*") if p.is_file() and p.suffix in (".bag", ".tum", ".json", ".csv")
     )

@@ -67,6 +67,45 @@ def test_eval_prints_a_table_and_writes_json_and_png(
     assert (tmp_path / "ev" / "examples.png").stat().st_size > 10_000
 
 
+def _note_conditions(run: Path, conditions: str) -> None:
+    manifest = json.loads((run / "manifest.json").read_text())
+    (run / "manifest.json").write_text(json.dumps({**manifest, "conditions": conditions}))
+
+
+def test_eval_scores_each_set_of_conditions_on_its_own_runs(
+    trained: Path, make_run, tmp_path: Path
+) -> None:
+    """Test runs noting two appearance families: each family's row is what an eval of its runs
+    alone gives, and the whole split's score is their frame-weighted mean."""
+    runs = tmp_path / "runs"
+    for name, n, seed, cond in (("a", 6, 11, "train_worn"), ("b", 10, 12, "heldout_low_sun")):
+        _note_conditions(make_run(runs / name, n, seed, "test"), cond)
+    args = ["model.net.channels=4", "model.net.depth=3", "threads=1", "examples=0"]
+    ckpt = f"ckpt={trained / 'checkpoints' / 'last.ckpt'}"
+    res = twopoint(tmp_path, "eval", ckpt, f"data.dirs=[{runs}]", *args, f"out={tmp_path / 'all'}")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "by the runs' conditions" in res.stdout and "heldout_low_sun" in res.stdout
+    by = json.loads((tmp_path / "all" / "metrics.json").read_text())
+    groups = by["by_conditions"]
+    assert {k: v["runs"] for k, v in groups.items()} == {
+        "heldout_low_sun": ["b"],
+        "train_worn": ["a"],
+    }
+    for name, cond in (("a", "train_worn"), ("b", "heldout_low_sun")):
+        one = twopoint(
+            tmp_path, "eval", ckpt, f"data.dirs=[{runs / name}]", *args, f"out={tmp_path / name}"
+        )
+        assert one.returncode == 0, one.stderr[-3000:]
+        alone = json.loads((tmp_path / name / "metrics.json").read_text())["metrics"]
+        assert groups[cond]["metrics"]["score"] == pytest.approx(alone["score"], abs=1e-6)
+        assert groups[cond]["metrics"]["theta_far_deg_median"] == pytest.approx(
+            alone["theta_far_deg_median"], abs=1e-6
+        )
+    a, b = (groups[c]["metrics"]["score"] for c in ("train_worn", "heldout_low_sun"))
+    assert a != pytest.approx(b, abs=1e-9)
+    assert by["metrics"]["score"] == pytest.approx((6 * a + 10 * b) / 16, abs=1e-5)
+
+
 def test_a_checkpoint_of_another_model_is_refused(lanecost_runs: Path, tmp_path: Path) -> None:
     other = tmp_path / "yolo.ckpt"
     torch.save(
