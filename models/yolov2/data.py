@@ -451,7 +451,9 @@ class BoxDataModule(L.LightningDataModule):
         """The directories of the runs the test split scores (as :meth:`use_for_test` set it)."""
         self.setup()
         split = self.test_split
-        frames = [f for s in SPLITS for f in self.frames[s]] if split == "all" else self.frames[split]
+        frames = (
+            [f for s in SPLITS for f in self.frames[s]] if split == "all" else self.frames[split]
+        )
         return sorted({Path(f.run) for f in frames})
 
     @property
