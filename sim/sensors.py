@@ -627,6 +627,8 @@ class CameraSensor:
         self, track: Any, cfg: CameraConfig, rng: np.random.Generator, true_model: Any = None
     ) -> None:
         from twopoint.camera import CameraModel
+        from twopoint.sim.appearance import any_frame_factor
+        from twopoint.sim.frame_factors import FrameFactors
         from twopoint.sim.image_effects import ImageEffects, any_effect
         from twopoint.sim.lens import LensWarp
         from twopoint.sim.lighting import Lighting
@@ -644,6 +646,7 @@ class CameraSensor:
         g_effects, self._g_delay = rng.spawn(2)
         (g_shadow,) = rng.spawn(1)  # after the above, which stay as they were
         g_sun, g_paint = rng.spawn(2)  # the appearance family's (after the above)
+        (g_frame,) = rng.spawn(1)  # its frame factors' (after the above, which stay as they were)
         check_appearance(cfg.appearance)
         lighting = apply_to_lighting(Lighting.random(g_light), cfg.appearance, g_sun)
         self.lighting = lighting
@@ -658,6 +661,11 @@ class CameraSensor:
             appearance_rng=g_paint,
         )
         self.effects = ImageEffects(cfg, drawn, g_effects) if any_effect(cfg) else None
+        self.frame_factors = (
+            FrameFactors(cfg.appearance, self.true_model, lighting, g_frame)
+            if any_frame_factor(cfg.appearance)
+            else None
+        )
         lo, hi = (float(v) for v in cfg.latency_s)
         if not 0.0 <= lo <= hi:
             raise TwopointError(f"camera.latency_s: [{lo}, {hi}] must be 0 <= lo <= hi")
@@ -682,6 +690,8 @@ class CameraSensor:
         img = self.renderer.render(world_T_base, others, self.rng, post=self.effects)
         if self.lens is not None:
             img = self.lens.apply(img)
+        if self.frame_factors is not None:  # skew, glare, lens dirt (sim/frame_factors.py)
+            img = self.frame_factors.apply(img, t_ns, world_T_base)
         if self.cfg.raw:
             frame, topic = encode_raw(img, t_ns), TOPIC_IMAGE_RAW
         else:
