@@ -1,7 +1,9 @@
 """A contact sheet of every appearance family (configs/appearance/): the same poses of one track
-rendered through the nominal camera in each family, one row per family, one column per pose; and
-what each family costs: the ground texture's build (once per run) and a 640 x 512 frame (per
-frame, one OpenCV thread). The simulator's real-time factor in a family: ``bench_sim.py
+rendered through the nominal camera in each family, one row per family, one column per pose (the
+last: the pose of the track that heads nearest the run's sun, where glare shows), the frame
+factors (lens dirt, glare, rolling shutter at the yaw rate of 8 m/s along the track) applied as
+the camera applies them; and what each family costs: the ground texture's build (once per run)
+and a 640 x 512 frame with its frame factors (per frame, one OpenCV thread). The simulator's real-time factor in a family: ``bench_sim.py
 --appearance <family>``.
 
     python benchmarks/appearance_sheet.py --track paper_oval --out appearance_sheet.png \
@@ -22,10 +24,29 @@ import numpy as np
 
 from twopoint.camera import CameraModel
 from twopoint.poses import planar_matrix
-from twopoint.sim.appearance import apply_to_lighting, family_names, load_family
+from twopoint.sim.appearance import any_frame_factor, apply_to_lighting, family_names, load_family
+from twopoint.sim.frame_factors import FrameFactors
 from twopoint.sim.lighting import Lighting
 from twopoint.sim.render import CameraRenderer
 from twopoint.sim.tracks import load_track
+from twopoint.track import Track
+
+
+def _pose(track: Track, s_m: float) -> np.ndarray:
+    xy = track.position(s_m)
+    return planar_matrix(float(xy[0]), float(xy[1]), float(track.heading(s_m)))
+
+
+def _frame(
+    renderer: CameraRenderer,
+    factors: FrameFactors | None,
+    world_T_base: np.ndarray,
+    t_ns: int,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
+    """A frame as the camera gives it: rendered, then its frame factors."""
+    img = renderer.render(world_T_base, [], rng)
+    return img if factors is None else factors.apply(img, t_ns, world_T_base)
 
 
 def main() -> None:
@@ -37,6 +58,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("appearance_sheet.png"))
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args()
+    speed_mps = 8.0  # the rolling shutter's yaw rate: the track's curvature at this speed
     cv2.setNumThreads(1)
     track = load_track(a.track)
     small, full = CameraModel.autorally(320, 256), CameraModel.autorally()
@@ -44,35 +66,38 @@ def main() -> None:
     rows, table = [], []
     for name in names:
         cfg = load_family(name)
-        renderers = {}
+        renderers, factors = {}, {}
         for key, cam in (("small", small), ("full", full)):
             rng = np.random.default_rng(a.seed)
-            g_light, g_sun, g_paint = rng.spawn(3)
+            g_light, g_sun, g_paint, g_frame = rng.spawn(4)
             light = apply_to_lighting(Lighting.random(g_light), cfg, g_sun)
             t0 = time.perf_counter()
             renderers[key] = CameraRenderer(
                 track, cam, light, seed=a.seed, appearance=cfg, appearance_rng=g_paint
             )
             build_s = time.perf_counter() - t0
-        poses = [
-            planar_matrix(
-                float(track.position(s)[0]), float(track.position(s)[1]), float(track.heading(s))
-            )
-            for s in np.linspace(0.0, track.length_m, max(a.poses, a.frames), endpoint=False)
-        ]
-        tiles = [
-            renderers["small"].render(p, [], None)
-            for p in poses[:: max(1, len(poses) // a.poses)][: a.poses]
-        ]
+            factors[key] = FrameFactors(cfg, cam, light, g_frame) if any_frame_factor(cfg) else None
+
+        stations = np.linspace(0.0, track.length_m, max(a.poses, a.frames), endpoint=False)
+        grid = np.linspace(0.0, track.length_m, 720, endpoint=False)
+        off = np.angle(np.exp(1j * (track.heading(grid) - light.sun_azimuth_rad)))
+        shown = list(stations[:: max(1, len(stations) // a.poses)][: a.poses])
+        shown.append(float(grid[int(np.argmin(np.abs(off)))]))  # towards the sun
+        tiles = []
+        for s in shown:
+            if factors["small"] is not None:  # the frame before, 25 ms back: the yaw rate
+                factors["small"].yaw_rate(0, _pose(track, s - 0.025 * speed_mps))
+            tiles.append(_frame(renderers["small"], factors["small"], _pose(track, s), 25_000_000))
         row = np.concatenate(tiles, axis=1)
         cv2.putText(
             row, name, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2, cv2.LINE_AA
         )
         rows.append(row)
         rng = np.random.default_rng(0)
+        dt_ns = round(1e9 * float(stations[1] - stations[0]) / speed_mps)
         t0 = time.perf_counter()
-        for p in poses[: a.frames]:
-            renderers["full"].render(p, [], rng)
+        for k, s in enumerate(stations[: a.frames]):
+            _frame(renderers["full"], factors["full"], _pose(track, float(s)), k * dt_ns, rng)
         frame_ms = 1e3 * (time.perf_counter() - t0) / a.frames
         table.append(
             {

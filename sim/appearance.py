@@ -95,7 +95,7 @@ class LeavesConfig:
 
     per_m2: float = 0.0  # leaves per m^2 at the surface's middle (0: none)
     edge_gain: float = 3.0  # how many times more at the edges than at the middle
-    size_m: list[float] = field(default_factory=lambda: [0.03, 0.08])  # [lo, hi] length
+    size_m: list[float] = field(default_factory=lambda: [0.02, 0.06])  # [lo, hi] length
     spill_m: float = 1.0  # how far beyond each edge they lie
 
 
@@ -142,6 +142,19 @@ class RollingShutterConfig:
 
 
 @dataclass
+class DustConfig:
+    """Dust kicked up behind the other cars: a translucent, soft, brownish cloud trailing each
+    car's rear, denser the faster it goes (the car's pose: the one the renderer draws it at; its
+    speed: that between consecutive frames)."""
+
+    opacity: float = 0.0  # the cloud's peak opacity at full speed (0: none)
+    from_mps: float = 3.0  # no dust below this speed
+    full_mps: float = 8.0  # full opacity from this speed
+    length_m: float = 1.5  # the trail behind the car's rear
+    puffs: int = 6  # soft Gaussian puffs along the trail, jittered per frame
+
+
+@dataclass
 class AppearanceConfig:
     """The run's appearance family (``family`` names it in the run's truth); every factor off by
     default. ``sun_elevation_deg`` [lo, hi] replaces the drawn sun height (low sun: long
@@ -153,7 +166,7 @@ class AppearanceConfig:
     tree_shadows: TreeShadowsConfig = field(default_factory=TreeShadowsConfig)
     sun_elevation_deg: list[float] = field(default_factory=list)
     # (issue 20, second part) ground: edges, gravel, leaves, wet/dry; light: overcast (0..1);
-    # the frame, after the lens: lens_dirt, glare, rolling_shutter (sim/frame_factors.py)
+    # the frame, after the lens: lens_dirt, glare, rolling_shutter, dust (sim/frame_factors.py)
     edges: EdgesConfig = field(default_factory=EdgesConfig)
     gravel: GravelConfig = field(default_factory=GravelConfig)
     leaves: LeavesConfig = field(default_factory=LeavesConfig)
@@ -162,6 +175,7 @@ class AppearanceConfig:
     lens_dirt: LensDirtConfig = field(default_factory=LensDirtConfig)
     glare: GlareConfig = field(default_factory=GlareConfig)
     rolling_shutter: RollingShutterConfig = field(default_factory=RollingShutterConfig)
+    dust: DustConfig = field(default_factory=DustConfig)
 
 
 def any_factor(cfg: AppearanceConfig | None) -> bool:
@@ -183,7 +197,10 @@ def any_factor(cfg: AppearanceConfig | None) -> bool:
 def any_frame_factor(cfg: AppearanceConfig | None) -> bool:
     """Whether ``cfg`` changes the finished frame (sim/frame_factors.py)."""
     return cfg is not None and (
-        cfg.lens_dirt.blobs > 0 or cfg.glare.strength > 0.0 or cfg.rolling_shutter.readout_s > 0.0
+        cfg.lens_dirt.blobs > 0
+        or cfg.glare.strength > 0.0
+        or cfg.rolling_shutter.readout_s > 0.0
+        or cfg.dust.opacity > 0.0
     )
 
 
@@ -267,6 +284,13 @@ def _check_more(cfg: AppearanceConfig, pre: str, span: Any) -> None:
     unit("glare.veil", gl.veil)
     if not 0.0 <= rs.readout_s <= 0.1:
         raise TwopointError(f"{pre}.rolling_shutter.readout_s={rs.readout_s}: must be in [0, 0.1]")
+    u = cfg.dust
+    unit("dust.opacity", u.opacity)
+    if not 0.0 <= u.from_mps < u.full_mps:
+        raise TwopointError(f"{pre}.dust: 0 <= from_mps < full_mps expected")
+    positive("dust.length_m", u.length_m)
+    if not 1 <= u.puffs <= 32:
+        raise TwopointError(f"{pre}.dust.puffs={u.puffs}: must be in [1, 32]")
 
 
 def apply_to_lighting(

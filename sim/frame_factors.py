@@ -1,10 +1,10 @@
-"""The appearance factors of the finished frame (settings: ``sim/appearance.py``): a rolling
-shutter's skew, the glare of a low sun, dirt and drops on the lens.
+"""The appearance factors of the finished frame (settings: ``sim/appearance.py``): dust behind
+the other cars, a rolling shutter's skew, the glare of a low sun, dirt and drops on the lens.
 
 Applied by the camera (:class:`twopoint.sim.sensors.CameraSensor`) to each frame after the
-render and the lens's distortion, before the encoding, in the order the light meets them
-backwards: the skew (the sensor's readout of the scene), the glare (the lens), the dirt (on the
-lens, fixed in the image: the skew does not move it). Each draws from its own child of the
+render and the lens's distortion, before the encoding: the dust (in the scene, projected through
+the true, distorting camera), the skew (the sensor's readout of the scene, dust included), the
+glare (the lens), the dirt (on the lens, fixed in the image: the skew does not move it). Each draws from its own child of the
 camera's frame-factor stream; with every factor off the frame is untouched.
 
 Frames: image pixels (u right, v down) of the camera's (distorted) frame; the car's yaw rate is
@@ -18,10 +18,12 @@ import math
 import cv2
 import numpy as np
 
-from twopoint.camera import CameraModel
-from twopoint.poses import planar_of
+from twopoint.autorally import AXLE_HEIGHT_M, BODY_BOX_MIN_BASE_M
+from twopoint.camera import CameraModel, project_world_points
+from twopoint.poses import flatten, planar_of
 from twopoint.sim.appearance import (
     AppearanceConfig,
+    DustConfig,
     GlareConfig,
     LensDirtConfig,
     RollingShutterConfig,
@@ -154,6 +156,97 @@ class LensDirt:
         return img
 
 
+DUST_BGR = np.array([112.0, 142.0, 170.0])  # dry brown dust, before the light's gains
+DUST_NEAR_M = 0.2  # puffs nearer the camera than this are not drawn
+
+
+class Dust:
+    """Behind each other car moving faster than ``from_mps``: ``puffs`` Gaussian puffs along
+    ``length_m`` behind its rear, rising (0.08 to 0.38 m) and spreading (radius 0.15 to 0.5 m)
+    with the distance, jittered per frame (0.08 m std), of opacity ``opacity`` times the speed's
+    share of (from_mps, full_mps), thinning along the trail. Their opacity is summed on a grid of
+    a quarter of the frame's resolution over the box they cover and upsampled; the box is blended
+    towards the dust's colour (lit by the run's light); pixels outside it are untouched."""
+
+    CELL_PX = 4
+
+    def __init__(
+        self, cfg: DustConfig, camera: CameraModel, lighting: Lighting, rng: np.random.Generator
+    ) -> None:
+        self.cfg, self.camera, self.rng = cfg, camera, rng
+        self.colour_bgr = np.clip(DUST_BGR * lighting.channel_gain, 0.0, 255.0)
+        self._prev: tuple[int, list[tuple[float, float]]] | None = None
+        t = (np.arange(cfg.puffs) + 0.5) / cfg.puffs
+        x = BODY_BOX_MIN_BASE_M[0] - t * cfg.length_m
+        z = -AXLE_HEIGHT_M + 0.08 + 0.3 * t
+        self._trail = np.c_[x, np.zeros_like(x), z]  # base_link of the car, (puffs, 3)
+        self._radius_m = 0.15 + 0.35 * t
+        self._weight = 1.0 - 0.6 * t
+        self.last_boxes: list[tuple[slice, slice]] = []  # the boxes drawn in the last frame
+
+    def speeds(self, t_ns: int, others: list[np.ndarray]) -> list[float]:
+        """Each other car's speed since the last frame (0 on the first, or when their number
+        changed)."""
+        xy = [planar_of(T)[:2] for T in others]
+        out = [0.0] * len(xy)
+        if self._prev is not None and len(self._prev[1]) == len(xy) and t_ns > self._prev[0]:
+            dt = (t_ns - self._prev[0]) * 1e-9
+            out = [math.dist(a, b) / dt for a, b in zip(xy, self._prev[1], strict=True)]
+        self._prev = (t_ns, xy)
+        return out
+
+    def apply(
+        self, img: np.ndarray, t_ns: int, world_T_base: np.ndarray, others: list[np.ndarray]
+    ) -> np.ndarray:
+        cfg = self.cfg
+        self.last_boxes = []
+        for pose, v in zip(others, self.speeds(t_ns, others), strict=True):
+            share = min(max((v - cfg.from_mps) / (cfg.full_mps - cfg.from_mps), 0.0), 1.0)
+            jitter = self.rng.normal(0.0, 0.08, self._trail.shape)  # drawn whatever the speed
+            if share > 0.0:
+                self._cloud(img, world_T_base, flatten(pose), self._trail + jitter, share)
+        return img
+
+    def _cloud(
+        self,
+        img: np.ndarray,
+        world_T_base: np.ndarray,
+        world_T_car: np.ndarray,
+        trail: np.ndarray,
+        share: float,
+    ) -> None:
+        cam = self.camera
+        pts = trail @ world_T_car[:3, :3].T + world_T_car[:3, 3]
+        uv, z = project_world_points(cam, world_T_base, pts)
+        keep = z > DUST_NEAR_M
+        if not keep.any():
+            return
+        uv, z = uv[keep], z[keep]
+        r_px = cam.fx * self._radius_m[keep] / z
+        weight = self._weight[keep] * (self.cfg.opacity * share)
+        W, H = cam.width, cam.height
+        c = self.CELL_PX
+        x0 = int(max(0, np.floor(np.min(uv[:, 0] - 2.5 * r_px) / c) * c))
+        y0 = int(max(0, np.floor(np.min(uv[:, 1] - 2.5 * r_px) / c) * c))
+        x1 = int(min(W, np.ceil(np.max(uv[:, 0] + 2.5 * r_px))))
+        y1 = int(min(H, np.ceil(np.max(uv[:, 1] + 2.5 * r_px))))
+        if x1 - x0 < c or y1 - y0 < c:
+            return
+        gx = (x0 + c * np.arange((x1 - x0 + c - 1) // c) + (c - 1) / 2.0)[None, :, None]
+        gy = (y0 + c * np.arange((y1 - y0 + c - 1) // c) + (c - 1) / 2.0)[:, None, None]
+        d2 = (gx - uv[:, 0]) ** 2 + (gy - uv[:, 1]) ** 2  # (rows, cols, puffs)
+        alpha = np.clip((weight * np.exp(-0.5 * d2 / r_px**2)).sum(axis=2), 0.0, 0.95)
+        alpha = cv2.resize(
+            alpha.astype(np.float32), (x1 - x0, y1 - y0), interpolation=cv2.INTER_LINEAR
+        )
+        rows, cols = slice(y0, y1), slice(x0, x1)
+        roi = img[rows, cols]
+        dust = np.empty_like(roi)
+        dust[:] = np.round(self.colour_bgr).astype(np.uint8)
+        img[rows, cols] = cv2.blendLinear(roi, dust, 1.0 - alpha, alpha)
+        self.last_boxes.append((rows, cols))
+
+
 class FrameFactors:
     """The family's frame factors of one camera (``camera``: the true, distorted camera; its
     frames are the finished ones), each from its own child of ``rng``: ``apply`` per frame."""
@@ -165,7 +258,7 @@ class FrameFactors:
         lighting: Lighting,
         rng: np.random.Generator,
     ) -> None:
-        g_dirt, _g_glare, _g_shutter = rng.spawn(3)
+        g_dirt, g_dust = rng.spawn(2)
         self.shutter = (
             RollingShutter(cfg.rolling_shutter, camera)
             if cfg.rolling_shutter.readout_s > 0
@@ -175,6 +268,7 @@ class FrameFactors:
             Glare(cfg.glare, camera, lighting, cfg.overcast) if cfg.glare.strength > 0 else None
         )
         self.dirt = LensDirt(cfg.lens_dirt, camera, g_dirt) if cfg.lens_dirt.blobs > 0 else None
+        self.dust = Dust(cfg.dust, camera, lighting, g_dust) if cfg.dust.opacity > 0 else None
         self._prev: tuple[int, float] | None = None
 
     def yaw_rate(self, t_ns: int, world_T_base: np.ndarray) -> float:
@@ -187,9 +281,18 @@ class FrameFactors:
         self._prev = (t_ns, yaw)
         return w
 
-    def apply(self, img: np.ndarray, t_ns: int, world_T_base: np.ndarray) -> np.ndarray:
-        """The finished frame exposed at ``t_ns`` at ``world_T_base`` with the factors."""
+    def apply(
+        self,
+        img: np.ndarray,
+        t_ns: int,
+        world_T_base: np.ndarray,
+        others: list[np.ndarray] | None = None,
+    ) -> np.ndarray:
+        """The finished frame exposed at ``t_ns`` at ``world_T_base`` with the factors
+        (``others``: the other cars' poses, as the renderer drew them)."""
         w = self.yaw_rate(t_ns, world_T_base)
+        if self.dust is not None:
+            img = self.dust.apply(img, t_ns, world_T_base, list(others or []))
         if self.shutter is not None:
             img = self.shutter.apply(img, w)
         if self.glare is not None:

@@ -254,7 +254,7 @@ GRASS_BGR = np.array([46.0, 118.0, 78.0], np.float32)
 WEED_BGR = np.array([62.0, 150.0, 160.0], np.float32)  # dry yellow weeds
 DIRT_BGR = np.array([72.0, 104.0, 142.0], np.float32)
 DUST_BGR = np.array([150.0, 178.0, 196.0], np.float32)  # pale, dry dust
-GRAVEL_BGR = np.array([128.0, 132.0, 136.0], np.float32)
+GRAVEL_BGR = np.array([104.0, 110.0, 116.0], np.float32)
 LEAF_BGR = np.array(
     [[30.0, 110.0, 190.0], [40.0, 150.0, 200.0], [35.0, 75.0, 130.0], [40.0, 120.0, 110.0]],
     np.float32,
@@ -397,7 +397,7 @@ def _gravel(
     size = g_stones.uniform(*cfg.stone_size_m, n_stones)
     aspect = g_stones.uniform(0.5, 0.9, n_stones)
     ang = g_stones.uniform(0.0, 180.0, n_stones)
-    tone = g_stones.uniform(0.6, 1.25, n_stones)
+    tone = g_stones.uniform(0.55, 1.1, n_stones)
     elev = max(float(lighting.sun_elevation_rad), math.radians(5.0))
     away = -np.array([math.cos(lighting.sun_azimuth_rad), math.sin(lighting.sun_azimuth_rad)])
     keep = 1.0 - 0.7 * (1.0 - float(lighting.ambient))  # a stone's shadow

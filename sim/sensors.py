@@ -690,8 +690,8 @@ class CameraSensor:
         img = self.renderer.render(world_T_base, others, self.rng, post=self.effects)
         if self.lens is not None:
             img = self.lens.apply(img)
-        if self.frame_factors is not None:  # skew, glare, lens dirt (sim/frame_factors.py)
-            img = self.frame_factors.apply(img, t_ns, world_T_base)
+        if self.frame_factors is not None:  # dust, skew, glare, lens dirt
+            img = self.frame_factors.apply(img, t_ns, world_T_base, others)
         if self.cfg.raw:
             frame, topic = encode_raw(img, t_ns), TOPIC_IMAGE_RAW
         else:

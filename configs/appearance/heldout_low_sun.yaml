@@ -10,3 +10,16 @@ tree_shadows:
   height_m: [2.0, 6.0]
   crown_radius_m: [0.5, 1.5]
 sun_elevation_deg: [5.0, 12.0]
+# (issue 20, second part) the evening sun in the lens: glare, and dust behind the leading car (no
+# training family shows either), autumn leaves on a dry track
+glare:
+  strength: 0.8
+  within_deg: 45.0
+leaves:
+  per_m2: 3.0
+wet_dry:
+  dry_cover: 0.2
+edges:
+  grass_m: 0.3
+dust:
+  opacity: 0.6

@@ -13,3 +13,14 @@ puddles:
 tree_shadows:
   per_100m: 25.0
 sun_elevation_deg: [25.0, 50.0]
+# (issue 20, second part) wet patches as well, under the hard shadows (the training family with
+# wet patches is overcast: no hard shadows), drops on the lens, a slower readout than in training
+wet_dry:
+  wet_cover: 0.4
+gravel:
+  stones_per_m2: 2.0
+lens_dirt:
+  blobs: 5
+  darken: [0.0, 0.2]
+rolling_shutter:
+  readout_s: 0.03

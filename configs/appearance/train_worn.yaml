@@ -9,3 +9,20 @@ tyre_tracks:
   passes: 3
 puddles:
   per_100m: 5.0
+# (issue 20, second part) an overcast day after the rain: wet patches, gravel washed onto the
+# surface, grass at the edges, drops on the lens; a slow rolling shutter
+overcast: 0.7
+wet_dry:
+  wet_cover: 0.3
+  scale_m: 4.0
+gravel:
+  cover: 0.12
+  stones_per_m2: 2.0
+edges:
+  grass_m: 0.25
+  dirt_m: 0.3
+lens_dirt:
+  blobs: 4
+  darken: [0.0, 0.15]
+rolling_shutter:
+  readout_s: 0.02

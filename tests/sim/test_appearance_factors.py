@@ -12,12 +12,13 @@ import cv2
 import numpy as np
 import pytest
 
-from twopoint.camera import CameraModel
+from twopoint.camera import CameraModel, project_world_points
 from twopoint.config import compose
 from twopoint.errors import TwopointError
 from twopoint.poses import planar_matrix
 from twopoint.sim.appearance import (
     AppearanceConfig,
+    DustConfig,
     EdgesConfig,
     GlareConfig,
     GravelConfig,
@@ -152,10 +153,10 @@ def test_overcast_takes_the_hard_shadows_contrast_away() -> None:
     assert over.ambient == pytest.approx(0.95) and over.cloud_cover == pytest.approx(1.0)
 
 
-def _frame(cfg: AppearanceConfig = AppearanceConfig(), s_m: float = 10.0, light: Lighting = LIGHT):
-    xy = TRACK.position(s_m)
-    pose = planar_matrix(float(xy[0]), float(xy[1]), float(TRACK.heading(s_m)))
-    r = CameraRenderer(TRACK, CAM, light, seed=2, texture_ppm=PPM, appearance=cfg)
+def _frame(s_m: float = 10.0, light: Lighting = LIGHT) -> tuple[np.ndarray, np.ndarray]:
+    """A clean frame (with its sensor noise) at ``s_m`` and its pose."""
+    pose = _pose_at(s_m)
+    r = CameraRenderer(TRACK, CAM, light, seed=2, texture_ppm=PPM)
     return r.render(pose, [], np.random.default_rng(0)), pose
 
 
@@ -291,3 +292,45 @@ def test_bad_settings_of_the_new_factors_are_refused_naming_the_key(
 ) -> None:
     with pytest.raises(TwopointError, match=f"camera.appearance.{key}"):
         check(cfg)
+
+
+def test_dust_trails_a_fast_leading_car_and_none_behind_a_slow_one() -> None:
+    s, ahead_m, dt_ns = 8.0, 3.0, 25_000_000
+    cfg = AppearanceConfig(dust=DustConfig(opacity=0.8, from_mps=3.0, full_mps=8.0))
+    r = CameraRenderer(TRACK, CAM, LIGHT, seed=2, texture_ppm=PPM, noise_std=0.0)
+    me = _pose_at(s)
+    frames = {}
+    for v_mps in (2.0, 10.0):
+        ff = FrameFactors(cfg, CAM, LIGHT, np.random.default_rng(5))
+        lead0, lead1 = _pose_at(s + ahead_m), _pose_at(s + ahead_m + v_mps * dt_ns * 1e-9)
+        img = r.render(me, [lead1], None)
+        ff.apply(r.render(me, [lead0], None), 0, me, [lead0])  # the frame before: the speed
+        frames[v_mps] = (img, ff.apply(img.copy(), dt_ns, me, [lead1]), ff)
+    img, out, _ = frames[2.0]
+    assert np.array_equal(img, out)  # below from_mps: no dust
+    img, out, ff = frames[10.0]
+    assert ff.dust is not None and len(ff.dust.last_boxes) == 1
+    rows, cols = ff.dust.last_boxes[0]
+    box = np.zeros(img.shape[:2], bool)
+    box[rows, cols] = True
+    assert np.array_equal(out[~box], img[~box])  # outside the cloud's box: byte for byte
+    a, b = out.astype(float), img.astype(float)
+    moved = np.abs(a - b).sum(axis=2) > 6
+    assert moved.sum() > 100
+    # towards the dust's colour, and the cloud about the car: its rear is nearer the camera
+    dust = ff.dust.colour_bgr
+    assert (
+        np.linalg.norm(a[moved] - dust, axis=1).mean()
+        < np.linalg.norm(b[moved] - dust, axis=1).mean()
+    )
+    uv, _ = project_world_points(CAM, me, _pose_at(s + ahead_m)[:3, 3][None])
+    v_rows, u_cols = np.nonzero(moved)
+    assert abs(np.median(u_cols) - uv[0, 0]) < 25
+    again = FrameFactors(cfg, CAM, LIGHT, np.random.default_rng(5))
+    again.apply(r.render(me, [_pose_at(s + ahead_m)], None), 0, me, [_pose_at(s + ahead_m)])
+    assert np.array_equal(again.apply(img.copy(), dt_ns, me, [lead1]), out)  # seeded
+
+
+def _pose_at(s_m: float) -> np.ndarray:
+    xy = TRACK.position(s_m)
+    return planar_matrix(float(xy[0]), float(xy[1]), float(TRACK.heading(s_m)))
