@@ -148,8 +148,8 @@ class DustConfig:
     speed: that between consecutive frames)."""
 
     opacity: float = 0.0  # the cloud's peak opacity at full speed (0: none)
-    from_mps: float = 3.0  # no dust below this speed
-    full_mps: float = 8.0  # full opacity from this speed
+    from_mps: float = 1.5  # no dust below this speed
+    full_mps: float = 4.0  # full opacity from this speed (the scenarios drive 3-4 m/s)
     length_m: float = 1.5  # the trail behind the car's rear
     puffs: int = 6  # soft Gaussian puffs along the trail, jittered per frame
 

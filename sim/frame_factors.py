@@ -157,14 +157,15 @@ class LensDirt:
 
 
 DUST_BGR = np.array([112.0, 142.0, 170.0])  # dry brown dust, before the light's gains
-DUST_NEAR_M = 0.2  # puffs nearer the camera than this are not drawn
+DUST_NEAR_M = 0.8  # puffs fade in from this depth (m) to 1 m further: none on the lens itself
 
 
 class Dust:
     """Behind each other car moving faster than ``from_mps``: ``puffs`` Gaussian puffs along
-    ``length_m`` behind its rear, rising (0.08 to 0.38 m) and spreading (radius 0.15 to 0.5 m)
-    with the distance, jittered per frame (0.08 m std), of opacity ``opacity`` times the speed's
-    share of (from_mps, full_mps), thinning along the trail. Their opacity is summed on a grid of
+    ``length_m`` behind its rear, rising (0.05 to 0.25 m) and spreading (radius, 2 std, 0.1 to
+    0.35 m) with the distance, jittered per frame (0.05 m std), of opacity ``opacity`` times the
+    speed's share of (from_mps, full_mps), thinning along the trail and fading in with the depth
+    from ``DUST_NEAR_M`` (a follower close behind drives through the trail, not into a wall). Their opacity is summed on a grid of
     a quarter of the frame's resolution over the box they cover and upsampled; the box is blended
     towards the dust's colour (lit by the run's light); pixels outside it are untouched."""
 
@@ -178,9 +179,9 @@ class Dust:
         self._prev: tuple[int, list[tuple[float, float]]] | None = None
         t = (np.arange(cfg.puffs) + 0.5) / cfg.puffs
         x = BODY_BOX_MIN_BASE_M[0] - t * cfg.length_m
-        z = -AXLE_HEIGHT_M + 0.08 + 0.3 * t
+        z = -AXLE_HEIGHT_M + 0.05 + 0.2 * t
         self._trail = np.c_[x, np.zeros_like(x), z]  # base_link of the car, (puffs, 3)
-        self._radius_m = 0.15 + 0.35 * t
+        self._sigma_m = 0.5 * (0.1 + 0.25 * t)
         self._weight = 1.0 - 0.6 * t
         self.last_boxes: list[tuple[slice, slice]] = []  # the boxes drawn in the last frame
 
@@ -202,7 +203,7 @@ class Dust:
         self.last_boxes = []
         for pose, v in zip(others, self.speeds(t_ns, others), strict=True):
             share = min(max((v - cfg.from_mps) / (cfg.full_mps - cfg.from_mps), 0.0), 1.0)
-            jitter = self.rng.normal(0.0, 0.08, self._trail.shape)  # drawn whatever the speed
+            jitter = self.rng.normal(0.0, 0.05, self._trail.shape)  # drawn whatever the speed
             if share > 0.0:
                 self._cloud(img, world_T_base, flatten(pose), self._trail + jitter, share)
         return img
@@ -222,14 +223,15 @@ class Dust:
         if not keep.any():
             return
         uv, z = uv[keep], z[keep]
-        r_px = cam.fx * self._radius_m[keep] / z
-        weight = self._weight[keep] * (self.cfg.opacity * share)
+        r_px = cam.fx * self._sigma_m[keep] / z  # a puff's std in pixels
+        fade = np.clip(z - DUST_NEAR_M, 0.0, 1.0)
+        weight = self._weight[keep] * fade * (self.cfg.opacity * share)
         W, H = cam.width, cam.height
         c = self.CELL_PX
-        x0 = int(max(0, np.floor(np.min(uv[:, 0] - 2.5 * r_px) / c) * c))
-        y0 = int(max(0, np.floor(np.min(uv[:, 1] - 2.5 * r_px) / c) * c))
-        x1 = int(min(W, np.ceil(np.max(uv[:, 0] + 2.5 * r_px))))
-        y1 = int(min(H, np.ceil(np.max(uv[:, 1] + 2.5 * r_px))))
+        x0 = int(max(0, np.floor(np.min(uv[:, 0] - 3.0 * r_px) / c) * c))
+        y0 = int(max(0, np.floor(np.min(uv[:, 1] - 3.0 * r_px) / c) * c))
+        x1 = int(min(W, np.ceil(np.max(uv[:, 0] + 3.0 * r_px))))
+        y1 = int(min(H, np.ceil(np.max(uv[:, 1] + 3.0 * r_px))))
         if x1 - x0 < c or y1 - y0 < c:
             return
         gx = (x0 + c * np.arange((x1 - x0 + c - 1) // c) + (c - 1) / 2.0)[None, :, None]
