@@ -3,7 +3,7 @@ rendered through the nominal camera in each family, one row per family, one colu
 last: the pose of the track that heads nearest the run's sun, where glare shows), the frame
 factors (lens dirt, glare, rolling shutter at the yaw rate of 8 m/s along the track) applied as
 the camera applies them; and what each family costs: the ground texture's build (once per run)
-and a 640 x 512 frame with its frame factors (per frame, one OpenCV thread). The simulator's real-time factor in a family: ``bench_sim.py
+and a 640 x 512 frame with its frame factors, and those alone (per frame, one OpenCV thread). The simulator's real-time factor in a family: ``bench_sim.py
 --appearance <family>``.
 
     python benchmarks/appearance_sheet.py --track paper_oval --out appearance_sheet.png \
@@ -95,26 +95,33 @@ def main() -> None:
         rows.append(row)
         rng = np.random.default_rng(0)
         dt_ns = round(1e9 * float(stations[1] - stations[0]) / speed_mps)
-        t0 = time.perf_counter()
+        render_s = factor_s = 0.0
         for k, s in enumerate(stations[: a.frames]):
-            _frame(renderers["full"], factors["full"], _pose(track, float(s)), k * dt_ns, rng)
-        frame_ms = 1e3 * (time.perf_counter() - t0) / a.frames
+            T = _pose(track, float(s))
+            t0 = time.perf_counter()
+            img = renderers["full"].render(T, [], rng)
+            t1 = time.perf_counter()
+            if factors["full"] is not None:
+                factors["full"].apply(img, k * dt_ns, T)
+            render_s, factor_s = render_s + t1 - t0, factor_s + time.perf_counter() - t1
+        frame_ms = 1e3 * (render_s + factor_s) / a.frames
         table.append(
             {
                 "family": name,
                 "sun_elevation_deg": round(float(np.degrees(light.sun_elevation_rad)), 1),
                 "texture_build_s": round(build_s, 2),
                 "frame_ms": round(frame_ms, 2),
+                "frame_factors_ms": round(1e3 * factor_s / a.frames, 2),
             }
         )
     a.out.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(a.out), np.concatenate(rows, axis=0), [cv2.IMWRITE_JPEG_QUALITY, 80])
-    head = f"{'family':24s} {'sun deg':>8s} {'texture s':>10s} {'frame ms':>9s}"
+    head = f"{'family':24s} {'sun deg':>8s} {'texture s':>10s} {'frame ms':>9s} {'factors':>8s}"
     print(head)
     for r in table:
         print(
             f"{r['family']:24s} {r['sun_elevation_deg']:8.1f} {r['texture_build_s']:10.2f} "
-            f"{r['frame_ms']:9.2f}"
+            f"{r['frame_ms']:9.2f} {r['frame_factors_ms']:8.2f}"
         )
     print(f"wrote {a.out}")
     if a.json is not None:

@@ -165,17 +165,20 @@ class Dust:
     ``length_m`` behind its rear, rising (0.05 to 0.25 m) and spreading (radius, 2 std, 0.1 to
     0.35 m) with the distance, jittered per frame (0.05 m std), of opacity ``opacity`` times the
     speed's share of (from_mps, full_mps), thinning along the trail and fading in with the depth
-    from ``DUST_NEAR_M`` (a follower close behind drives through the trail, not into a wall). Their opacity is summed on a grid of
-    a quarter of the frame's resolution over the box they cover and upsampled; the box is blended
-    towards the dust's colour (lit by the run's light); pixels outside it are untouched."""
+    from ``DUST_NEAR_M`` (a follower close behind drives through the trail, not into a wall).
+    Their opacity is summed on a grid of 8 px cells over the box they cover and upsampled; the
+    box is blended towards the dust's colour (lit by the run's light) in saturating uint8
+    arithmetic; pixels outside it are untouched."""
 
-    CELL_PX = 4
+    CELL_PX = 8
 
     def __init__(
         self, cfg: DustConfig, camera: CameraModel, lighting: Lighting, rng: np.random.Generator
     ) -> None:
         self.cfg, self.camera, self.rng = cfg, camera, rng
         self.colour_bgr = np.clip(DUST_BGR * lighting.channel_gain, 0.0, 255.0)
+        self._dust_img = np.empty((camera.height, camera.width, 3), np.uint8)
+        self._dust_img[:] = np.round(self.colour_bgr).astype(np.uint8)
         self._prev: tuple[int, list[tuple[float, float]]] | None = None
         t = (np.arange(cfg.puffs) + 0.5) / cfg.puffs
         x = BODY_BOX_MIN_BASE_M[0] - t * cfg.length_m
@@ -228,24 +231,33 @@ class Dust:
         weight = self._weight[keep] * fade * (self.cfg.opacity * share)
         W, H = cam.width, cam.height
         c = self.CELL_PX
-        x0 = int(max(0, np.floor(np.min(uv[:, 0] - 3.0 * r_px) / c) * c))
-        y0 = int(max(0, np.floor(np.min(uv[:, 1] - 3.0 * r_px) / c) * c))
-        x1 = int(min(W, np.ceil(np.max(uv[:, 0] + 3.0 * r_px))))
-        y1 = int(min(H, np.ceil(np.max(uv[:, 1] + 3.0 * r_px))))
+        reach = 2.5 * r_px
+        x0 = int(max(0, np.floor(np.min(uv[:, 0] - reach) / c) * c))
+        y0 = int(max(0, np.floor(np.min(uv[:, 1] - reach) / c) * c))
+        x1 = int(min(W, np.ceil(np.max(uv[:, 0] + reach))))
+        y1 = int(min(H, np.ceil(np.max(uv[:, 1] + reach))))
         if x1 - x0 < c or y1 - y0 < c:
             return
-        gx = (x0 + c * np.arange((x1 - x0 + c - 1) // c) + (c - 1) / 2.0)[None, :, None]
-        gy = (y0 + c * np.arange((y1 - y0 + c - 1) // c) + (c - 1) / 2.0)[:, None, None]
-        d2 = (gx - uv[:, 0]) ** 2 + (gy - uv[:, 1]) ** 2  # (rows, cols, puffs)
-        alpha = np.clip((weight * np.exp(-0.5 * d2 / r_px**2)).sum(axis=2), 0.0, 0.95)
-        alpha = cv2.resize(
-            alpha.astype(np.float32), (x1 - x0, y1 - y0), interpolation=cv2.INTER_LINEAR
+        f32 = np.float32
+        gx = (x0 + c * np.arange((x1 - x0 + c - 1) // c, dtype=f32) + (c - 1) / 2.0)[None, :, None]
+        gy = (y0 + c * np.arange((y1 - y0 + c - 1) // c, dtype=f32) + (c - 1) / 2.0)[:, None, None]
+        u, v = uv[:, 0].astype(f32), uv[:, 1].astype(f32)
+        d2 = (gx - u) ** 2 + (gy - v) ** 2  # (rows, cols, puffs)
+        d2 *= (-0.5 / r_px**2).astype(f32)
+        alpha = (weight.astype(f32) * np.exp(d2)).sum(axis=2)
+        np.clip(alpha, 0.0, 0.95, out=alpha)
+        a8 = cv2.resize(
+            cv2.convertScaleAbs(alpha, alpha=255.0),
+            (x1 - x0, y1 - y0),
+            interpolation=cv2.INTER_LINEAR,
         )
+        a3 = cv2.merge([a8, a8, a8])
         rows, cols = slice(y0, y1), slice(x0, x1)
-        roi = img[rows, cols]
-        dust = np.empty_like(roi)
-        dust[:] = np.round(self.colour_bgr).astype(np.uint8)
-        img[rows, cols] = cv2.blendLinear(roi, dust, 1.0 - alpha, alpha)
+        roi, dust = img[rows, cols], self._dust_img[rows, cols]
+        # roi + alpha (dust - roi), in saturating uint8: the two signs apart
+        up = cv2.multiply(cv2.subtract(dust, roi), a3, scale=1.0 / 255.0)
+        down = cv2.multiply(cv2.subtract(roi, dust), a3, scale=1.0 / 255.0)
+        img[rows, cols] = cv2.subtract(cv2.add(roi, up), down)
         self.last_boxes.append((rows, cols))
 
 
