@@ -1,9 +1,14 @@
-"""How the track looks beyond its clean dirt: worn tyre tracks, puddles, the shadows of trees.
+"""How the track looks beyond its clean dirt: worn tyre tracks, puddles, the shadows of trees,
+ragged grassy edges, gravel, leaves, wet and dry patches, overcast, lens dirt, glare, a rolling
+shutter, dust behind the other cars.
 
-The settings of each factor and of a family. Each factor is baked into the ground texture
-(``sim/ground_factors.py``, called by ``sim/texture.py``) after the run's light, so it costs no
-frame time, and each is drawn from its own generator (``CameraSensor``'s last streams): with every
-factor off the texture is byte for byte as without them.
+The settings of each factor and of a family. The ground factors are baked into the ground
+texture (``sim/ground_factors.py``, called by ``sim/texture.py``) after the run's light, so they
+cost no frame time; overcast moves the run's light (:func:`apply_to_lighting`); the frame factors
+(lens dirt, glare, rolling shutter, dust) are applied to the finished frame by the camera
+(``sim/frame_factors.py``). Each is drawn from its own generator (``CameraSensor``'s last
+streams, the newer spawned after the older): with every factor off the texture and the frame
+are byte for byte as without them.
 A named set of factors is a *family* (``configs/appearance/<family>.yaml``, ``appearance=<family>``
 on ``simulate`` and ``drive``); the held-out families' names begin with ``heldout_``
 (docs/appearance.md).

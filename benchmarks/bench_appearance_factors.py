@@ -1,8 +1,11 @@
-"""What each frame factor of the appearance (sim/frame_factors.py) costs on a 640 x 512 frame,
-one OpenCV thread: the rolling shutter while turning, the glare with the sun in view, the lens
-dirt, the dust behind a leading car 3 m ahead at 4 m/s (to and fro); each alone, then all together.
+"""What each appearance factor of issue 20's second part costs, one OpenCV thread: a ground
+factor the build of paper_oval's ground texture (50 texels/m, once per run) with it alone against
+the clean build; a frame factor (sim/frame_factors.py) a 640 x 512 frame: the rolling shutter
+while turning, the glare with the sun in view, the lens dirt, the dust behind a leading car 3 m
+ahead at 4 m/s (to and fro); each alone, then all four.
 
-    taskset -c 1 python benchmarks/bench_frame_factors.py --json benchmarks/results/frame_factors.json
+    taskset -c 1 python benchmarks/bench_appearance_factors.py \
+        --json benchmarks/results/appearance_factors.json
 """
 
 from __future__ import annotations
@@ -23,13 +26,18 @@ from twopoint.poses import planar_matrix
 from twopoint.sim.appearance import (
     AppearanceConfig,
     DustConfig,
+    EdgesConfig,
     GlareConfig,
+    GravelConfig,
+    LeavesConfig,
     LensDirtConfig,
     RollingShutterConfig,
+    WetDryConfig,
 )
 from twopoint.sim.frame_factors import FrameFactors
 from twopoint.sim.lighting import Lighting
 from twopoint.sim.render import CameraRenderer
+from twopoint.sim.texture import build_ground_texture
 from twopoint.sim.tracks import load_track
 
 DT_NS = 25_000_000  # 40 Hz
@@ -38,10 +46,33 @@ DT_NS = 25_000_000  # 40 Hz
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=400)
+    ap.add_argument("--builds", type=int, default=3, help="texture builds per row (fastest kept)")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args()
     cv2.setNumThreads(1)
     track = load_track("paper_oval")
+    ground = {
+        "clean": AppearanceConfig(),
+        "edges (grass 0.4 m, dirt 0.4 m)": AppearanceConfig(
+            edges=EdgesConfig(grass_m=0.4, dirt_m=0.4)
+        ),
+        "wet_dry (0.3 / 0.2)": AppearanceConfig(wet_dry=WetDryConfig(wet_cover=0.3, dry_cover=0.2)),
+        "gravel (cover 0.12, 2 stones/m2)": AppearanceConfig(
+            gravel=GravelConfig(cover=0.12, stones_per_m2=2.0)
+        ),
+        "leaves (3/m2)": AppearanceConfig(leaves=LeavesConfig(per_m2=3.0)),
+    }
+    builds = []
+    for name, cfg in ground.items():
+        best = math.inf
+        for _ in range(a.builds):
+            t0 = time.perf_counter()
+            build_ground_texture(
+                track, Lighting(), 0, appearance=cfg, appearance_rng=np.random.default_rng(1)
+            )
+            best = min(best, time.perf_counter() - t0)
+        builds.append({"ground": name, "texture_build_s": round(best, 3)})
+        print(f"{name:34s} {best:7.3f} s")
     cam = CameraModel.autorally()
     s0 = 10.0
 
@@ -80,12 +111,14 @@ def main() -> None:
             if k > 0:  # the first frame has no rate yet
                 elapsed += time.perf_counter() - t0
         rows.append({"factor": name, "ms": round(1e3 * elapsed / a.frames, 3)})
-        print(f"{name:22s} {rows[-1]['ms']:7.3f} ms")
+        print(f"{name:34s} {rows[-1]['ms']:7.3f} ms")
     if a.json is not None:
         meta = {"frames": a.frames, "size": [cam.width, cam.height]}
         meta |= {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
         meta["load_average_1min"] = os.getloadavg()[0]
-        a.json.write_text(json.dumps({"meta": meta, "factors": rows}, indent=1) + "\n")
+        a.json.write_text(
+            json.dumps({"meta": meta, "ground": builds, "frame": rows}, indent=1) + "\n"
+        )
         print(f"wrote {a.json}")
 
 
