@@ -306,7 +306,7 @@ class FrameFactors:
         (``others``: the other cars' poses, as the renderer drew them)."""
         w = self.yaw_rate(t_ns, world_T_base)
         if self.dust is not None:
-            img = self.dust.apply(img, t_ns, world_T_base, list(others or []))
+            img = self.dust.apply(img, t_ns, world_T_base, [] if others is None else list(others))
         if self.shutter is not None:
             img = self.shutter.apply(img, w)
         if self.glare is not None:

@@ -334,3 +334,32 @@ def test_dust_trails_a_fast_leading_car_and_none_behind_a_slow_one() -> None:
 def _pose_at(s_m: float) -> np.ndarray:
     xy = TRACK.position(s_m)
     return planar_matrix(float(xy[0]), float(xy[1]), float(TRACK.heading(s_m)))
+
+
+@pytest.mark.parametrize(
+    "factor",
+    [
+        {"edges": EdgesConfig(grass_m=0.5, dirt_m=0.4)},
+        {"gravel": GravelConfig(cover=0.3, stones_per_m2=5.0)},
+        {"leaves": LeavesConfig(per_m2=5.0)},
+        {"wet_dry": WetDryConfig(wet_cover=0.4, dry_cover=0.3, scale_m=2.0)},
+    ],
+    ids=lambda f: next(iter(f)),
+)
+def test_each_ground_factor_shows_in_the_frame_below_the_horizon_only(
+    factor: dict[str, object],
+) -> None:
+    """Frames along the track, with the factor and without: the sky and the tree line are the
+    same, the ground differs; the ragged edges leave the near middle of the surface alone."""
+    frames = {}
+    for name, cfg in (("off", AppearanceConfig()), ("on", AppearanceConfig(**factor))):  # type: ignore[arg-type]
+        r = CameraRenderer(
+            TRACK, CAM, LIGHT, seed=2, noise_std=0.0, texture_ppm=PPM, appearance=cfg,
+            appearance_rng=np.random.default_rng(1),
+        )  # fmt: skip
+        frames[name] = np.stack([r.render(_pose_at(s), [], None) for s in (5.0, 25.0, 45.0)])
+    diff = np.abs(frames["on"].astype(int) - frames["off"].astype(int)).sum(axis=3)
+    assert diff[:, :40].max() == 0  # above the horizon: byte for byte
+    assert (diff[:, 70:] > 6).mean() > 0.01  # the ground: the factor shows
+    if "edges" in factor:  # the surface's middle ahead: the lane, untouched
+        assert diff[:, 100:, 64:96].max() == 0
