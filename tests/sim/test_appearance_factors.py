@@ -151,6 +151,13 @@ def test_overcast_takes_the_hard_shadows_contrast_away() -> None:
     assert ratios[1.0] > 0.93  # under overcast at most 0.9 x (1 - 0.95) of the light
     over = apply_to_lighting(LIGHT, AppearanceConfig(overcast=1.0), np.random.default_rng(0))
     assert over.ambient == pytest.approx(0.95) and over.cloud_cover == pytest.approx(1.0)
+    # in the frame: a grey sky (blue no longer above red) and a darker exposure
+    clear, _ = _frame(light=LIGHT)
+    grey, _ = _frame(light=over)
+    sky_c, sky_g = clear[:30].reshape(-1, 3).astype(float), grey[:30].reshape(-1, 3).astype(float)
+    assert np.mean(sky_c[:, 0] - sky_c[:, 2]) > 30.0
+    assert abs(np.mean(sky_g[:, 0] - sky_g[:, 2])) < 0.3 * np.mean(sky_c[:, 0] - sky_c[:, 2])
+    assert grey[70:].mean() < clear[70:].mean()
 
 
 def _frame(s_m: float = 10.0, light: Lighting = LIGHT) -> tuple[np.ndarray, np.ndarray]:
