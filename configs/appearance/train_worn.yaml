@@ -9,8 +9,9 @@ tyre_tracks:
   passes: 3
 puddles:
   per_100m: 5.0
-# (issue 20, second part) an overcast day after the rain: wet patches, gravel washed onto the
-# surface, grass at the edges, drops on the lens; a slow rolling shutter
+# (issue 20, second part) an overcast day after the rain (hard shadows keep about a fifth of
+# their depth): wet patches, gravel washed onto the surface, grass at the edges, drops on the
+# lens; a slow rolling shutter
 overcast: 0.7
 wet_dry:
   wet_cover: 0.3
