@@ -14,8 +14,8 @@ tree_shadows:
   per_100m: 25.0
 sun_elevation_deg: [25.0, 50.0]
 # (issue 20, second part) wet patches as well, under the hard shadows (the training family with
-# wet patches is overcast 0.7: its shadows keep about a fifth of their depth), drops on the lens, a
-# slower readout than in training
+# wet patches is overcast 0.7: a shadow there blocks 10-23 % of the light, not 20-65 %), drops on
+# the lens, a slower readout than in training
 wet_dry:
   wet_cover: 0.4
 gravel:

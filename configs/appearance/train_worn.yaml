@@ -9,8 +9,8 @@ tyre_tracks:
   passes: 3
 puddles:
   per_100m: 5.0
-# (issue 20, second part) an overcast day after the rain (hard shadows keep about a fifth of
-# their depth): wet patches, gravel washed onto the surface, grass at the edges, drops on the
+# (issue 20, second part) an overcast day after the rain (a shadow blocks 10-23 % of the light,
+# not 20-65 %): wet patches, gravel washed onto the surface, grass at the edges, drops on the
 # lens; a slow rolling shutter
 overcast: 0.7
 wet_dry:
