@@ -370,3 +370,23 @@ def test_each_ground_factor_shows_in_the_frame_below_the_horizon_only(
     assert (diff[:, 70:] > 6).mean() > 0.01  # the ground: the factor shows
     if "edges" in factor:  # the surface's middle ahead: the lane, untouched
         assert diff[:, 100:, 64:96].max() == 0
+
+
+def test_the_held_out_families_show_what_training_never_does() -> None:
+    """Glare and dust only in held-out families; wet ground under hard shadows (overcast below
+    0.5) only in held-out ones too."""
+    from twopoint.sim.appearance import family_names, load_family
+
+    def wet_under_hard_shadows(c: AppearanceConfig) -> bool:
+        wet = c.puddles.per_100m > 0 or c.wet_dry.wet_cover > 0
+        return wet and c.tree_shadows.per_100m > 0 and c.overcast < 0.5
+
+    families = {n: load_family(n) for n in family_names()}
+    training = [c for n, c in families.items() if n.startswith("train_")]
+    held = [c for n, c in families.items() if n.startswith("heldout_")]
+    assert training and held
+    for c in training:
+        assert c.glare.strength == 0.0 and c.dust.opacity == 0.0, c.family
+        assert not wet_under_hard_shadows(c), c.family
+    assert any(c.glare.strength > 0 and c.dust.opacity > 0 for c in held)
+    assert any(wet_under_hard_shadows(c) for c in held)
