@@ -41,7 +41,7 @@ from twopoint.control.prediction import PoseReading
 from twopoint.control.stack import CarStack, FeatureSource
 from twopoint.errors import TwopointError
 from twopoint.poses import odometry_pose, planar_of, quat_from_yaw
-from twopoint.sim.car_identity import truth_record, world_car
+from twopoint.sim.car_identity import add_distractors, truth_record, world_car
 from twopoint.sim.rig import CarRig, InitialState
 from twopoint.sim.scenario import Car, build_cars
 from twopoint.sim.terrain import Ground
@@ -235,6 +235,7 @@ def run_loop(
             steering_gain=identity.steering_gain,
         )
     truth = truth_record(identity, world, rig.drawn_actuation)
+    add_distractors(truth, world, rig.camera)  # evaluation only, as the rest of truth
     gt_to_car = cfg.ground_truth_to_car or cfg.pose_source == "ground_truth"
     L = true_track.length_m
     t_max = (

@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from twopoint.errors import TwopointError
+from twopoint.sim.distractors import DistractorsConfig
+from twopoint.sim.distractors import check as check_distractors
 from twopoint.sim.lighting import Lighting
 
 
@@ -74,6 +76,8 @@ class AppearanceConfig:
     puddles: PuddlesConfig = field(default_factory=PuddlesConfig)
     tree_shadows: TreeShadowsConfig = field(default_factory=TreeShadowsConfig)
     sun_elevation_deg: list[float] = field(default_factory=list)
+    # objects beside the track, drawn in the frame (not the ground): sim/distractors.py
+    distractors: DistractorsConfig = field(default_factory=DistractorsConfig)
 
 
 def any_factor(cfg: AppearanceConfig | None) -> bool:
@@ -109,6 +113,7 @@ def check(cfg: AppearanceConfig) -> None:
         span("sun_elevation_deg", cfg.sun_elevation_deg, 1.0)
         if cfg.sun_elevation_deg[1] > 90.0:
             raise TwopointError(f"{pre}.sun_elevation_deg: at most 90")
+    check_distractors(cfg.distractors, f"{pre}.distractors")
 
 
 def apply_to_lighting(

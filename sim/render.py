@@ -5,7 +5,8 @@ perspective warp of a top-down world texture (a homography image <- world plane)
 bands that sample coarser pyramid levels towards the horizon; the sky is a cylindrical panorama
 indexed by azimuth and elevation; other cars are boxes (sim/car_model.py) filled with
 cv2.fillConvexPoly after back-face culling and clipping against the near plane, far to near, over a
-soft contact shadow. Per-frame Gaussian sensor noise is added from a seeded bank of noise images at
+soft contact shadow; the distractors beside the track (sim/distractors.py) are drawn with them,
+after the same culling, in one far-to-near order. Per-frame Gaussian sensor noise is added from a seeded bank of noise images at
 random offsets. The camera model (intrinsics, mount) is :class:`twopoint.camera.CameraModel`.
 
 Poses with roll and pitch (uneven ground, sim/terrain.py) render in 6-DoF with one approximation:
@@ -46,6 +47,7 @@ from twopoint.errors import TwopointError
 from twopoint.poses import flatten
 from twopoint.sim.appearance import AppearanceConfig
 from twopoint.sim.car_model import NEAR_M, CarMesh, car_parts, clip_near
+from twopoint.sim.distractors import Distractor, DistractorScene
 from twopoint.sim.lighting import Lighting
 from twopoint.sim.texture import build_ground_texture, build_sky_panorama
 from twopoint.track import Track
@@ -57,7 +59,9 @@ class CameraRenderer:
     ``render(world_T_base, others, rng)`` returns a uint8 BGR (height, width, 3) frame; ``others``
     are world_T_base poses of other cars (drawn as boxes), ``rng`` draws the sensor noise.
     ``cloud_shadows`` > 0 bakes the clouds' shadows into the ground, drawn from ``shadow_rng``;
-    ``appearance`` the family's factors (sim/appearance.py), drawn from ``appearance_rng``.
+    ``appearance`` the family's factors (sim/appearance.py), drawn from ``appearance_rng``;
+    ``distractors`` the static objects beside the track (sim/distractors.py), drawn within
+    ``distractor_range_m`` of the camera.
     """
 
     NOISE_BANK = 4
@@ -79,6 +83,8 @@ class CameraRenderer:
         shadow_rng: np.random.Generator | None = None,
         appearance: AppearanceConfig | None = None,
         appearance_rng: np.random.Generator | None = None,
+        distractors: Sequence[Distractor] = (),
+        distractor_range_m: float = 80.0,
     ) -> None:
         self.track = track
         self.camera = camera
@@ -118,6 +124,12 @@ class CameraRenderer:
         self._build_sky(R, Kinv)
         self._build_noise()
         self._mesh = CarMesh.build(car_parts(car_bgr))
+        self._scene = (
+            DistractorScene(list(distractors), self.lighting, distractor_range_m)
+            if len(distractors)
+            else None
+        )
+        self._planes = _frustum_planes(camera)
 
     # ----- precomputation ---------------------------------------------------------------------
     def _ground_bands(
@@ -272,8 +284,8 @@ class CameraRenderer:
             c_T_w = np.linalg.inv(T @ self.camera.base_T_cam)
             self._draw_sky(out, T, post)
             self._draw_ground(out, c_T_w, post=post)
-        if others is not None and len(others):
-            self._draw_cars(out, c_T_w, others, post)
+        if (others is not None and len(others)) or self._scene is not None:
+            self._draw_cars(out, c_T_w, others if others is not None else (), post)
         if self._noise:
             pos, neg = self._noise[int(rng.integers(len(self._noise)))]
             dy, dx = (int(k) for k in rng.integers(0, self.NOISE_PAD, 2))
@@ -513,7 +525,12 @@ class CameraRenderer:
         quad = np.array(
             [[lo[0], lo[1], g], [hi[0], lo[1], g], [hi[0], hi[1], g], [lo[0], hi[1], g]]
         )
-        poly = clip_near(quad @ c_T_car[:3, :3].T + c_T_car[:3, 3], NEAR_M)
+        self._draw_shadow_poly(out, quad @ c_T_car[:3, :3].T + c_T_car[:3, 3])
+
+    def _draw_shadow_poly(self, out: np.ndarray, quad_cam: np.ndarray) -> None:
+        """Darken the ground inside the polygon ``quad_cam`` (optical frame, on the ground),
+        soft edge."""
+        poly = clip_near(quad_cam, NEAR_M)
         if len(poly) < 3:
             return
         pts = self._project(poly)
@@ -608,11 +625,67 @@ class CameraRenderer:
                     v = K[1, 1] * centre[1] / centre[2] + K[1, 2]
                 gain = post.gain_at(float(u), float(v))
             cars.append((float(np.linalg.norm(centre)), c_T_car, gain))
-        cars.sort(key=lambda c: -c[0])
-        for _, c_T_car, _ in cars:
-            self._draw_shadow(out, c_T_car)
-        for _, c_T_car, gain in cars:
-            self._draw_car(out, c_T_car, w_R_c, gain)
+        items: list[tuple[float, Any, Any]] = cars
+        if self._scene is not None:
+            items = items + self._distractor_items(c_T_w, post)
+        items.sort(key=lambda c: -c[0])
+        for _, what, _ in items:
+            if isinstance(what, int):
+                solid = self._scene.solids[what]  # type: ignore[union-attr]
+                self._draw_shadow_poly(out, solid.footprint @ c_T_w[:3, :3].T + c_T_w[:3, 3])
+            else:
+                self._draw_shadow(out, what)
+        for _, what, gain in items:
+            if isinstance(what, int):
+                self._draw_distractor(out, c_T_w, what, gain)
+            else:
+                self._draw_car(out, what, w_R_c, gain)
+
+    def _distractor_items(self, c_T_w: np.ndarray, post: Any) -> list[tuple[float, Any, Any]]:
+        """(distance, index, gain) of the distractors in view (sphere against the frustum)."""
+        scene = self._scene
+        assert scene is not None
+        items: list[tuple[float, Any, Any]] = []
+        K = self.camera.K
+        for i in scene.visible(c_T_w, self._planes, NEAR_M):
+            centre = c_T_w[:3, :3] @ scene.centres[i] + c_T_w[:3, 3]
+            gain = None
+            if post is not None:
+                u, v = (K[0, 2], K[1, 2])
+                if centre[2] >= NEAR_M:
+                    u = K[0, 0] * centre[0] / centre[2] + K[0, 2]
+                    v = K[1, 1] * centre[1] / centre[2] + K[1, 2]
+                gain = post.gain_at(float(u), float(v))
+            items.append((float(np.linalg.norm(centre)), int(i), gain))
+        return items
+
+    def _draw_distractor(
+        self, out: np.ndarray, c_T_w: np.ndarray, i: int, gain: np.ndarray | None
+    ) -> None:
+        """Fill distractor ``i``'s camera-facing faces, part by part in painter's order."""
+        scene = self._scene
+        assert scene is not None
+        s = scene.solids[i]
+        R, t = c_T_w[:3, :3], c_T_w[:3, 3]
+        cam_w = -R.T @ t
+        facing = np.einsum("fj,fj->f", s.normals, s.first - cam_w) < 0.0
+        pc = s.faces @ R.T + t  # (F, MAX_VERTS, 3) optical frame
+        in_front = bool(pc[..., 2].min() >= NEAR_M)
+        uv = self._project(pc) if in_front else None
+        bgr = s.bgr if gain is None else np.clip(s.bgr * gain, 0.0, 255.0)
+        for p in scene.draw_order(i, cam_w):
+            for f in np.flatnonzero(facing & (s.part == p)):
+                if uv is not None:
+                    pts = uv[f]
+                else:
+                    poly = clip_near(pc[f], NEAR_M)
+                    if len(poly) < 3:
+                        continue
+                    pts = self._project(poly)
+                c = bgr[f]
+                cv2.fillConvexPoly(
+                    out, pts, (float(c[0]), float(c[1]), float(c[2])), cv2.LINE_AA, 4
+                )
 
 
 def _on_plane(world_T_base: np.ndarray) -> np.ndarray:
@@ -624,6 +697,18 @@ def _on_plane(world_T_base: np.ndarray) -> np.ndarray:
         T[2, 3] = AXLE_HEIGHT_M
         return T
     return flatten(T)
+
+
+def _frustum_planes(camera: CameraModel, margin_px: float = 8.0) -> np.ndarray:
+    """The view frustum's four side planes through the optical centre (4, 3): unit normals
+    pointing out of it, in the optical frame (the image plus ``margin_px`` on every side)."""
+    K, W, H = camera.K, camera.width, camera.height
+    ar = (W + margin_px - K[0, 2]) / K[0, 0]
+    al = (K[0, 2] + margin_px) / K[0, 0]
+    ab = (H + margin_px - K[1, 2]) / K[1, 1]
+    at = (K[1, 2] + margin_px) / K[1, 1]
+    n = np.array([[1.0, 0.0, -ar], [-1.0, 0.0, -al], [0.0, 1.0, -ab], [0.0, -1.0, -at]])
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
 
 
 def _rigid_inverse(T: np.ndarray) -> np.ndarray:

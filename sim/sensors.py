@@ -627,6 +627,7 @@ class CameraSensor:
         self, track: Any, cfg: CameraConfig, rng: np.random.Generator, true_model: Any = None
     ) -> None:
         from twopoint.camera import CameraModel
+        from twopoint.sim.distractors import place
         from twopoint.sim.image_effects import ImageEffects, any_effect
         from twopoint.sim.lens import LensWarp
         from twopoint.sim.lighting import Lighting
@@ -644,7 +645,11 @@ class CameraSensor:
         g_effects, self._g_delay = rng.spawn(2)
         (g_shadow,) = rng.spawn(1)  # after the above, which stay as they were
         g_sun, g_paint = rng.spawn(2)  # the appearance family's (after the above)
+        (g_distract,) = rng.spawn(1)  # the distractors' placement (after the above)
         check_appearance(cfg.appearance)
+        dcfg = cfg.appearance.distractors
+        # the objects beside the track, placed once per run (sim/distractors.py; truth.json)
+        self.distractors = place(track, dcfg, g_distract) if dcfg.per_100m > 0.0 else []
         lighting = apply_to_lighting(Lighting.random(g_light), cfg.appearance, g_sun)
         self.lighting = lighting
         self.renderer = CameraRenderer(
@@ -656,6 +661,8 @@ class CameraSensor:
             shadow_rng=g_shadow,
             appearance=cfg.appearance,
             appearance_rng=g_paint,
+            distractors=self.distractors,
+            distractor_range_m=dcfg.max_range_m,
         )
         self.effects = ImageEffects(cfg, drawn, g_effects) if any_effect(cfg) else None
         lo, hi = (float(v) for v in cfg.latency_s)

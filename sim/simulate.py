@@ -24,7 +24,13 @@ from twopoint.errors import TwopointError
 from twopoint.sim import scenario as sc
 from twopoint.sim.actuation import DrawnActuation
 from twopoint.sim.calibration_scene import BOARD_FILE, CalibrationSceneConfig, simulate_calibration
-from twopoint.sim.car_identity import TRUTH_FILE, DrawnCar, truth_record, world_car
+from twopoint.sim.car_identity import (
+    TRUTH_FILE,
+    DrawnCar,
+    add_distractors,
+    truth_record,
+    world_car,
+)
 from twopoint.sim.sensors import parse_outages
 from twopoint.sim.tracks import load_track
 from twopoint.sim.world import WorldConfig
@@ -86,11 +92,18 @@ def _check(cfg: SimulateConfig) -> None:
 
 
 def write_truth(
-    out: Path, car: DrawnCar, world: WorldConfig, actuation: DrawnActuation, bags: list[Path]
+    out: Path,
+    car: DrawnCar,
+    world: WorldConfig,
+    actuation: DrawnActuation,
+    bags: list[Path],
+    camera: object = None,
 ) -> None:
-    """``<out>/truth.json``: the recorded car as drawn (sim/car_identity.py), for evaluation
+    """``<out>/truth.json``: the recorded car as drawn (sim/car_identity.py) and, where the
+    family has any, the distractors ``camera`` placed (sim/distractors.py), for evaluation
     only; the car side, autolabel and training never read it. One per directory: the last run's."""
     record = truth_record(car, world, actuation)
+    add_distractors(record, world, camera)
     record["bags"] = [p.name for p in bags]
     write_json(out / TRUTH_FILE, record)
 
@@ -146,7 +159,9 @@ def simulate(cfg: SimulateConfig) -> list[Path]:
                 bar.update(max(total - shown, 0.0))
         ego = cars[-1]
         assert ego.identity is not None
-        write_truth(Path(cfg.out), ego.identity, cfg, ego.rig.drawn_actuation, paths)
+        write_truth(
+            Path(cfg.out), ego.identity, cfg, ego.rig.drawn_actuation, paths, ego.rig.camera
+        )
     return paths
 
 
