@@ -10,3 +10,9 @@ tree_shadows:
   height_m: [2.0, 6.0]
   crown_radius_m: [0.5, 1.5]
 sun_elevation_deg: [5.0, 12.0]
+# distractors: mostly parked vehicles, closer to the edge than in training
+distractors:
+  per_100m: 15.0
+  distance_m: [0.3, 3.0]
+  vehicle:
+    weight: 4.0

@@ -13,3 +13,14 @@ puddles:
 tree_shadows:
   per_100m: 25.0
 sun_elevation_deg: [25.0, 50.0]
+# distractors unlike training's: mostly people, and vehicles and barrels in the AutoRally's own
+# reds and oranges (training's vehicles are white, grey, dark, green, beige, blue)
+distractors:
+  per_100m: 20.0
+  distance_m: [0.3, 4.0]
+  person:
+    weight: 3.0
+  vehicle:
+    colours_rgb: ["#c83c1e", "#d2461e", "#b4281e", "#e06414"]
+  barrel:
+    colours_rgb: ["#c83c1e", "#ff7a00"]

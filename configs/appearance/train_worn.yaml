@@ -9,3 +9,6 @@ tyre_tracks:
   passes: 3
 puddles:
   per_100m: 5.0
+# negatives for the detector: every kind of distractor beside the track, the default colours
+distractors:
+  per_100m: 15.0
