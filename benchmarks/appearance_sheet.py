@@ -23,6 +23,7 @@ import numpy as np
 from twopoint.camera import CameraModel
 from twopoint.poses import planar_matrix
 from twopoint.sim.appearance import apply_to_lighting, family_names, load_family
+from twopoint.sim.distractors import place
 from twopoint.sim.lighting import Lighting
 from twopoint.sim.render import CameraRenderer
 from twopoint.sim.tracks import load_track
@@ -48,10 +49,20 @@ def main() -> None:
         for key, cam in (("small", small), ("full", full)):
             rng = np.random.default_rng(a.seed)
             g_light, g_sun, g_paint = rng.spawn(3)
+            (g_place,) = rng.spawn(1)  # the distractors' (sim/distractors.py), after the others
             light = apply_to_lighting(Lighting.random(g_light), cfg, g_sun)
+            d = cfg.distractors
             t0 = time.perf_counter()
+            objs = place(track, d, g_place) if d.per_100m > 0 else []
             renderers[key] = CameraRenderer(
-                track, cam, light, seed=a.seed, appearance=cfg, appearance_rng=g_paint
+                track,
+                cam,
+                light,
+                seed=a.seed,
+                appearance=cfg,
+                appearance_rng=g_paint,
+                distractors=objs,
+                distractor_range_m=d.max_range_m,
             )
             build_s = time.perf_counter() - t0
         poses = [
@@ -80,16 +91,17 @@ def main() -> None:
                 "sun_elevation_deg": round(float(np.degrees(light.sun_elevation_rad)), 1),
                 "texture_build_s": round(build_s, 2),
                 "frame_ms": round(frame_ms, 2),
+                "distractors": len(objs),
             }
         )
     a.out.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(a.out), np.concatenate(rows, axis=0), [cv2.IMWRITE_JPEG_QUALITY, 80])
-    head = f"{'family':24s} {'sun deg':>8s} {'texture s':>10s} {'frame ms':>9s}"
+    head = f"{'family':24s} {'sun deg':>8s} {'texture s':>10s} {'frame ms':>9s} {'objects':>8s}"
     print(head)
     for r in table:
         print(
             f"{r['family']:24s} {r['sun_elevation_deg']:8.1f} {r['texture_build_s']:10.2f} "
-            f"{r['frame_ms']:9.2f}"
+            f"{r['frame_ms']:9.2f} {r['distractors']:8d}"
         )
     print(f"wrote {a.out}")
     if a.json is not None:

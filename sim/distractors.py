@@ -366,7 +366,7 @@ def _parts(obj: Distractor) -> list[list[Face]]:
 class _Solid:
     """One object's faces in the world, ready to draw: faces (F, MAX_VERTS, 3), first vertices
     (F, 3) and outward normals (F, 3) for back-face culling, shaded BGR (F, 3), the part of each
-    face (F,), each part's z span (P, 2) and middle (P, 3), the footprint outline (k, 3) at the
+    face (F,) and its real vertex count (F,), each part's faces, z span (P, 2) and middle (P, 3), the footprint outline (k, 3) at the
     ground for the shadow, the middle (3,) and bounding radius of the whole."""
 
     faces: np.ndarray
@@ -374,6 +374,8 @@ class _Solid:
     normals: np.ndarray
     bgr: np.ndarray
     part: np.ndarray
+    n_verts: np.ndarray
+    part_faces: tuple[np.ndarray, ...]
     z_span: np.ndarray
     part_mid: np.ndarray
     footprint: np.ndarray
@@ -397,13 +399,14 @@ class DistractorScene:
         c, s = math.cos(obj.yaw_rad), math.sin(obj.yaw_rad)
         R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         t = np.array([obj.x_m, obj.y_m, 0.0])
-        faces, normals, bgr, part, spans, mids = [], [], [], [], [], []
+        faces, normals, bgr, part, spans, mids, nv = [], [], [], [], [], [], []
         for i, p in enumerate(_parts(obj)):
             pv = np.vstack([f[0] for f in p])
             spans.append((float(pv[:, 2].min()), float(pv[:, 2].max())))
             mids.append(pv.mean(axis=0) @ R.T + t)
             for v, n, col in p:
                 faces.append(_pad(v @ R.T + t))
+                nv.append(len(v))
                 normals.append(R @ n)
                 bgr.append(col)
                 part.append(i)
@@ -426,6 +429,8 @@ class DistractorScene:
             N,
             shaded,
             np.array(part),
+            np.array(nv),
+            tuple(np.flatnonzero(np.array(part) == k) for k in range(len(spans))),
             np.array(spans),
             np.array(mids),
             np.c_[fp, np.full(len(fp), 0.002)],

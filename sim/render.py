@@ -129,7 +129,7 @@ class CameraRenderer:
             if len(distractors)
             else None
         )
-        self._planes = _frustum_planes(camera)
+        self._planes = frustum_planes(camera)
 
     # ----- precomputation ---------------------------------------------------------------------
     def _ground_bands(
@@ -672,20 +672,21 @@ class CameraRenderer:
         pc = s.faces @ R.T + t  # (F, MAX_VERTS, 3) optical frame
         in_front = bool(pc[..., 2].min() >= NEAR_M)
         uv = self._project(pc) if in_front else None
-        bgr = s.bgr if gain is None else np.clip(s.bgr * gain, 0.0, 255.0)
+        bgr = (s.bgr if gain is None else np.clip(s.bgr * gain, 0.0, 255.0)).tolist()
+        front = facing.tolist()
+        n_verts = s.n_verts.tolist()
         for p in scene.draw_order(i, cam_w):
-            for f in np.flatnonzero(facing & (s.part == p)):
+            for f in s.part_faces[p].tolist():
+                if not front[f]:
+                    continue
                 if uv is not None:
-                    pts = uv[f]
+                    pts = uv[f, : n_verts[f]]
                 else:
-                    poly = clip_near(pc[f], NEAR_M)
+                    poly = clip_near(pc[f, : n_verts[f]], NEAR_M)
                     if len(poly) < 3:
                         continue
                     pts = self._project(poly)
-                c = bgr[f]
-                cv2.fillConvexPoly(
-                    out, pts, (float(c[0]), float(c[1]), float(c[2])), cv2.LINE_AA, 4
-                )
+                cv2.fillConvexPoly(out, pts, bgr[f], cv2.LINE_AA, 4)
 
 
 def _on_plane(world_T_base: np.ndarray) -> np.ndarray:
@@ -699,7 +700,7 @@ def _on_plane(world_T_base: np.ndarray) -> np.ndarray:
     return flatten(T)
 
 
-def _frustum_planes(camera: CameraModel, margin_px: float = 8.0) -> np.ndarray:
+def frustum_planes(camera: CameraModel, margin_px: float = 8.0) -> np.ndarray:
     """The view frustum's four side planes through the optical centre (4, 3): unit normals
     pointing out of it, in the optical frame (the image plus ``margin_px`` on every side)."""
     K, W, H = camera.K, camera.width, camera.height

@@ -190,6 +190,11 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         "metrics": dict(getattr(model, "last_metrics", {})) or _metrics(trainer),
         "eval_s": round(time.perf_counter() - t0, 1),
     }
+    counts = getattr(model, "last_detection_metrics", None)  # the detector's: frames, boxes, TPs
+    if counts is not None:
+        result["counts"] = {
+            k: int(getattr(counts, k)) for k in ("images", "truths", "detections", "true_positives")
+        }
     if hasattr(datamodule, "summary"):
         result["data"] = datamodule.summary()
     if trainer.is_global_zero:

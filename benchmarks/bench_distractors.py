@@ -1,0 +1,319 @@
+"""Issue 20's distractor acceptance: the detector beside parked vehicles, cones, people, barrels.
+
+    python benchmarks/bench_distractors.py --ckpt <yolov2 .ckpt> --centerline <csv> \\
+        [--work DIR] [--solo-laps 2] [--follow-laps 1] [--seed 21]
+    python benchmarks/bench_distractors.py --render-cost \\
+        --results benchmarks/results/distractors_render.json
+
+Labelled runs through the corpus path (``twopoint corpus``: field world, simulate -> localize ->
+autolabel, the test split), then ``twopoint eval model=yolov2`` on each (models/yolov2/metrics.py,
+the paper's thresholds: confidence > 0.15, a true positive at IoU > 0.15):
+
+- distractor-only frames: ``solo`` runs (no leading car: every detection is a false positive) in
+  ``heldout_crowded`` (60 distractors / 100 m from 0.2 m beyond the edge, clean dirt) and in
+  ``clean`` with the same seed (the same drive and light, no distractors): false positives per
+  1000 frames;
+- distractors in view of a following run: ``follow`` in the held-out families with distractors
+  (``heldout_low_sun``, ``heldout_wet_shadows``; the seeds take turns), and the same runs with
+  ``camera.appearance.distractors.per_100m=0`` (the same ground, light and drive): recall and
+  precision.
+
+Also how many distractors stand within the view per frame (from the runs' ``truth.json`` and
+ground-truth poses: evaluation only). Table + JSON (``benchmarks/results/distractors.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from twopoint.atomic import write_json
+from twopoint.camera import CameraModel
+from twopoint.experiments.cli_runs import run_or_raise
+from twopoint.poses import read_ground_truth
+from twopoint.sim.distractors import Distractor, DistractorScene
+from twopoint.sim.lighting import Lighting
+from twopoint.sim.render import frustum_planes
+
+RESULTS = Path(__file__).resolve().parent / "results" / "distractors.json"
+NO_DISTRACTORS = "camera.appearance.distractors.per_100m=0"
+
+
+def corpus(
+    out: Path,
+    scenario: str,
+    seeds: list[int],
+    families: list[str],
+    laps: float,
+    args: argparse.Namespace,
+    extra: list[str],
+) -> None:
+    """Labelled test runs of ``scenario`` in ``families`` (the seeds taking turns)."""
+    if (out / "paper_oval" / "data").is_dir() and len(
+        list((out / "paper_oval" / "data").iterdir())
+    ) == len(seeds):
+        return
+    overrides = ["car_id=nominal", *extra]
+    run_or_raise(
+        [
+            "corpus",
+            "track=paper_oval",
+            "seeds=[]",
+            f"test_seeds=[{','.join(map(str, seeds))}]",
+            f"scenarios=[{scenario}]",
+            f"laps={laps}",
+            "sim_world=field",
+            f"centerline={args.centerline}",
+            f"test_appearances=[{','.join(families)}]",
+            f"sim_overrides=[{','.join(repr(o) for o in overrides)}]",
+            "n_jobs=1",
+            f"out={out}",
+        ],
+        out.with_suffix(".log"),
+    )
+
+
+def evaluate(data: Path, ckpt: str, out: Path) -> dict[str, float]:
+    """``twopoint eval model=yolov2`` on every run under ``data`` (split test): its metrics."""
+    if not (out / "metrics.json").exists():
+        run_or_raise(
+            [
+                "eval",
+                "model=yolov2",
+                f"ckpt={ckpt}",
+                f"data.dirs=[{data}]",
+                "split=test",
+                "model.width=160",
+                "model.height=128",
+                f"out={out}",
+            ],
+            out.with_suffix(".log"),
+        )
+    m = json.loads((out / "metrics.json").read_text())
+    return {**m["metrics"], **m["counts"]}
+
+
+def in_view(run: Path, rate_hz: float = 10.0) -> tuple[float, float]:
+    """(mean distractors in view per frame, share of frames with one or more) of a run dir,
+    ``rate_hz`` of its frames: the renderer's own culling (bounding sphere against the view
+    frustum, 80 m) at the recorded car's true camera pose."""
+    truth = json.loads((run / "truth.json").read_text())
+    objs = [
+        Distractor(**{**o, "colours_rgb": tuple(o["colours_rgb"])})
+        for o in truth.get("distractors", [])
+    ]
+    if not objs:
+        return 0.0, 0.0
+    bag = next(p for p in run.glob("*.bag") if "lead" not in p.name and "poses" not in p.name)
+    gt = read_ground_truth(bag)
+    cam = CameraModel.autorally(640, 512)
+    scene = DistractorScene(objs, Lighting(), 80.0)
+    planes = frustum_planes(cam)
+    t_s = (gt.t_ns - gt.t_ns[0]) * 1e-9
+    picks = np.searchsorted(t_s, np.arange(0.0, t_s[-1], 1.0 / rate_hz))
+    counts = np.array(
+        [
+            len(scene.visible(np.linalg.inv(gt.world_T_base[k] @ cam.base_T_cam), planes, 0.05))
+            for k in picks
+        ]
+    )
+    return float(counts.mean()), float((counts > 0).mean())
+
+
+def render_cost(families: list[str], frames: int, repeats: int) -> list[dict[str, object]]:
+    """CPU ms per 640x512 frame (``CameraRenderer.render``, one OpenCV thread, noise on), a
+    leading car 4 m ahead, ``frames`` poses round paper_oval, each family with its distractors
+    and with ``per_100m=0`` (the same texture, light, poses), alternated, the best of
+    ``repeats``; also the mean number of distractors the culling kept per frame."""
+    import cv2
+
+    from twopoint.poses import planar_matrix
+    from twopoint.sim.appearance import apply_to_lighting, load_family
+    from twopoint.sim.distractors import place
+    from twopoint.sim.render import CameraRenderer
+    from twopoint.sim.tracks import load_track
+
+    cv2.setNumThreads(1)
+    track = load_track("paper_oval")
+    cam = CameraModel.autorally()
+    s_m = np.linspace(0.0, track.length_m, frames, endpoint=False)
+
+    def pose(s: float) -> np.ndarray:
+        x, y = track.position(s)
+        return planar_matrix(float(x), float(y), float(track.heading(s)))
+
+    poses = [(pose(s), pose(s + 4.0)) for s in s_m]
+    rows = []
+    for name in families:
+        cfg = load_family(name)
+        rng = np.random.default_rng(0)
+        g_light, g_sun, g_paint = rng.spawn(3)
+        (g_place,) = rng.spawn(1)
+        light = apply_to_lighting(Lighting.random(g_light), cfg, g_sun)
+        objs = place(track, cfg.distractors, g_place) if cfg.distractors.per_100m > 0 else []
+        rens = {}
+        for key, o in (("with", objs), ("without", [])):
+            rens[key] = CameraRenderer(
+                track,
+                cam,
+                light,
+                seed=0,
+                appearance=cfg,
+                appearance_rng=np.random.default_rng(1),
+                distractors=o,
+                distractor_range_m=cfg.distractors.max_range_m,
+            )
+        best = {"with": np.inf, "without": np.inf}
+        for _ in range(repeats):
+            for key in ("without", "with"):
+                r, g = rens[key], np.random.default_rng(0)
+                t0 = time.process_time()
+                for p, lead in poses:
+                    r.render(p, [lead], g)
+                best[key] = min(best[key], 1e3 * (time.process_time() - t0) / frames)
+        planes = frustum_planes(cam)
+        kept = 0.0
+        if rens["with"]._scene is not None:  # noqa: SLF001
+            sc = rens["with"]._scene  # noqa: SLF001
+            kept = float(
+                np.mean(
+                    [
+                        len(sc.visible(np.linalg.inv(p @ cam.base_T_cam), planes, 0.05))
+                        for p, _ in poses
+                    ]
+                )
+            )
+        rows.append(
+            {
+                "family": name,
+                "distractors": len(objs),
+                "drawn_per_frame": kept,
+                "frame_ms_without": round(best["without"], 2),
+                "frame_ms_with": round(best["with"], 2),
+            }
+        )
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ckpt", default="", help="a yolov2 checkpoint (the detector runs)")
+    ap.add_argument("--centerline", default="", help="the surveyed centerline CSV")
+    ap.add_argument("--work", default="/tmp/bench_distractors")
+    ap.add_argument("--seed", type=int, default=21)
+    ap.add_argument("--solo-laps", type=float, default=2.0)
+    ap.add_argument("--follow-laps", type=float, default=1.0)
+    ap.add_argument("--results", default=str(RESULTS))
+    ap.add_argument(
+        "--render-cost", action="store_true", help="only the renderer's frame time per family"
+    )
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    if args.render_cost:
+        fams = [
+            "train_worn",
+            "train_shaded",
+            "heldout_low_sun",
+            "heldout_wet_shadows",
+            "heldout_crowded",
+        ]
+        rows = render_cost(fams, args.frames, args.repeats)
+        print("\n| family | distractors | drawn / frame | CPU ms / frame without | with |")
+        print("|---|---|---|---|---|")
+        for r in rows:
+            print(
+                f"| {r['family']} | {r['distractors']} | {r['drawn_per_frame']:.1f} "
+                f"| {r['frame_ms_without']:.2f} | {r['frame_ms_with']:.2f} |"
+            )
+        write_json(
+            Path(args.results),
+            {
+                "machine": platform.processor() or platform.machine(),
+                "frames": args.frames,
+                "render": rows,
+            },
+        )
+        return
+    if not args.ckpt or not args.centerline:
+        ap.error("--ckpt and --centerline are needed (or --render-cost)")
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    s = args.seed
+    cases = [
+        ("solo heldout_crowded", "solo", [s], ["heldout_crowded"], args.solo_laps, []),
+        ("solo clean (same seed)", "solo", [s], ["clean"], args.solo_laps, []),
+        (
+            "follow held-out, distractors",
+            "follow",
+            [s, s + 1],
+            ["heldout_low_sun", "heldout_wet_shadows"],
+            args.follow_laps,
+            [],
+        ),
+        (
+            "follow held-out, none",
+            "follow",
+            [s, s + 1],
+            ["heldout_low_sun", "heldout_wet_shadows"],
+            args.follow_laps,
+            [NO_DISTRACTORS],
+        ),
+    ]
+    rows = []
+    for i, (name, scen, seeds, fams, laps, extra) in enumerate(cases):
+        out = work / f"case{i}"
+        corpus(out, scen, seeds, fams, laps, args, extra)
+        m = evaluate(out / "paper_oval" / "data", args.ckpt, work / f"eval{i}")
+        fp = int(m["detections"]) - int(m["true_positives"])
+        views = [in_view(r) for r in sorted((out / "paper_oval" / "runs").iterdir())]
+        rows.append(
+            {
+                "case": name,
+                "scenario": scen,
+                "seeds": seeds,
+                "families": fams,
+                "extra": extra,
+                "frames": int(m["images"]),
+                "cars": int(m["truths"]),
+                "detections": int(m["detections"]),
+                "false_positives": fp,
+                "fp_per_1000_frames": 1000.0 * fp / max(int(m["images"]), 1),
+                "recall": float(m["recall"]),
+                "precision": float(m["precision"]),
+                "iou": float(m["iou"]),
+                "distractors_in_view_per_frame": float(np.mean([v[0] for v in views])),
+                "frames_with_distractor_in_view": float(np.mean([v[1] for v in views])),
+            }
+        )
+        print(json.dumps(rows[-1]), flush=True)
+    print(
+        "\n| case | frames | cars | detections | FP | FP / 1000 frames | recall | precision | in view / frame | frames with one |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(
+            f"| {r['case']} | {r['frames']} | {r['cars']} | {r['detections']} | {r['false_positives']} "
+            f"| {r['fp_per_1000_frames']:.1f} | {r['recall']:.3f} | {r['precision']:.3f} "
+            f"| {r['distractors_in_view_per_frame']:.1f} | {r['frames_with_distractor_in_view']:.2f} |"
+        )
+    write_json(
+        Path(args.results),
+        {
+            "machine": platform.processor() or platform.machine(),
+            "ckpt": args.ckpt,
+            "conf_thresh": 0.15,
+            "iou_tp": 0.15,
+            "rows": rows,
+        },
+    )
+
+
+if __name__ == "__main__":
+    main()
