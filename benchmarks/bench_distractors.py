@@ -125,6 +125,78 @@ def in_view(run: Path, rate_hz: float = 10.0) -> tuple[float, float]:
     return float(counts.mean()), float((counts > 0).mean())
 
 
+def attribute(run: Path, data: Path, detector: str, every: int = 1) -> dict[str, object]:
+    """The bundle's ONNX detector (deploy/onnx_models.py, the runtime's confidence 0.15 and NMS
+    IoU 0.3) over a labelled run's frames: its false positives (boxes matching no label at IoU
+    > 0.15) by what they lie on: the distractor kind whose projected box (its solids from the
+    true camera pose at the frame's stamp) overlaps most, at IoU > 0.15, else ``background``."""
+    import cv2
+
+    from twopoint.deploy.onnx_models import DetectorOnnx
+    from twopoint.models.yolov2.metrics import IOU_TP
+
+    det = DetectorOnnx(detector, conf_thresh=0.15, nms_iou=0.3)
+    truth = json.loads((run / "truth.json").read_text())
+    objs = [
+        Distractor(**{**o, "colours_rgb": tuple(o["colours_rgb"])})
+        for o in truth.get("distractors", [])
+    ]
+    scene = DistractorScene(objs, Lighting(), 80.0) if objs else None
+    bag = next(p for p in run.glob("*.bag") if "lead" not in p.name and "poses" not in p.name)
+    gt = read_ground_truth(bag)
+    coco = json.loads((data / "boxes.json").read_text())
+    labels: dict[int, list[list[float]]] = {}
+    for a in coco["annotations"]:
+        x, y, w, h = a["bbox"]
+        labels.setdefault(a["image_id"], []).append([x, y, x + w, y + h])
+    cam = CameraModel.autorally(640, 512)
+    planes = frustum_planes(cam)
+
+    def iou(a: list[float], b: np.ndarray) -> float:
+        iw = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+        ih = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+        inter = iw * ih
+        union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+        return inter / union if union > 0 else 0.0
+
+    by_kind: dict[str, int] = {}
+    frames = fps = 0
+    for img in coco["images"][::every]:
+        rgb = cv2.cvtColor(cv2.imread(str(data / img["file_name"])), cv2.COLOR_BGR2RGB)
+        frames += 1
+        boxes = [b for b, sc in det.detect(rgb) if sc > 0.15]
+        truths = labels.get(img["id"], [])
+        false = [
+            list(b) for b in boxes if not any(iou(list(b), np.array(t)) > IOU_TP for t in truths)
+        ]
+        if not false:
+            continue
+        fps += len(false)
+        proj: list[tuple[str, np.ndarray]] = []
+        if scene is not None:
+            k = int(np.clip(np.searchsorted(gt.t_ns, int(img["stamp_ns"])), 0, len(gt.t_ns) - 1))
+            c_T_w = np.linalg.inv(gt.world_T_base[k] @ cam.base_T_cam)
+            for i in scene.visible(c_T_w, planes, 0.05):
+                pts = scene.solids[i].faces.reshape(-1, 3)
+                pc = pts @ c_T_w[:3, :3].T + c_T_w[:3, 3]
+                pc = pc[pc[:, 2] > 0.05]
+                if len(pc):
+                    uv = (pc @ cam.K.T)[:, :2] / pc[:, 2:3]
+                    lo = np.clip(uv.min(axis=0), 0, [639, 511])
+                    hi = np.clip(uv.max(axis=0), 0, [639, 511])
+                    proj.append((objs[i].kind, np.r_[lo, hi]))
+        for b in false:
+            best = max(proj, key=lambda kb: iou(b, kb[1]), default=None)
+            kind = best[0] if best is not None and iou(b, best[1]) > IOU_TP else "background"
+            by_kind[kind] = by_kind.get(kind, 0) + 1
+    return {
+        "frames": frames,
+        "false_positives": fps,
+        "fp_per_1000_frames": 1000.0 * fps / max(frames, 1),
+        "by_kind": by_kind,
+    }
+
+
 def render_cost(families: list[str], frames: int, repeats: int) -> list[dict[str, object]]:
     """CPU ms per 640x512 frame (``CameraRenderer.render``, one OpenCV thread, noise on), a
     leading car 4 m ahead, ``frames`` poses round paper_oval, each family with its distractors
@@ -214,6 +286,9 @@ def main() -> None:
         "--render-cost", action="store_true", help="only the renderer's frame time per family"
     )
     ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument(
+        "--detector", default="", help="a bundle's detector.onnx: false positives by kind"
+    )
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     if args.render_cost:
@@ -272,7 +347,13 @@ def main() -> None:
         corpus(out, scen, seeds, fams, laps, args, extra)
         m = evaluate(out / "paper_oval" / "data", args.ckpt, work / f"eval{i}")
         fp = int(m["detections"]) - int(m["true_positives"])
-        views = [in_view(r) for r in sorted((out / "paper_oval" / "runs").iterdir())]
+        runs = sorted((out / "paper_oval" / "runs").iterdir())
+        views = [in_view(r) for r in runs]
+        onnx = (
+            [attribute(r, out / "paper_oval" / "data" / r.name, args.detector) for r in runs]
+            if args.detector
+            else []
+        )
         rows.append(
             {
                 "case": name,
@@ -290,6 +371,7 @@ def main() -> None:
                 "iou": float(m["iou"]),
                 "distractors_in_view_per_frame": float(np.mean([v[0] for v in views])),
                 "frames_with_distractor_in_view": float(np.mean([v[1] for v in views])),
+                "onnx_by_run": onnx,
             }
         )
         print(json.dumps(rows[-1]), flush=True)
@@ -303,6 +385,19 @@ def main() -> None:
             f"| {r['fp_per_1000_frames']:.1f} | {r['recall']:.3f} | {r['precision']:.3f} "
             f"| {r['distractors_in_view_per_frame']:.1f} | {r['frames_with_distractor_in_view']:.2f} |"
         )
+    if args.detector:
+        print(
+            "\nthe bundle's ONNX detector (confidence 0.15, NMS 0.3): false positives by what they lie on"
+        )
+        print("| case | run | frames | FP | FP / 1000 frames | by kind |")
+        print("|---|---|---|---|---|---|")
+        for r in rows:
+            for run, a in zip(r["seeds"], r["onnx_by_run"], strict=True):
+                kinds = ", ".join(f"{k} {v}" for k, v in sorted(a["by_kind"].items()))
+                print(
+                    f"| {r['case']} | seed {run} | {a['frames']} | {a['false_positives']} "
+                    f"| {a['fp_per_1000_frames']:.1f} | {kinds} |"
+                )
     write_json(
         Path(args.results),
         {

@@ -199,7 +199,8 @@ def truth_record(car: DrawnCar, world: WorldConfig, actuation: DrawnActuation) -
 
 def add_distractors(record: dict[str, object], world: WorldConfig, camera: object) -> None:
     """``record["distractors"]``: kind, world position, yaw, size and colours of each object
-    the recorded car's ``camera`` (a CameraSensor) placed, when the family places any."""
-    if world.camera.appearance.distractors.per_100m > 0.0:
-        objs = getattr(camera, "distractors", None) or []
+    the recorded car's ``camera`` (a CameraSensor; none: no key) placed, when the family places
+    any."""
+    objs = getattr(camera, "distractors", None)
+    if world.camera.appearance.distractors.per_100m > 0.0 and objs is not None:
         record["distractors"] = [o.truth() for o in objs]
