@@ -125,11 +125,19 @@ def in_view(run: Path, rate_hz: float = 10.0) -> tuple[float, float]:
     return float(counts.mean()), float((counts > 0).mean())
 
 
+def _label(obj: Distractor) -> str:
+    """The distractor's kind, ``(red)`` added where its main colour is the AutoRally's kind of
+    red or orange (red channel over 1.5 times green and blue)."""
+    r, g, b = (int(obj.colours_rgb[0][i : i + 2], 16) for i in (1, 3, 5))
+    return obj.kind + (" (red)" if r > 1.5 * max(g, b, 1) else "")
+
+
 def attribute(run: Path, data: Path, detector: str, every: int = 1) -> dict[str, object]:
     """The bundle's ONNX detector (deploy/onnx_models.py, the runtime's confidence 0.15 and NMS
     IoU 0.3) over a labelled run's frames: its false positives (boxes matching no label at IoU
     > 0.15) by what they lie on: the distractor kind whose projected box (its solids from the
-    true camera pose at the frame's stamp) overlaps most, at IoU > 0.15, else ``background``."""
+    true camera pose at the frame's stamp) overlaps most, at IoU > 0.15, else ``background``
+    (:func:`_label`: red ones apart)."""
     import cv2
 
     from twopoint.deploy.onnx_models import DetectorOnnx
@@ -184,7 +192,7 @@ def attribute(run: Path, data: Path, detector: str, every: int = 1) -> dict[str,
                     uv = (pc @ cam.K.T)[:, :2] / pc[:, 2:3]
                     lo = np.clip(uv.min(axis=0), 0, [639, 511])
                     hi = np.clip(uv.max(axis=0), 0, [639, 511])
-                    proj.append((objs[i].kind, np.r_[lo, hi]))
+                    proj.append((_label(objs[i]), np.r_[lo, hi]))
         for b in false:
             best = max(proj, key=lambda kb: iou(b, kb[1]), default=None)
             kind = best[0] if best is not None and iou(b, best[1]) > IOU_TP else "background"
@@ -360,6 +368,9 @@ def main() -> None:
                 "scenario": scen,
                 "seeds": seeds,
                 "families": fams,
+                "run_families": {
+                    r.name: json.loads((r / "truth.json").read_text())["appearance"] for r in runs
+                },
                 "extra": extra,
                 "frames": int(m["images"]),
                 "cars": int(m["truths"]),

@@ -364,12 +364,16 @@ def _parts(obj: Distractor) -> list[list[Face]]:
 
 @dataclass(frozen=True, eq=False)
 class _Solid:
-    """One object's faces in the world, ready to draw: faces (F, MAX_VERTS, 3), first vertices
-    (F, 3) and outward normals (F, 3) for back-face culling, shaded BGR (F, 3), the part of each
-    face (F,) and its real vertex count (F,), each part's faces, z span (P, 2) and middle (P, 3), the footprint outline (k, 3) at the
-    ground for the shadow, the middle (3,) and bounding radius of the whole."""
+    """One object's faces in the world, ready to draw: faces (F, MAX_VERTS, 3), and the same
+    as indices (F, MAX_VERTS) into its distinct vertices (V, 3) (transformed once a frame); first
+    vertices (F, 3) and outward normals (F, 3) for back-face culling, shaded BGR (F, 3), the part
+    of each face (F,) and its real vertex count (F,); each part's faces, z span (P, 2) and middle
+    (P, 3); the footprint outline (k, 3) at the ground for the shadow; the middle (3,) and
+    bounding radius of the whole."""
 
     faces: np.ndarray
+    verts: np.ndarray
+    face_idx: np.ndarray
     first: np.ndarray
     normals: np.ndarray
     bgr: np.ndarray
@@ -422,9 +426,12 @@ class DistractorScene:
         mid_xy = fp.mean(axis=0)
         fp = mid_xy + (fp - mid_xy) * (1.0 + grow / max(0.5 * min(obj.length_m, obj.width_m), 0.05))
         allv = F.reshape(-1, 3)
+        verts, inv = np.unique(allv.round(9), axis=0, return_inverse=True)
         centre = 0.5 * (allv.min(axis=0) + allv.max(axis=0))
         return _Solid(
             F,
+            verts,
+            inv.reshape(F.shape[:2]).astype(np.intp),
             F[:, 0].copy(),
             N,
             shaded,

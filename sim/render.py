@@ -6,8 +6,8 @@ bands that sample coarser pyramid levels towards the horizon; the sky is a cylin
 indexed by azimuth and elevation; other cars are boxes (sim/car_model.py) filled with
 cv2.fillConvexPoly after back-face culling and clipping against the near plane, far to near, over a
 soft contact shadow; the distractors beside the track (sim/distractors.py) are drawn with them,
-after the same culling, in one far-to-near order. Per-frame Gaussian sensor noise is added from a seeded bank of noise images at
-random offsets. The camera model (intrinsics, mount) is :class:`twopoint.camera.CameraModel`.
+after the same culling, in one far-to-near order. Per-frame Gaussian sensor noise is added from
+a seeded bank of noise images at random offsets. The camera model (intrinsics, mount) is :class:`twopoint.camera.CameraModel`.
 
 Poses with roll and pitch (uneven ground, sim/terrain.py) render in 6-DoF with one approximation:
 the ground stays a horizontal plane at the local ground height (base_link ``AXLE_HEIGHT_M`` above
@@ -527,9 +527,9 @@ class CameraRenderer:
         )
         self._draw_shadow_poly(out, quad @ c_T_car[:3, :3].T + c_T_car[:3, 3])
 
-    def _draw_shadow_poly(self, out: np.ndarray, quad_cam: np.ndarray) -> None:
+    def _draw_shadow_poly(self, out: np.ndarray, quad_cam: np.ndarray, fast: bool = False) -> None:
         """Darken the ground inside the polygon ``quad_cam`` (optical frame, on the ground),
-        soft edge."""
+        soft edge (``fast``: in uint8, the distractors' many shadows; the cars' stay in float)."""
         poly = clip_near(quad_cam, NEAR_M)
         if len(poly) < 3:
             return
@@ -539,12 +539,23 @@ class CameraRenderer:
         x1, y1 = min(x1, out.shape[1]), min(y1, out.shape[0])
         if x1 <= x0 or y1 <= y0:
             return
+        strength = 0.35 + 0.3 * (1.0 - self.lighting.ambient)
+        if fast:  # uint8 throughout (the distractors'): darken by strength * mask / 255
+            m8 = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            cv2.fillConvexPoly(
+                m8, pts - np.array([x0 * 16, y0 * 16], np.int32), 255, cv2.LINE_AA, 4
+            )
+            if min(m8.shape) > 6:
+                m8 = cv2.GaussianBlur(m8, (0, 0), 1.5)
+            roi = out[y0:y1, x0:x1]
+            dark = cv2.multiply(roi, cv2.cvtColor(m8, cv2.COLOR_GRAY2BGR), scale=strength / 255.0)
+            out[y0:y1, x0:x1] = cv2.subtract(roi, dark)
+            return
         mask = np.zeros((y1 - y0, x1 - x0), np.float32)
         cv2.fillConvexPoly(mask, pts - np.array([x0 * 16, y0 * 16], np.int32), 1.0, cv2.LINE_AA, 4)
         if min(mask.shape) > 6:
             mask = cv2.GaussianBlur(mask, (0, 0), 1.5)
         mask[mask < 0.02] = 0.0
-        strength = 0.35 + 0.3 * (1.0 - self.lighting.ambient)
         keep = 1.0 - strength * mask  # exactly 1 outside the shadow: those pixels stay untouched
         roi = out[y0:y1, x0:x1]
         out[y0:y1, x0:x1] = (roi * keep[..., None]).astype(np.uint8)
@@ -632,7 +643,8 @@ class CameraRenderer:
         for _, what, _ in items:
             if isinstance(what, int):
                 solid = self._scene.solids[what]  # type: ignore[union-attr]
-                self._draw_shadow_poly(out, solid.footprint @ c_T_w[:3, :3].T + c_T_w[:3, 3])
+                quad = solid.footprint @ c_T_w[:3, :3].T + c_T_w[:3, 3]
+                self._draw_shadow_poly(out, quad, fast=True)
             else:
                 self._draw_shadow(out, what)
         for _, what, gain in items:
@@ -669,9 +681,9 @@ class CameraRenderer:
         R, t = c_T_w[:3, :3], c_T_w[:3, 3]
         cam_w = -R.T @ t
         facing = np.einsum("fj,fj->f", s.normals, s.first - cam_w) < 0.0
-        pc = s.faces @ R.T + t  # (F, MAX_VERTS, 3) optical frame
-        in_front = bool(pc[..., 2].min() >= NEAR_M)
-        uv = self._project(pc) if in_front else None
+        pv = s.verts @ R.T + t  # (V, 3) optical frame
+        in_front = bool(pv[:, 2].min() >= NEAR_M)
+        uv = self._project(pv)[s.face_idx] if in_front else None  # (F, MAX_VERTS, 2)
         bgr = (s.bgr if gain is None else np.clip(s.bgr * gain, 0.0, 255.0)).tolist()
         front = facing.tolist()
         n_verts = s.n_verts.tolist()
@@ -682,7 +694,7 @@ class CameraRenderer:
                 if uv is not None:
                     pts = uv[f, : n_verts[f]]
                 else:
-                    poly = clip_near(pc[f, : n_verts[f]], NEAR_M)
+                    poly = clip_near(pv[s.face_idx[f, : n_verts[f]]], NEAR_M)
                     if len(poly) < 3:
                         continue
                     pts = self._project(poly)
