@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 
 from twopoint.errors import TwopointError
+from twopoint.sim.distractors import DistractorsConfig
+from twopoint.sim.distractors import check as check_distractors
 from twopoint.sim.lighting import Lighting
 
 
@@ -181,6 +183,8 @@ class AppearanceConfig:
     glare: GlareConfig = field(default_factory=GlareConfig)
     rolling_shutter: RollingShutterConfig = field(default_factory=RollingShutterConfig)
     dust: DustConfig = field(default_factory=DustConfig)
+    # objects beside the track, drawn in the frame (not the ground): sim/distractors.py
+    distractors: DistractorsConfig = field(default_factory=DistractorsConfig)
 
 
 def any_factor(cfg: AppearanceConfig | None) -> bool:
@@ -233,6 +237,7 @@ def check(cfg: AppearanceConfig) -> None:
         span("sun_elevation_deg", cfg.sun_elevation_deg, 1.0)
         if cfg.sun_elevation_deg[1] > 90.0:
             raise TwopointError(f"{pre}.sun_elevation_deg: at most 90")
+    check_distractors(cfg.distractors, f"{pre}.distractors")
     _check_more(cfg, pre, span)
 
 

@@ -195,3 +195,12 @@ def truth_record(car: DrawnCar, world: WorldConfig, actuation: DrawnActuation) -
             "backlash_deg": world.actuation.backlash_deg,
         },
     }
+
+
+def add_distractors(record: dict[str, object], world: WorldConfig, camera: object) -> None:
+    """``record["distractors"]``: kind, world position, yaw, size and colours of each object
+    the recorded car's ``camera`` (a CameraSensor; none: no key) placed, when the family places
+    any."""
+    objs = getattr(camera, "distractors", None)
+    if world.camera.appearance.distractors.per_100m > 0.0 and objs is not None:
+        record["distractors"] = [o.truth() for o in objs]

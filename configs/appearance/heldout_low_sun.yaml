@@ -23,3 +23,9 @@ edges:
   grass_m: 0.3
 dust:
   opacity: 0.6
+# distractors: mostly parked vehicles, closer to the edge than in training
+distractors:
+  per_100m: 15.0
+  distance_m: [0.3, 3.0]
+  vehicle:
+    weight: 4.0

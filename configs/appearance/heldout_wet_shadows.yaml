@@ -25,3 +25,14 @@ lens_dirt:
   darken: [0.0, 0.2]
 rolling_shutter:
   readout_s: 0.03
+# distractors unlike training's: mostly people, and vehicles and barrels in the AutoRally's own
+# reds and oranges (training's vehicles are white, grey, dark, green, beige, blue)
+distractors:
+  per_100m: 20.0
+  distance_m: [0.3, 4.0]
+  person:
+    weight: 3.0
+  vehicle:
+    colours_rgb: ["#c83c1e", "#d2461e", "#b4281e", "#e06414"]
+  barrel:
+    colours_rgb: ["#c83c1e", "#ff7a00"]

@@ -19,3 +19,8 @@ lens_dirt:
   darken: [0.2, 0.5]
 rolling_shutter:
   readout_s: 0.02
+# negatives for the detector: parked vehicles, cones and barrels (no people), default colours
+distractors:
+  per_100m: 10.0
+  person:
+    weight: 0.0

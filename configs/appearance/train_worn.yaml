@@ -27,3 +27,6 @@ lens_dirt:
   darken: [0.0, 0.15]
 rolling_shutter:
   readout_s: 0.02
+# negatives for the detector: every kind of distractor beside the track, the default colours
+distractors:
+  per_100m: 15.0
