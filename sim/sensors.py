@@ -628,8 +628,8 @@ class CameraSensor:
     ) -> None:
         from twopoint.camera import CameraModel
         from twopoint.sim.appearance import any_frame_factor
-        from twopoint.sim.frame_factors import FrameFactors
         from twopoint.sim.distractors import place
+        from twopoint.sim.frame_factors import FrameFactors
         from twopoint.sim.image_effects import ImageEffects, any_effect
         from twopoint.sim.lens import LensWarp
         from twopoint.sim.lighting import Lighting
