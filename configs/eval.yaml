@@ -14,6 +14,9 @@ threads: null     # torch.set_num_threads (null: one per core; 1 on a shared, bu
 ckpt: ???          # the checkpoint to score (loaded weights-only)
 split: test        # the runs to score: test | val | train | all (of data.dirs)
 examples: 4        # frames in examples.png (0: none)
+corruptions: []    # also score under these (brightness, contrast, defocus_blur, motion_blur,
+                   # gaussian_noise, jpeg, fog): robustness.json, .png (docs/robustness.md)
+severities: [1, 2, 3, 4, 5]  # of each corruption
 out: outputs/${task_name}/${now:%Y-%m-%d_%H-%M-%S}
 
 hydra:

@@ -262,6 +262,10 @@ def eval_main(cfg: DictConfig) -> None:
     print(
         f"-> {out / 'metrics.json'}" + (f", {res['examples_png']}" if "examples_png" in res else "")
     )
+    if "robustness_table" in res:
+        print("\nunder corruptions (docs/robustness.md):")
+        print(res["robustness_table"])
+        print(f"-> {res['robustness_json']}, {res['robustness_png']}")
 
 
 @dict_command("export")

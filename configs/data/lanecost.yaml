@@ -20,3 +20,10 @@ gain_max: 1.05
 hflip: 0.5           # beyond the paper: mirror frame and cost map left-right (both turn directions)
 seed: ${seed}
 skip_damaged: false  # true: frames that do not decode, or lack their cost map, left out and counted
+photometric:         # issue 20: jitter against camera corruptions on training frames (docs/robustness.md)
+  enabled: false     # off: training as before
+  p: 0.5             # each of the four applied with this probability
+  brightness: [0.6, 2.0]    # factor range
+  contrast: [0.1, 1.5]      # factor range (about the mean grey)
+  noise_std_max: 0.25       # Gaussian noise std ~ U(0, this), fraction of 255
+  jpeg_quality: [10, 95]    # re-encoded at a quality in this range

@@ -164,8 +164,14 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Score checkpoint ``cfg.ckpt`` on ``cfg.split`` of ``cfg.data``: the metrics, written to
-    ``<out>/metrics.json``, and ``<out>/examples.png`` where the model draws one."""
+    ``<out>/metrics.json``, and ``<out>/examples.png`` where the model draws one. With
+    ``cfg.corruptions`` (names of ``twopoint.models.common.corruptions``) also each corruption at
+    each of ``cfg.severities``: ``<out>/robustness.json`` and ``robustness.png``
+    (``twopoint.models.common.robustness``)."""
+    from twopoint.models.common import robustness
+
     out = Path(cfg.paths.output_dir)
+    names, severities = robustness.plan(cfg)  # a bad name is refused before any work
     set_threads(cfg)
     if cfg.get("seed") is not None:
         L.seed_everything(int(cfg.seed), workers=True, verbose=False)
@@ -199,6 +205,19 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
             model.save_examples(datamodule.datasets["test"], path, int(cfg.examples))
             result["examples_png"] = str(path)
         write_json(out / "metrics.json", result)
+    if names:
+        rob = robustness.run(
+            trainer, model, datamodule, result["metrics"], names, severities, int(cfg.seed or 0)
+        )
+        rob.update({k: result[k] for k in ("model", "ckpt", "global_step", "split")})
+        if trainer.is_global_zero:
+            keys = robustness.headline(result["model"], result["metrics"])
+            result["robustness_json"] = str(robustness.write(rob, out))
+            title = f"{result['model']} {Path(str(cfg.ckpt)).name} on {cfg.split}"
+            result["robustness_png"] = str(
+                robustness.plot(rob, keys, out / "robustness.png", title)
+            )
+            result["robustness_table"] = robustness.table(rob, keys)
     return result
 
 

@@ -26,6 +26,11 @@ Beyond the paper, ``hflip`` is the probability that a training frame and its cos
 mirrored left-right (a mirrored world: a left turn becomes a right one): a track driven one way
 round (paper_oval turns only left) otherwise teaches the net only one sign of curvature
 (docs/lanecost.md). It draws from its own stream of the same (seed, step, rank).
+
+``photometric`` (issue 20, default off: ``photometric.enabled=false``): brightness, contrast,
+Gaussian noise and JPEG jitter of each training frame (``twopoint.models.common.photometric``),
+on the uint8 frame before the gains, seeded per frame and draw (docs/robustness.md). Run
+directories only (a shard directory's stream is refused with it).
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ import io
 import json
 import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -48,6 +54,7 @@ from torch.utils.data import DataLoader, Dataset
 from twopoint.atomic import ensure_parent
 from twopoint.errors import TwopointError
 from twopoint.images import jpeg_damage
+from twopoint.models.common.photometric import Photometric
 from twopoint.models.lanecost.model import HEIGHT, WIDTH
 
 SPLITS = ("train", "val", "test")
@@ -302,17 +309,34 @@ def _write_cache(path: Path, data: dict[str, np.ndarray]) -> None:
 # ----- dataset and data module ----------------------------------------------------------------------
 class LaneCostDataset(Dataset[dict[str, torch.Tensor]]):
     """(frame, cost map) samples of some runs: ``image`` (3, 128, 160) float in [0, 1] RGB,
-    ``cost`` (1, 128, 160) float in [0, 1], ``index`` (the sample's position)."""
+    ``cost`` (1, 128, 160) float in [0, 1], ``index`` (the sample's position).
 
-    def __init__(self, arrays: list[dict[str, np.ndarray]]) -> None:
+    ``corrupt(frame, index)`` (evaluation: ``twopoint.models.common.corruptions.Corruption``)
+    and ``photometric`` (training: :class:`Photometric`) act on the uint8 RGB frame at the net's
+    160x128, before it becomes floats; both None: the frame as decoded."""
+
+    def __init__(
+        self,
+        arrays: list[dict[str, np.ndarray]],
+        corrupt: Callable[[np.ndarray, int], np.ndarray] | None = None,
+        photometric: Photometric | None = None,
+    ) -> None:
         self.frames = np.concatenate([a["frames"] for a in arrays]) if arrays else np.zeros(0)
         self.costmaps = np.concatenate([a["costmaps"] for a in arrays]) if arrays else np.zeros(0)
+        self.corrupt = corrupt
+        self.photometric = photometric
 
     def __len__(self) -> int:
         return len(self.frames)
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
-        img = torch.from_numpy(self.frames[i]).permute(2, 0, 1).float().div_(255.0)
+        frame = self.frames[i]
+        if self.corrupt is not None:
+            frame = self.corrupt(frame, i)
+        u8 = torch.from_numpy(frame).permute(2, 0, 1)
+        if self.photometric is not None:
+            u8 = self.photometric(u8, i)
+        img = u8.float().div_(255.0)
         cost = torch.from_numpy(self.costmaps[i].astype(np.float32)).div_(65535.0)[None]
         return {"image": img, "cost": cost, "index": torch.tensor(i)}
 
@@ -350,8 +374,15 @@ class LaneCostDataModule(L.LightningDataModule):
         hflip: float = 0.0,
         seed: int = 0,
         skip_damaged: bool = False,
+        photometric: dict[str, Any] | None = None,
     ) -> None:
         super().__init__()
+        ph = dict(photometric or {})
+        try:
+            self.photometric = Photometric(seed=seed, **ph) if ph.pop("enabled", False) else None
+        except TypeError as exc:
+            raise TwopointError(f"data.photometric: {exc}") from None
+        self.test_corruption: Callable[[np.ndarray, int], np.ndarray] | None = None
         self.skip_damaged = skip_damaged
         self.damaged: dict[str, dict[str, int]] = {}  # run name -> frames left out, by cause
         self.dirs = [dirs] if isinstance(dirs, str) else list(dirs or [])
@@ -405,6 +436,11 @@ class LaneCostDataModule(L.LightningDataModule):
             if not runs:
                 raise TwopointError(f"no {split} run in the shard directory {corpus.root}")
             if split == "train":
+                if self.photometric is not None:
+                    raise TwopointError(
+                        "data.photometric.enabled=true: not available for a shard directory "
+                        "(it streams its own frames); train on the run directories"
+                    )
                 frames = sum(r["frames"] for r in corpus.runs() if r["split"] == "train")
                 self.datasets[split] = LaneCostShardStream(  # type: ignore[assignment]
                     corpus.root, self.seed, self.batch_size, frames
@@ -416,7 +452,7 @@ class LaneCostDataModule(L.LightningDataModule):
                 arrays = [
                     load_split(corpus, s, runs) for s in SPLITS if s in {packed[n] for n in runs}
                 ]
-                self.datasets[split] = LaneCostDataset(arrays)
+                self.datasets[split] = self._dataset(split, arrays)
 
     def setup(self, stage: str | None = None) -> None:
         """Find the runs, assign splits, load (decode or read the cache) the splits ``stage`` needs."""
@@ -446,7 +482,24 @@ class LaneCostDataModule(L.LightningDataModule):
                     "damaged_frames": int(a["damaged"][0]),
                     "missing_frames": int(a["missing"][0]),
                 }
-            self.datasets[split] = LaneCostDataset(arrays)
+            self.datasets[split] = self._dataset(split, arrays)
+
+    def _dataset(self, split: str, arrays: list[dict[str, np.ndarray]]) -> LaneCostDataset:
+        """The dataset of ``split``: photometric jitter on train (when enabled), the test
+        corruption on test (:meth:`corrupt_test`)."""
+        return LaneCostDataset(
+            arrays,
+            corrupt=self.test_corruption if split == "test" else None,
+            photometric=self.photometric if split == "train" and self.augment else None,
+        )
+
+    def corrupt_test(self, corrupt: Callable[[np.ndarray, int], np.ndarray] | None) -> None:
+        """Score the test split with ``corrupt(frame, index)`` applied to each uint8 RGB frame
+        (``twopoint eval corruptions=[...]``); None: clean again."""
+        self.test_corruption = corrupt
+        test = self.datasets.get("test")
+        if isinstance(test, LaneCostDataset):
+            test.corrupt = corrupt
 
     def use_for_test(self, split: str) -> None:
         """Evaluate on ``split`` (train, val, test) or ``all`` runs: those become the test split."""

@@ -18,6 +18,9 @@ by one factor per axis. Training adds, per frame and seeded (``seed``, frame ind
   saturation and exposure factors ``rand_scale``: uniform in [1, s], inverted with probability ½
   (torchvision's ``adjust_hue``, ``adjust_saturation``, ``adjust_brightness``).
 
+``twopoint eval corruptions=[...]`` corrupts the test frames after the resize, as uint8 RGB
+(``corrupt_test``; docs/robustness.md).
+
 Image and boxes go through ``torchvision.transforms.v2.functional`` together (``tv_tensors.Image`` and
 ``tv_tensors.BoundingBoxes``); a box left narrower or lower than ``min_box_px`` is dropped.
 """
@@ -27,6 +30,7 @@ from __future__ import annotations
 import json
 import sys
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -221,8 +225,10 @@ class BoxDataset(Dataset[tuple[torch.Tensor, dict[str, Any]]]):
         seed: int = 0,
         min_box_px: float = 2.0,
         images: dict[Path, bytes] | None = None,
+        corrupt: Callable[[np.ndarray, int], np.ndarray] | None = None,
     ) -> None:
         self.frames = frames
+        self.corrupt = corrupt  # on the uint8 RGB frame at the input size (eval corruptions=)
         self.images = images  # JPEG bytes by frame path (a shard corpus), else read from disk
         self.width, self.height = width, height
         self.augment = augment
@@ -268,6 +274,9 @@ class BoxDataset(Dataset[tuple[torch.Tensor, dict[str, Any]]]):
             if a.flip and float(torch.rand((), generator=g)) < 0.5:
                 image, boxes = TF.horizontal_flip(image), TF.horizontal_flip(boxes)
         image = TF.resize(image, [self.height, self.width], antialias=True)
+        if self.corrupt is not None:  # a camera corruption, before the frame becomes floats
+            hwc = image.as_subclass(torch.Tensor).permute(1, 2, 0).contiguous().numpy()
+            image = tv_tensors.Image(torch.from_numpy(self.corrupt(hwc, index)).permute(2, 0, 1))
         boxes = TF.clamp_bounding_boxes(TF.resize(boxes, [self.height, self.width]))
         x = TF.to_dtype(image, torch.float32, scale=True)
         if a is not None and g is not None:
@@ -385,6 +394,7 @@ class BoxDataModule(L.LightningDataModule):
         self.frames: dict[str, list[Frame]] = {}
         self.images: dict[Path, bytes] | None = None  # a shard corpus's JPEGs (shard_data)
         self.test_split = "test"  # what test_dataloader scores (use_for_test)
+        self.test_corruption: Callable[[np.ndarray, int], np.ndarray] | None = None
 
     def setup(self, stage: str | None = None) -> None:
         """Read the runs' manifests and boxes (once); ``fit`` needs a train run."""
@@ -416,7 +426,15 @@ class BoxDataModule(L.LightningDataModule):
             [f for s in SPLITS for f in self.frames[s]] if split == "all" else self.frames[split]
         )
         aug = self.aug if (split == "train" if train is None else train) else None
-        return BoxDataset(frames, self.width, self.height, aug, self.seed, images=self.images)
+        corrupt = self.test_corruption if aug is None and split == self.test_split else None
+        return BoxDataset(
+            frames, self.width, self.height, aug, self.seed, images=self.images, corrupt=corrupt
+        )
+
+    def corrupt_test(self, corrupt: Callable[[np.ndarray, int], np.ndarray] | None) -> None:
+        """Score the test split with ``corrupt(frame, index)`` applied to each uint8 RGB frame
+        at the input size (``twopoint eval corruptions=[...]``); None: clean again."""
+        self.test_corruption = corrupt
 
     def loader(self, split: str) -> DataLoader[Any]:
         """An unshuffled, unaugmented loader of ``split`` (as :meth:`dataset`), for evaluation."""
