@@ -115,6 +115,16 @@ def test_photometric_is_seeded_and_off_by_default(lanecost_runs: Path) -> None:
     assert torch.equal(jit.datasets["val"][2]["image"], plain.datasets["val"][2]["image"])
     with pytest.raises(TwopointError, match="data.photometric: .*unexpected keyword"):
         LaneCostDataModule(dirs=[str(lanecost_runs)], photometric={"enabled": True, "pp": 1})
+    # as `twopoint train` builds it: off by default, on with data.photometric.enabled=true
+    from hydra.utils import instantiate
+
+    cfg = composed("train", lanecost_runs, Path("unused"))
+    assert instantiate(cfg.data).photometric is None
+    cfg = composed("train", lanecost_runs, Path("unused"), "data.photometric.enabled=true")
+    ph = instantiate(cfg.data).photometric
+    assert (
+        isinstance(ph, Photometric) and ph.brightness == (0.6, 2.0) and ph.jpeg_quality == (10, 95)
+    )
 
 
 # ----- twopoint eval corruptions=[...] ------------------------------------------------------------
