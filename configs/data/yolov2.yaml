@@ -17,3 +17,10 @@ exposure: 1.5
 flip: true
 augment: true
 skip_damaged: false  # true: frames with a damaged box or JPEG left out and counted
+photometric:         # issue 20: jitter against camera corruptions on training frames (docs/robustness.md)
+  enabled: false     # off: training as before
+  p: 0.5             # each of the four applied with this probability
+  brightness: [0.6, 2.0]    # factor range
+  contrast: [0.1, 1.5]      # factor range (about the mean grey)
+  noise_std_max: 0.25       # Gaussian noise std ~ U(0, this), fraction of 255
+  jpeg_quality: [10, 95]    # re-encoded at a quality in this range

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import zlib
 from dataclasses import dataclass, field
+from typing import Any
 
 import torch
 from torchvision.transforms.v2 import functional as TF
@@ -78,3 +79,15 @@ class Photometric:
 
 def _lerp(lo_hi: tuple[float, float], u: float) -> float:
     return lo_hi[0] + (lo_hi[1] - lo_hi[0]) * u
+
+
+def from_config(node: Any, seed: int) -> Photometric | None:
+    """A data config's ``photometric`` node (``enabled`` and :class:`Photometric`'s fields) ->
+    a :class:`Photometric`, or None when absent or ``enabled`` is false."""
+    args = dict(node or {})
+    if not args.pop("enabled", False):
+        return None
+    try:
+        return Photometric(seed=seed, **args)
+    except TypeError as exc:
+        raise TwopointError(f"data.photometric: {exc}") from None

@@ -55,6 +55,7 @@ from twopoint.atomic import ensure_parent
 from twopoint.errors import TwopointError
 from twopoint.images import jpeg_damage
 from twopoint.models.common.photometric import Photometric
+from twopoint.models.common.photometric import from_config as photometric_from
 from twopoint.models.lanecost.model import HEIGHT, WIDTH
 
 SPLITS = ("train", "val", "test")
@@ -377,11 +378,7 @@ class LaneCostDataModule(L.LightningDataModule):
         photometric: dict[str, Any] | None = None,
     ) -> None:
         super().__init__()
-        ph = dict(photometric or {})
-        try:
-            self.photometric = Photometric(seed=seed, **ph) if ph.pop("enabled", False) else None
-        except TypeError as exc:
-            raise TwopointError(f"data.photometric: {exc}") from None
+        self.photometric = photometric_from(photometric, seed)
         self.test_corruption: Callable[[np.ndarray, int], np.ndarray] | None = None
         self.skip_damaged = skip_damaged
         self.damaged: dict[str, dict[str, int]] = {}  # run name -> frames left out, by cause

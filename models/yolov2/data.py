@@ -18,6 +18,8 @@ by one factor per axis. Training adds, per frame and seeded (``seed``, frame ind
   saturation and exposure factors ``rand_scale``: uniform in [1, s], inverted with probability ½
   (torchvision's ``adjust_hue``, ``adjust_saturation``, ``adjust_brightness``).
 
+``photometric`` (default off; ``photometric.enabled=true``) adds brightness, contrast, noise and
+JPEG jitter to training frames after the resize (``twopoint.models.common.photometric``).
 ``twopoint eval corruptions=[...]`` corrupts the test frames after the resize, as uint8 RGB
 (``corrupt_test``; docs/robustness.md).
 
@@ -45,6 +47,8 @@ from torchvision.transforms.v2 import functional as TF
 
 from twopoint.errors import TwopointError
 from twopoint.images import jpeg_truncation
+from twopoint.models.common.photometric import Photometric
+from twopoint.models.common.photometric import from_config as photometric_from
 
 SPLITS = ("train", "val", "test")
 
@@ -226,8 +230,10 @@ class BoxDataset(Dataset[tuple[torch.Tensor, dict[str, Any]]]):
         min_box_px: float = 2.0,
         images: dict[Path, bytes] | None = None,
         corrupt: Callable[[np.ndarray, int], np.ndarray] | None = None,
+        photometric: Photometric | None = None,
     ) -> None:
         self.frames = frames
+        self.photometric = photometric  # training only (with augment): models/common/photometric
         self.corrupt = corrupt  # on the uint8 RGB frame at the input size (eval corruptions=)
         self.images = images  # JPEG bytes by frame path (a shard corpus), else read from disk
         self.width, self.height = width, height
@@ -274,6 +280,8 @@ class BoxDataset(Dataset[tuple[torch.Tensor, dict[str, Any]]]):
             if a.flip and float(torch.rand((), generator=g)) < 0.5:
                 image, boxes = TF.horizontal_flip(image), TF.horizontal_flip(boxes)
         image = TF.resize(image, [self.height, self.width], antialias=True)
+        if self.photometric is not None and a is not None:
+            image = tv_tensors.Image(self.photometric(image.as_subclass(torch.Tensor), index))
         if self.corrupt is not None:  # a camera corruption, before the frame becomes floats
             hwc = image.as_subclass(torch.Tensor).permute(1, 2, 0).contiguous().numpy()
             image = tv_tensors.Image(torch.from_numpy(self.corrupt(hwc, index)).permute(2, 0, 1))
@@ -374,8 +382,10 @@ class BoxDataModule(L.LightningDataModule):
         flip: bool = True,
         augment: bool = True,
         skip_damaged: bool = False,
+        photometric: dict[str, Any] | None = None,
     ) -> None:
         super().__init__()
+        self.photometric = photometric_from(photometric, seed)
         self.skip_damaged = skip_damaged
         self.skipped: dict[str, int] = {
             "damaged_boxes": 0,
@@ -428,7 +438,14 @@ class BoxDataModule(L.LightningDataModule):
         aug = self.aug if (split == "train" if train is None else train) else None
         corrupt = self.test_corruption if aug is None and split == self.test_split else None
         return BoxDataset(
-            frames, self.width, self.height, aug, self.seed, images=self.images, corrupt=corrupt
+            frames,
+            self.width,
+            self.height,
+            aug,
+            self.seed,
+            images=self.images,
+            corrupt=corrupt,
+            photometric=self.photometric if aug is not None else None,
         )
 
     def corrupt_test(self, corrupt: Callable[[np.ndarray, int], np.ndarray] | None) -> None:

@@ -63,3 +63,19 @@ def test_yolov2_eval_under_corruptions(box_runs: Path, tmp_path: Path) -> None:
     row = rob["corruptions"]["defocus_blur"]["3"]
     assert {"recall", "precision", "iou"} <= set(row)
     assert row != plain["metrics"]  # the frames the detector saw were not the clean ones
+
+
+def test_detector_photometric_on_training_frames_only(box_runs: Path) -> None:
+    import torch
+
+    from twopoint.models.yolov2.data import BoxDataModule
+
+    plain = BoxDataModule(dirs=[str(box_runs)], width=64, height=64)
+    jit = BoxDataModule(
+        dirs=[str(box_runs)], width=64, height=64, photometric={"enabled": True, "p": 1.0}
+    )
+    assert plain.photometric is None and jit.photometric is not None
+    (xa, ta), (xb, tb) = plain.dataset("train")[0], jit.dataset("train")[0]
+    assert torch.equal(ta["boxes"], tb["boxes"])  # the same crop and flip: only the colours move
+    assert not torch.equal(xa, xb)
+    assert torch.equal(plain.dataset("val")[1][0], jit.dataset("val")[1][0])  # eval: untouched
