@@ -29,8 +29,8 @@ TABLE_SEVERITY = 3  # the acceptance's
 
 def plan(cfg: Any) -> tuple[list[str], list[int]]:
     """``cfg.corruptions`` and ``cfg.severities`` checked (one-line TwopointError on a bad one)."""
-    names = [str(n) for n in (cfg.get("corruptions") or [])]
-    raw = list(cfg.get("severities") or [])
+    names = [str(n) for n in _as_list(cfg.get("corruptions"))]
+    raw = _as_list(cfg.get("severities"))
     sev = []
     for s in raw:
         if isinstance(s, bool) or not isinstance(s, int):
@@ -40,6 +40,15 @@ def plan(cfg: Any) -> tuple[list[str], list[int]]:
         raise TwopointError(f"corruptions: {names}: a corruption named twice")
     check(names, sev)
     return names, sorted(set(sev))
+
+
+def _as_list(v: Any) -> list[Any]:
+    """A config value as a list: None -> [], a scalar (``corruptions=fog``) -> [it]."""
+    if v is None:
+        return []
+    if isinstance(v, str | int | float | bool):
+        return [v]
+    return list(v)
 
 
 def run(

@@ -87,6 +87,14 @@ def test_colour_order_is_rgb(frame: np.ndarray) -> None:
 
 
 def test_bad_names_and_severities_are_refused() -> None:
+    from omegaconf import OmegaConf
+
+    from twopoint.models.common.robustness import plan
+
+    assert plan(OmegaConf.create({"corruptions": "fog", "severities": 3})) == (["fog"], [3])
+    assert plan(OmegaConf.create({})) == ([], [])
+    with pytest.raises(TwopointError, match="named twice"):
+        plan(OmegaConf.create({"corruptions": ["fog", "fog"], "severities": [3]}))
     with pytest.raises(TwopointError, match="'fogg' is not a corruption.*did you mean fog"):
         check(["fogg"], [3])
     with pytest.raises(TwopointError, match="severities: 6 is not a severity"):
