@@ -168,8 +168,14 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
 
     Where the scored runs' manifests note their ``conditions`` (``autolabel conditions=``; the
     corpus notes each run's appearance family), each set of conditions is scored again on its
-    own: ``by_conditions`` {conditions: {runs, metrics}} in the result."""
+    own: ``by_conditions`` {conditions: {runs, metrics}} in the result. With
+    ``cfg.corruptions`` (names of ``twopoint.models.common.corruptions``) also each corruption at
+    each of ``cfg.severities``: ``<out>/robustness.json`` and ``robustness.png``
+    (``twopoint.models.common.robustness``)."""
+    from twopoint.models.common import robustness
+
     out = Path(cfg.paths.output_dir)
+    names, severities = robustness.plan(cfg)  # a bad name is refused before any work
     set_threads(cfg)
     if cfg.get("seed") is not None:
         L.seed_everything(int(cfg.seed), workers=True, verbose=False)
@@ -210,6 +216,19 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
             model.save_examples(datamodule.datasets["test"], path, int(cfg.examples))
             result["examples_png"] = str(path)
         write_json(out / "metrics.json", result)
+    if names:
+        rob = robustness.run(
+            trainer, model, datamodule, result["metrics"], names, severities, int(cfg.seed or 0)
+        )
+        rob.update({k: result[k] for k in ("model", "ckpt", "global_step", "split")})
+        if trainer.is_global_zero:
+            keys = robustness.headline(result["model"], result["metrics"])
+            result["robustness_json"] = str(robustness.write(rob, out))
+            title = f"{result['model']} {Path(str(cfg.ckpt)).name} on {cfg.split}"
+            result["robustness_png"] = str(
+                robustness.plot(rob, keys, out / "robustness.png", title)
+            )
+            result["robustness_table"] = robustness.table(rob, keys)
     return result
 
 
