@@ -208,8 +208,8 @@ def attribute(run: Path, data: Path, detector: str, every: int = 1) -> dict[str,
 def render_cost(families: list[str], frames: int, repeats: int) -> list[dict[str, object]]:
     """CPU ms per 640x512 frame (``CameraRenderer.render``, one OpenCV thread, noise on), a
     leading car 4 m ahead, ``frames`` poses round paper_oval, each family with its distractors
-    and with ``per_100m=0`` (the same texture, light, poses), alternated, the best of
-    ``repeats``; also the mean number of distractors the culling kept per frame."""
+    and with ``per_100m=0`` (the same texture, light, poses), back to back per pose, each pose's
+    fastest of ``repeats``, averaged over the poses; also the mean number of distractors the culling kept per frame."""
     import cv2
 
     from twopoint.poses import planar_matrix
@@ -248,14 +248,16 @@ def render_cost(families: list[str], frames: int, repeats: int) -> list[dict[str
                 distractors=o,
                 distractor_range_m=cfg.distractors.max_range_m,
             )
-        best = {"with": np.inf, "without": np.inf}
+        # per pose, without and with back to back, the fastest of the repeats each: the shared
+        # cores' slow spells hit both alike
+        best = {k: np.full(frames, np.inf) for k in ("with", "without")}
         for _ in range(repeats):
-            for key in ("without", "with"):
-                r, g = rens[key], np.random.default_rng(0)
-                t0 = time.process_time()
-                for p, lead in poses:
-                    r.render(p, [lead], g)
-                best[key] = min(best[key], 1e3 * (time.process_time() - t0) / frames)
+            g = {k: np.random.default_rng(0) for k in best}
+            for j, (p, lead) in enumerate(poses):
+                for key in ("without", "with"):
+                    t0 = time.process_time()
+                    rens[key].render(p, [lead], g[key])
+                    best[key][j] = min(best[key][j], 1e3 * (time.process_time() - t0))
         planes = frustum_planes(cam)
         kept = 0.0
         if rens["with"]._scene is not None:  # noqa: SLF001
@@ -273,8 +275,8 @@ def render_cost(families: list[str], frames: int, repeats: int) -> list[dict[str
                 "family": name,
                 "distractors": len(objs),
                 "drawn_per_frame": kept,
-                "frame_ms_without": round(best["without"], 2),
-                "frame_ms_with": round(best["with"], 2),
+                "frame_ms_without": round(float(best["without"].mean()), 2),
+                "frame_ms_with": round(float(best["with"].mean()), 2),
             }
         )
         print(json.dumps(rows[-1]), flush=True)
