@@ -7,7 +7,8 @@ indexed by azimuth and elevation; other cars are boxes (sim/car_model.py) filled
 cv2.fillConvexPoly after back-face culling and clipping against the near plane, far to near, over a
 soft contact shadow; the distractors beside the track (sim/distractors.py) are drawn with them,
 after the same culling, in one far-to-near order. Per-frame Gaussian sensor noise is added from
-a seeded bank of noise images at random offsets. The camera model (intrinsics, mount) is :class:`twopoint.camera.CameraModel`.
+a seeded bank of noise images at random offsets. The camera model (intrinsics, mount) is
+:class:`twopoint.camera.CameraModel`.
 
 Poses with roll and pitch (uneven ground, sim/terrain.py) render in 6-DoF with one approximation:
 the ground stays a horizontal plane at the local ground height (base_link ``AXLE_HEIGHT_M`` above
