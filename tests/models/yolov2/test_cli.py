@@ -54,6 +54,8 @@ def test_train_eval_export(box_runs: Path, tmp_path: Path) -> None:
     m = json.loads((ev / "metrics.json").read_text())
     assert set(m["metrics"]) >= {"iou", "recall", "precision", "ap50", "ap"}
     assert m["data"]["test"]["frames"] == 18 and (ev / "examples.png").is_file()
+    c = m["counts"]  # the detector's counts (false positives = detections - true positives)
+    assert c["images"] == 18 and c["detections"] >= c["true_positives"] >= 0
 
     weights = tmp_path / "car.weights"
     res = twopoint(
