@@ -314,10 +314,16 @@ def conditions_table(by: dict[str, dict[str, Any]]) -> str:
     headline metrics the model reports)."""
     cols = [c for c in CONDITION_COLUMNS if any(c in g["metrics"] for g in by.values())]
     w = max([len(k or "(none)") for k in by] + [10])
-    lines = [f"{'conditions':<{w}}  {'runs':>4}  " + "  ".join(f"{c:>10}" for c in cols)]
+    widths = [max(len(c), 8) for c in cols]
+    lines = [
+        f"{'conditions':<{w}}  {'runs':>4}  "
+        + "  ".join(f"{c:>{n}}" for c, n in zip(cols, widths, strict=True))
+    ]
     lines.append("-" * len(lines[0]))
     for name, g in by.items():
-        vals = "  ".join(f"{g['metrics'].get(c, math.nan):>10.4f}" for c in cols)
+        vals = "  ".join(
+            f"{g['metrics'].get(c, math.nan):>{n}.4f}" for c, n in zip(cols, widths, strict=True)
+        )
         lines.append(f"{name or '(none)':<{w}}  {len(g['runs']):>4}  {vals}")
     return "\n".join(lines)
 
