@@ -4,13 +4,9 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
 import pytest
-from hydra import compose, initialize_config_module
-from omegaconf import DictConfig
-
-from twopoint.models.common.run import evaluate, train
+from eval_helpers import scored, trained_ckpt
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -24,25 +20,6 @@ YOLO = [
     "+trainer.enable_progress_bar=false",
     "+trainer.enable_model_summary=false",
 ]
-
-
-def composed(name: str, runs: Path, out: Path, *overrides: str) -> DictConfig:
-    with initialize_config_module(config_module="twopoint.configs", version_base="1.3"):
-        extra = ["~callbacks.progress_bar"] if name == "train" else []
-        return compose(
-            config_name=name,
-            overrides=[f"data.dirs=[{runs}]", f"paths.output_dir={out}", *extra, *overrides],
-        )
-
-
-def trained_ckpt(runs: Path, out: Path, steps: int, model: list[str]) -> str:
-    s = [f"trainer.max_steps={steps}", f"trainer.val_check_interval={steps}"]
-    summary = train(composed("train", runs, out, *model, *s))
-    return str(summary["checkpoints"].get("best") or out / "checkpoints" / "last.ckpt")
-
-
-def scored(runs: Path, out: Path, ckpt: str, model: list[str], *extra: str) -> dict[str, Any]:
-    return evaluate(composed("eval", runs, out, f"ckpt={ckpt}", "examples=0", *model, *extra))
 
 
 def test_yolov2_eval_under_corruptions(box_runs: Path, tmp_path: Path) -> None:
