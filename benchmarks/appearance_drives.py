@@ -24,15 +24,14 @@ writes ``benchmarks/results/appearance_drives.json``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
-import subprocess
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
+
+from drive_runs import cached_drive
 
 OUT = Path(__file__).parent / "results" / "appearance_drives.json"
 HELD_OUT = ["heldout_wet_shadows", "heldout_low_sun", "heldout_offset_tracks"]
@@ -77,24 +76,20 @@ KEYS = (
 def drive(work: Path, name: str, args: list[str]) -> dict[str, Any]:
     """One drive's metrics.json (run now unless it is already in ``work``)."""
     out = work / name
-    metrics = out / "metrics.json"
-    if metrics.is_file():
-        return json.loads(metrics.read_text())
-    cmd = [sys.executable, "-m", "twopoint.cli", "drive", *args, f"out={out}"]
-    t0 = time.perf_counter()
-    r = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    wall = time.perf_counter() - t0
-    if r.returncode != 0 or not metrics.is_file():
-        line = (r.stderr.strip().splitlines() or ["(no output)"])[-1]
-        print(f"  {name}: FAILED ({line})", flush=True)
-        return {"failed": line}
-    m = json.loads(metrics.read_text())
-    print(
-        f"  {name}: {wall:.0f} s, |e| {m['mean_abs_lateral_error_m']:.3f} m, "
-        f"mean e {m['mean_lateral_error_m']:+.3f} m, contacts {m['boundary_contacts']}",
-        flush=True,
+    return cached_drive(
+        name,
+        out,
+        ["drive", *args, f"out={out}"],
+        lambda m: (
+            f"|e| {m['mean_abs_lateral_error_m']:.3f} m, "
+            f"mean e {m['mean_lateral_error_m']:+.3f} m, contacts {m['boundary_contacts']}"
+        ),
     )
-    return m
+
+
+def arm_key(arm: str) -> str:
+    """The drive-name part of ablation arm ``arm`` ("tree shadows (...)" -> "tree_shadows")."""
+    return arm.split(" (")[0].replace(" ", "_")
 
 
 def main() -> None:
@@ -148,8 +143,7 @@ def main() -> None:
                     ]
             if a.ablation:
                 for arm, over in ABLATION.items():
-                    key = arm.split(" (")[0].replace(" ", "_")
-                    drives[f"{track}_s{seed}_only_{key}_lanecost"] = [
+                    drives[f"{track}_s{seed}_only_{arm_key(arm)}_lanecost"] = [
                         "mode=lanecost",
                         "appearance=clean",
                         *base,
@@ -166,8 +160,7 @@ def main() -> None:
                     rows.append(row(track, seed, fam, mode, m))
             if a.ablation:
                 for arm in ABLATION:
-                    key = arm.split(" (")[0].replace(" ", "_")
-                    m = done[f"{track}_s{seed}_only_{key}_lanecost"]
+                    m = done[f"{track}_s{seed}_only_{arm_key(arm)}_lanecost"]
                     rows.append(row(track, seed, f"clean + {arm}", "lanecost", m))
     trap = tyre_trap(rows)
     write(a, rows, trap, time.perf_counter() - t_start)

@@ -28,12 +28,12 @@ import json
 import math
 import os
 import platform
-import subprocess
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
+
+from drive_runs import cached_drive
 
 OUT = Path(__file__).parent / "results" / "steering_sweep.json"
 VARIANTS = {
@@ -52,9 +52,6 @@ def drive(
     """One drive's metrics.json (run now unless it is already in ``work``)."""
     name = f"{track}_s{seed}_{variant}_{mode}" + (f"_{filt}" if filt else "")
     out = work / name
-    metrics = out / "metrics.json"
-    if metrics.is_file():
-        return json.loads(metrics.read_text())
     args = [
         "drive",
         f"mode={mode}",
@@ -74,22 +71,15 @@ def drive(
         args.append(f"duration_s={a.duration}")
     if mode != "centerline":
         args += [f"bundle={a.bundle}", f"filter={filt}"]
-    t0 = time.perf_counter()
-    r = subprocess.run(
-        [sys.executable, "-m", "twopoint.cli", *args], capture_output=True, text=True, check=False
+    return cached_drive(
+        name,
+        out,
+        args,
+        lambda m: (
+            f"rate {m['steering_rate_rms_per_s']:.3f} /s, "
+            f"|e| {m['mean_abs_lateral_error_m']:.3f} m, contacts {m['boundary_contacts']}"
+        ),
     )
-    wall = time.perf_counter() - t0
-    if r.returncode != 0 or not metrics.is_file():
-        line = (r.stderr.strip().splitlines() or ["(no output)"])[-1]
-        print(f"  {name}: FAILED ({line})", flush=True)
-        return {"failed": line}
-    m = json.loads(metrics.read_text())
-    print(
-        f"  {name}: {wall:.0f} s, rate {m['steering_rate_rms_per_s']:.3f} /s, "
-        f"|e| {m['mean_abs_lateral_error_m']:.3f} m, contacts {m['boundary_contacts']}",
-        flush=True,
-    )
-    return m
 
 
 def summarise(m: dict[str, Any]) -> dict[str, Any]:
