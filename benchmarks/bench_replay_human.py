@@ -99,6 +99,17 @@ def steering_figures(t_ns: np.ndarray, steer: np.ndarray, reversal_s: float) -> 
     }
 
 
+def error_figures(err_deg: np.ndarray) -> dict[str, Any]:
+    """n, median, mean and p90 of the finite |errors| (deg)."""
+    e = err_deg[np.isfinite(err_deg)]
+    return {
+        "n": int(e.size),
+        "median": float(np.median(e)) if e.size else math.nan,
+        "mean": float(np.mean(e)) if e.size else math.nan,
+        "p90": float(np.percentile(e, 90)) if e.size else math.nan,
+    }
+
+
 def one_run(bundle: Path, bag: Path, track: str, work: Path, reversal_s: float) -> dict[str, Any]:
     b = load_bundle(bundle)
     rows = b.vehicle.runtime.costmap
@@ -115,13 +126,8 @@ def one_run(bundle: Path, bag: Path, track: str, work: Path, reversal_s: float) 
     err = np.degrees(np.abs(np.array([got[s] for s in both]) - np.array([want[s] for s in both])))
     figures: dict[str, Any] = {"frames": len(got), "labelled": len(want), "compared": len(both)}
     for i, name in enumerate(("near", "far")):
-        e = err[:, i][np.isfinite(err[:, i])]
-        figures[f"theta_{name}_deg"] = {
-            "n": int(e.size),
-            "median": float(np.median(e)) if e.size else math.nan,
-            "mean": float(np.mean(e)) if e.size else math.nan,
-            "p90": float(np.percentile(e, 90)) if e.size else math.nan,
-        }
+        figures[f"theta_{name}_deg"] = error_figures(err[:, i])
+    figures["_errors_deg"] = err
     t, steer, brake = commands(work / "replay" / "replay.bag", command_topic("tpvdcm"))
     driving = brake < 1.0
     figures["steering"] = steering_figures(t[driving], steer[driving], reversal_s)
@@ -161,6 +167,17 @@ def main() -> None:
             f"{s['full_lock_fraction']:.3f} | {s['lock_reversals']} | "
             f"{s['steering_rate_rms_per_s']:.2f} |"
         )
+    pooled: dict[str, Any] = {}
+    if len(runs) > 1:  # every run's frames together, as the validation pools its runs
+        err = np.concatenate([r.pop("_errors_deg") for r in runs])
+        pooled = {f"theta_{k}_deg": error_figures(err[:, i]) for i, k in enumerate(("near", "far"))}
+        n, f = pooled["theta_near_deg"], pooled["theta_far_deg"]
+        print(
+            f"| all runs pooled | {len(err)} | {n['median']:.2f} / {n['p90']:.2f} | "
+            f"{f['median']:.2f} / {f['p90']:.2f} | | | |"
+        )
+    for r in runs:
+        r.pop("_errors_deg", None)
     if val:
         print(
             f"lane net validation: theta_near median {val.get('val/theta_near_deg_median', math.nan):.2f} "
@@ -169,7 +186,7 @@ def main() -> None:
     a.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = a.out.with_suffix(".json.partial")
     payload = {"machine": platform.processor() or platform.machine(), "bundle": str(a.bundle),
-               "validation": val, "runs": runs}  # fmt: skip
+               "validation": val, "runs": runs, "pooled": pooled}  # fmt: skip
     tmp.write_text(json.dumps(payload, indent=2))
     tmp.replace(a.out)
     print(f"-> {a.out}")

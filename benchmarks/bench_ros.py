@@ -148,6 +148,7 @@ def main() -> None:
         help="closed: the simulator on CPU 0, the car node on CPU 1 (the car's computer is not the "
         "world's)",
     )
+    ap.add_argument("--tag", default="", help="appended to the result's file name (_<tag>)")
     a = ap.parse_args()
     out = Path(a.out)
     if a.kind == "open":
@@ -179,6 +180,8 @@ def main() -> None:
     }
     if a.world != "field":
         name += f"_{a.world}"
+    if a.tag:
+        name += f"_{a.tag}"
     r["machine"]["cpu"] = platform.processor() or platform.machine()
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{name}.json").write_text(json.dumps(r, indent=2))

@@ -98,7 +98,9 @@ class CostMapFeatureConfig:
     far_row: int = 45
     min_contrast: float = 0.05  # median(row) - min(row) must reach this (cost units)
     edge_margin_px: int = 1  # a minimum within this many columns of the image edge is not clear
-    ambiguity_ratio: float = 0.5  # another local minimum this close in depth, >= 5 px away: unclear
+    # another trough >= 5 px away, at least this share of the best one's depth below the row
+    # median and parted from it by a ridge at least this share of that depth high: unclear
+    ambiguity_ratio: float = 0.5
     # "pixel_centres": the angle to the pixel centre, atan(((W - 1)/2 - col) / (row + 0.5)), the
     # geometry autolabel draws the maps in (docs/autolabel.md); "paper": atan((W/2 - col) / row),
     # which reads half a pixel left (1.9 deg at the near row) on those maps
@@ -110,8 +112,10 @@ def costmap_row_minimum(row: np.ndarray, cfg: CostMapFeatureConfig) -> float:
 
     Sub-pixel: the vertex of the parabola through the minimum and its two neighbours. Not clear:
     non-finite values, a flat row (contrast below ``min_contrast``), the minimum at the image edge,
-    a parabola that does not open upwards, or a second local minimum (>= 5 px away) whose depth below
-    the row median is at least ``ambiguity_ratio`` of the best one's.
+    a parabola that does not open upwards, or a second trough: a local minimum >= 5 px away whose
+    depth below the row median is at least ``ambiguity_ratio`` of the best one's, with a ridge
+    between the two that rises above it by at least as much. A bump on the floor of one trough (a
+    net's flat-bottomed valley has several local minima) is not a second trough.
     """
     r = np.asarray(row, dtype=float)
     n = len(r)
@@ -132,9 +136,11 @@ def costmap_row_minimum(row: np.ndarray, cfg: CostMapFeatureConfig) -> float:
     inner = r[1:-1]
     is_min = (inner < r[:-2]) & (inner <= r[2:])
     cand = np.flatnonzero(is_min) + 1
-    far = cand[np.abs(cand - j) >= 5]
-    if far.size and (med - float(r[far].min())) >= cfg.ambiguity_ratio * depth:
-        return INVALID
+    bar = cfg.ambiguity_ratio * depth
+    for k in cand[(np.abs(cand - j) >= 5) & (med - r[cand] >= bar)]:
+        lo, hi = (k, j) if k < j else (j, k)
+        if float(r[lo : hi + 1].max()) - float(r[k]) >= bar:
+            return INVALID
     return j + 0.5 * (a - c) / curv
 
 

@@ -6,18 +6,19 @@ of any size. The frame is resized exactly as in training (``onnx_export.prepare`
 ``cv2.INTER_AREA`` to 160x128, the detector torchvision's antialiased bilinear resize to its
 input), so the runtime sees what the evaluation saw.
 
-The detector's raw head is decoded by ``twopoint.models.yolov2.decode.decode`` (torch, NMS by
-``torchvision.ops.batched_nms``) with the head's parameters from the file's ``region`` metadata
-(no ``.cfg``): the same code as evaluation, so the runtime's boxes are the evaluated ones (a numpy
-re-implementation would have to be kept identical by hand); torch is imported only when a detector
-decodes (following mode), so the lane-cost runtime needs numpy, opencv and onnxruntime only; the
-decode is about 1 ms a frame. Sessions: ``threads`` intra-op threads, one inter-op, sequential,
-all graph optimisations, CPU.
+The detector's head is read with the parameters of the file's ``region`` metadata (no ``.cfg``).
+The runtime wants one box, the best: :meth:`DetectorOnnx.best` finds it with numpy (non-maximum
+suppression never removes the best-scoring box, so no NMS is needed for it), and a test holds it
+equal to the first box of :meth:`DetectorOnnx.detect`, which decodes every box with the
+evaluation's own code (``twopoint.models.yolov2.decode``: torch, ``torchvision.ops.batched_nms``).
+So the runtime, in either mode, needs numpy, opencv, scipy and onnxruntime only: no torch on the
+car. Sessions: ``threads`` intra-op threads, one inter-op, sequential, all graph optimisations, CPU.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -127,9 +128,44 @@ class DetectorOnnx:
             for d in dets
         ]
 
+    def best(self, rgb: np.ndarray) -> tuple[Box, float] | None:
+        """The best-scoring box (x0, y0, x1, y1, pixels of ``rgb``, clipped to it) and its score
+        when it exceeds ``conf_thresh``, else None: ``detect(rgb)[0]`` without torch."""
+        r = self.region
+        head = self.raw([rgb])[0].astype(np.float64)  # (A·(5 + C), H, W)
+        _, gh, gw = head.shape
+        k = r.coords + 1 + r.classes
+        p = head.reshape(r.num, k, gh, gw)
+        logits = p[:, r.coords + 1 :]
+        if r.softmax:
+            e = np.exp(logits - logits.max(axis=1, keepdims=True))
+            prob = e / e.sum(axis=1, keepdims=True)
+        else:
+            prob = _sigmoid(logits)
+        scores = _sigmoid(p[:, r.coords])[:, None] * prob  # (A, C, H, W)
+        a, _, j, i = np.unravel_index(int(np.argmax(scores)), scores.shape)
+        score = float(scores[a, :, j, i].max())
+        if not score > self.conf_thresh:
+            return None
+        aw, ah = r.anchor_pairs[a]
+        cx, cy = (i + _sigmoid(p[a, 0, j, i])) / gw, (j + _sigmoid(p[a, 1, j, i])) / gh
+        bw, bh = math.exp(p[a, 2, j, i]) * aw / gw, math.exp(p[a, 3, j, i]) * ah / gh
+        h_px, w_px = rgb.shape[:2]
+        box = (
+            min(max((cx - bw / 2) * w_px, 0.0), w_px),
+            min(max((cy - bh / 2) * h_px, 0.0), h_px),
+            min(max((cx + bw / 2) * w_px, 0.0), w_px),
+            min(max((cy + bh / 2) * h_px, 0.0), h_px),
+        )
+        return box, score
+
     def detect(self, rgb: np.ndarray) -> list[tuple[Box, float]]:
         """Boxes (x0, y0, x1, y1) in pixels of ``rgb`` (uint8 (H, W, 3)) and scores, best first."""
         return self.detect_batch([rgb])[0]
+
+
+def _sigmoid(x: Any) -> Any:
+    return 1.0 / (1.0 + np.exp(-x))
 
 
 def read_metadata(path: str | Path, model_name: str | None = None) -> dict[str, str]:

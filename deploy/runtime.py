@@ -80,9 +80,9 @@ class LaneNet(Protocol):
 
 
 class Detector(Protocol):
-    """A camera frame (uint8 RGB) -> boxes (x0, y0, x1, y1) in its pixels with scores, best first."""
+    """What the runtime needs of a detector (``DetectorOnnx``): its best box and score, or None."""
 
-    def detect(self, rgb: np.ndarray) -> list[tuple[tuple[float, float, float, float], float]]: ...
+    def best(self, rgb: np.ndarray) -> tuple[tuple[float, float, float, float], float] | None: ...
 
 
 @dataclass(frozen=True)
@@ -287,9 +287,9 @@ class _AsyncDetector:
         self._thread = threading.Thread(target=self._loop, name="detector", daemon=True)
         self._thread.start()
 
-    def submit(self, exposure_ns: int, rgb: np.ndarray) -> None:
+    def submit(self, exposure_ns: int, frame: Any) -> None:
         with self._cv:
-            self._pending = (exposure_ns, rgb)
+            self._pending = (exposure_ns, frame)
             self._cv.notify()
 
     def _loop(self) -> None:
@@ -362,16 +362,12 @@ class VisionSource:
         )
 
     def _decode_reduce(self) -> int:
-        """The JPEG scale (1/n) frames are decoded at: the largest whose frame still covers the
-        lane net's input, in lane-cost mode without rectification (the detector and the warp
-        read full-size pixels); 1 otherwise."""
+        """The JPEG scale (1/n) the lane net's frames are decoded at: the largest whose frame still
+        covers the lane net's input, without rectification (the warp reads full-size pixels); 1
+        otherwise. In following mode the detector decodes the same JPEG whole, apart
+        (:meth:`receive`): on its own thread, off the lane's path."""
         hw = getattr(self.lane_net, "input_hw", None)
-        if (
-            hw is None
-            or not self.cfg.reduced_decode
-            or self.cfg.mode != "lanecost"
-            or self.rectifier is not None
-        ):
+        if hw is None or not self.cfg.reduced_decode or self.rectifier is not None:
             return 1
         h, w = self.car_camera.height, self.car_camera.width
         fits = [r for r in REDUCTIONS if -(-h // r) >= hw[0] and -(-w // r) >= hw[1]]
@@ -383,6 +379,14 @@ class VisionSource:
         bgr = decode_image(msg, self.decode_reduce)
         return np.ascontiguousarray(bgr[..., ::-1])
 
+    def full_frame(self, msg: Any) -> Any:
+        """What the detector reads of a camera message whose lane frame :meth:`decode` gave: None
+        when that frame is whole (the detector takes it), else a call that decodes the message
+        whole (the detector's thread runs it)."""
+        if self.decode_reduce == 1 or self.detector is None or self.cfg.mode != "follow":
+            return None
+        return lambda: np.ascontiguousarray(decode_image(msg)[..., ::-1])
+
     def receive(self, topic: str, t_ns: int, msg: Any) -> None:
         if topic != TOPIC_IMAGE_COMPRESSED:
             self.tracks.receive(topic, t_ns, msg)
@@ -392,7 +396,8 @@ class VisionSource:
             rgb = self.decode(msg)
         except TwopointError as exc:
             raise TwopointError(f"{topic}: the frame at {t_ns} ns: {exc}") from None
-        self.on_frame(stamp_ns(msg.header), t_ns, rgb, (time.perf_counter() - t0) * 1e3)
+        decode_ms = (time.perf_counter() - t0) * 1e3
+        self.on_frame(stamp_ns(msg.header), t_ns, rgb, decode_ms, self.full_frame(msg))
 
     def on_frame(
         self,
@@ -400,9 +405,11 @@ class VisionSource:
         received_ns: int,
         rgb: np.ndarray,
         decode_ms: float = 0.0,
+        full: Any = None,
     ) -> None:
         """One decoded frame (uint8 RGB of the car's camera) exposed at ``exposure_ns``, arrived
-        at ``received_ns``."""
+        at ``received_ns``. ``full``: when ``rgb`` is a reduced decode, the call that gives the
+        detector the whole frame (:meth:`full_frame`)."""
         rectify_ms = math.nan
         if self.rectifier is not None:
             t0 = time.perf_counter()
@@ -429,10 +436,11 @@ class VisionSource:
             and self.cfg.mode == "follow"
             and self._detect_due(exposure_ns)
         ):
+            frame = rgb if full is None else full
             if self._worker is not None:
-                self._worker.submit(exposure_ns, rgb)
+                self._worker.submit(exposure_ns, frame)
             else:
-                det = self._detect(exposure_ns, rgb)
+                det = self._detect(exposure_ns, frame)
                 log.detector_ms = det.detector_ms
                 if det.box_xyxy_px is not None:
                     log.theta_far_frame_rad = det.theta_rad
@@ -451,14 +459,16 @@ class VisionSource:
             return True
         return False
 
-    def _detect(self, exposure_ns: int, rgb: np.ndarray) -> DetectionResult:
+    def _detect(self, exposure_ns: int, frame: Any) -> DetectionResult:
+        """The detector on a frame (uint8 RGB, or :meth:`full_frame`'s call that decodes it)."""
         assert self.detector is not None
         t0 = time.perf_counter()
-        boxes = self.detector.detect(rgb)
+        rgb = frame() if callable(frame) else frame
+        best = self.detector.best(rgb)
         ms = (time.perf_counter() - t0) * 1e3
         box, score, theta = None, 0.0, math.nan
-        if boxes:
-            box, score = boxes[0]
+        if best is not None:
+            box, score = best
             f = detection_feature(
                 box, self.camera.K, self.camera.width, self.cfg.detection, score, self.camera.D
             )

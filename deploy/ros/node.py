@@ -155,7 +155,10 @@ class CarNode:
         with self.lock:
             self.arrivals[exposure] = (received, wall)
         # the lane net runs on the frame worker, outside the control lock
-        self.runtime.source.on_frame(exposure, received, rgb, (time.perf_counter() - wall) * 1e3)
+        src = self.runtime.source
+        src.on_frame(
+            exposure, received, rgb, (time.perf_counter() - wall) * 1e3, src.full_frame(msg)
+        )
 
     def on_imu(self, msg: Any) -> None:
         with self.lock:

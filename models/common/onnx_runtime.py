@@ -1,8 +1,10 @@
 """The runtime's side of the ONNX contract (``onnx_export``'s docstring): the input's name and
 sizes, a frame made into the input, the onnxruntime session, the metadata check.
 
-Imports numpy, opencv and onnxruntime only (torch and torchvision for the detector's resize, when
-it is used), so the lane-cost runtime runs on a car without the training stack.
+Imports numpy, opencv and onnxruntime only, so the runtime runs on a car without the training
+stack. The detector's input is torchvision's antialiased bilinear resize (what its training data
+module applies to uint8 frames), written here with numpy: :func:`antialiased_resize`, tested against
+torchvision to within one grey level (tests/deploy/test_onnx_export.py).
 """
 
 from __future__ import annotations
@@ -33,13 +35,50 @@ def prepare(model_name: str, rgb: np.ndarray, height: int, width: int) -> np.nda
             img = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
         return np.ascontiguousarray(img.transpose(2, 0, 1), dtype=np.float32) / np.float32(255.0)
     if model_name == "yolov2":
-        import torch  # the detector's resize is torchvision's, as in training
-        from torchvision.transforms.v2 import functional as TF
-
-        chw = torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1)))
-        chw = TF.resize(chw, [height, width], antialias=True)
-        return TF.to_dtype(chw, torch.float32, scale=True).numpy()
+        img = antialiased_resize(rgb, height, width)
+        return np.ascontiguousarray(img.transpose(2, 0, 1), dtype=np.float32) / np.float32(255.0)
     raise TwopointError(f"model_name={model_name!r}: expected one of {', '.join(MODEL_NAMES)}")
+
+
+_WEIGHTS: dict[tuple[int, int], Any] = {}
+
+
+def _aa_weights(n_in: int, n_out: int) -> Any:
+    """The (n_out, n_in) sparse matrix of an antialiased linear resize from ``n_in`` to ``n_out``
+    samples: half-pixel centres; when shrinking, the triangle is stretched to the scale, and cut
+    and renormalised at the ends (PIL's and torch's ``antialias=True``)."""
+    key = (n_in, n_out)
+    if key not in _WEIGHTS:
+        from scipy import sparse
+
+        scale = n_in / n_out
+        support = max(scale, 1.0)  # the triangle's half width, input samples
+        centre = (np.arange(n_out) + 0.5) * scale
+        lo = np.maximum((centre - support + 0.5).astype(int), 0)
+        hi = np.minimum((centre + support + 0.5).astype(int), n_in)
+        idx = lo[:, None] + np.arange(int((hi - lo).max()))[None, :]
+        w = np.maximum(0.0, 1.0 - np.abs((idx - centre[:, None] + 0.5) / support))
+        w[idx >= hi[:, None]] = 0.0
+        w /= w.sum(axis=1, keepdims=True)
+        rows = np.broadcast_to(np.arange(n_out)[:, None], idx.shape)
+        keep = w > 0
+        _WEIGHTS[key] = sparse.csr_matrix(
+            (w[keep].astype(np.float32), (rows[keep], idx[keep])), shape=(n_out, n_in)
+        )
+    return _WEIGHTS[key]
+
+
+def antialiased_resize(rgb: np.ndarray, height: int, width: int) -> np.ndarray:
+    """uint8 (height, width, C) of a uint8 (H, W, C) image by antialiased bilinear resampling,
+    rows then columns, rounded to the nearest level (torchvision's ``resize(antialias=True)`` of a
+    uint8 tensor, to within one level: torch computes in fixed point)."""
+    h, w, c = rgb.shape
+    if (h, w) == (height, width):
+        return rgb
+    rows = _aa_weights(h, height) @ rgb.reshape(h, w * c).astype(np.float32)  # (height, W*C)
+    cols = rows.reshape(height, w, c).transpose(1, 0, 2).reshape(w, height * c)
+    out = (_aa_weights(w, width) @ cols).reshape(width, height, c).transpose(1, 0, 2)
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
 
 # ----- onnxruntime --------------------------------------------------------------------------------

@@ -113,6 +113,16 @@ def test_costmap_unclear_rows_are_invalid() -> None:
     bad = ((cols - 70) / 30.0) ** 2
     bad[3] = np.nan
     assert math.isnan(costmap_row_minimum(bad, cfg))
+    # a valley with a second valley inside it is one valley: the lane net's flat, bumpy floors
+    # (a tight_peanut frame's near row: 0.01 0.01 0.01 over 10 px with 0.005 bumps) stay valid
+    floor = np.minimum(((cols - 80) / 12.0) ** 2, 1.0)
+    floor[70:91] = 0.01 + 0.005 * (np.cos((cols[70:91] - 70) * np.pi / 5.0) > 0)
+    floor[74] = floor[86] = 0.0
+    assert costmap_row_minimum(floor, cfg) == pytest.approx(74.0, abs=0.5)
+    # ... but two valleys with a ridge between them are two, however flat the ridge's top
+    ridge = np.minimum(((cols - 60) / 8.0) ** 2, ((cols - 100) / 8.0) ** 2)
+    ridge = np.minimum(ridge, 0.6)
+    assert math.isnan(costmap_row_minimum(ridge, cfg))
     # a weaker second valley is fine
     ok = np.minimum(((cols - 40) / 20.0) ** 2, 0.9 + ((cols - 120) / 20.0) ** 2)
     assert costmap_row_minimum(ok, cfg) == pytest.approx(40.0, abs=1e-6)

@@ -1,6 +1,7 @@
 """The car-sized install: a fresh virtual environment with the project (``--no-deps``) and only the
-car's packages runs ``twopoint replay`` (the same commands as the full install) and imports the ROS
-node's modules, with no torch, torchvision, lightning, gtsam or onnx among its modules.
+car's packages runs ``twopoint replay`` in both modes (the same commands as the full install; in
+following mode the detector runs on every frame) and imports the ROS node's modules, with no
+torch, torchvision, lightning, gtsam or onnx among its modules.
 
 The car set is numpy, opencv-python-headless, onnxruntime, pyyaml and hydra-core, plus what the
 runtime still imports beyond it (:data:`STILL_NEEDED`: scipy for the track spline and the TPVDCM
@@ -9,6 +10,7 @@ discretisation, rosbags for reading bags, tqdm for replay's progress).
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 import venv
@@ -25,10 +27,12 @@ from twopoint.deploy.bundle import build_bundle
 from twopoint.deploy.config import VehicleConfig
 from twopoint.models.common.onnx_export import export_onnx
 from twopoint.models.lanecost.module import LaneCostModule
+from twopoint.models.yolov2.module import YoloV2Module
 
 CAR_SET = ("numpy", "opencv-python-headless", "onnxruntime", "pyyaml", "hydra-core")
 STILL_NEEDED = ("scipy", "rosbags", "tqdm")
 REPO = Path(__file__).resolve().parents[2]
+MODES = ("lanecost", "follow")
 HEAVY = ("torch", "torchvision", "lightning", "gtsam", "onnx", "matplotlib")
 
 
@@ -45,7 +49,7 @@ def test_car_venv_replays_and_imports_the_node(tmp_path: Path) -> None:
         tmp_path,
         "simulate",
         "world=ideal",
-        "scenario=solo",
+        "scenario=follow",
         "duration_s=3",
         "seed=0",
         f"out={tmp_path / 'sim'}",
@@ -53,15 +57,21 @@ def test_car_venv_replays_and_imports_the_node(tmp_path: Path) -> None:
         timeout=600,
     )
     assert res.returncode == 0, res.stderr
-    bag = tmp_path / "sim" / "solo.bag"
+    bag = tmp_path / "sim" / "follow.bag"
     torch.manual_seed(0)
     export_onnx(LaneCostModule(net={"channels": 4, "depth": 3}).eval(), tmp_path / "lane.onnx")
+    det = YoloV2Module("yolov2-tiny-voc", classes=1, width=160, height=128).eval()
+    export_onnx(det, tmp_path / "det.onnx")
     bundle = build_bundle(
-        tmp_path / "bundle", tmp_path / "lane.onnx", None, VehicleConfig(), CameraModel.autorally()
+        tmp_path / "bundle",
+        tmp_path / "lane.onnx",
+        tmp_path / "det.onnx",
+        VehicleConfig(),
+        CameraModel.autorally(),
     )
     outs = {}
-    for name, exe in (("car", py), ("full", sys.executable)):
-        out = tmp_path / f"replay_{name}"
+    for (name, exe), mode in itertools.product((("car", py), ("full", sys.executable)), MODES):
+        out = tmp_path / f"replay_{name}_{mode}"
         r = subprocess.run(
             [
                 exe,
@@ -70,7 +80,7 @@ def test_car_venv_replays_and_imports_the_node(tmp_path: Path) -> None:
                 "replay",
                 f"bag={bag}",
                 f"bundle={bundle}",
-                "mode=lanecost",
+                f"mode={mode}",
                 f"out={out}",
                 "progress=false",
             ],
@@ -80,11 +90,12 @@ def test_car_venv_replays_and_imports_the_node(tmp_path: Path) -> None:
             cwd=tmp_path,
         )
         assert r.returncode == 0, r.stderr
-        outs[name] = [
+        outs[name, mode] = [
             m.msg.steering for m in read_messages(out / "replay.bag", ["/tpvdcm/chassisCommand"])
         ]
-    assert len(outs["car"]) > 100
-    np.testing.assert_array_equal(outs["car"], outs["full"])
+    for mode in MODES:
+        assert len(outs["car", mode]) > 100
+        np.testing.assert_array_equal(outs["car", mode], outs["full", mode])
     probe = (
         "import sys\n"
         "import twopoint.deploy.vehicle, twopoint.deploy.replay_command\n"

@@ -290,15 +290,25 @@ def test_detector_wrapper_equals_module_predict(
     assert d.input_hw == (DET_H, DET_W) and d.metadata["model_name"] == "yolov2"
     ds = BoxDataset(load_run(run_dir), DET_W, DET_H, augment=None)  # the evaluation's resize
     total = 0
+    resize_diffs = []
     for i, fr in enumerate(ds.frames):
         image, target = ds[i]
-        (ref,) = predict(module, image[None], 0.15, 0.3, image_size=target["orig_size"])
         rgb = np.ascontiguousarray(cv2.imread(str(fr.path))[..., ::-1])
-        assert np.abs(d.inputs([rgb])[0] - image.numpy()).max() < 1e-6  # the same resize
+        x = d.inputs([rgb])
+        # the car's numpy resize is the training's torchvision one to within a grey level
+        diff = np.abs(x[0] - image.numpy())
+        assert diff.max() <= 1 / 255 + 1e-6
+        resize_diffs.append(float(diff.mean()))
+        (ref,) = predict(module, torch.from_numpy(x), 0.15, 0.3, image_size=target["orig_size"])
         got = d.detect(rgb)
         assert len(got) == len(ref), i
         total += len(got)
+        best = d.best(rgb)  # numpy, no NMS: the first of detect's boxes
+        assert (best is None) == (not got)
         if got:
+            assert best is not None
+            assert np.abs(np.subtract(best[0], got[0][0])).max() < 1e-3
+            assert abs(best[1] - got[0][1]) < 1e-6
             boxes = np.array([b for b, _ in got])
             scores = np.array([s for _, s in got])
             assert np.all(np.diff(scores) <= 0)  # best first
@@ -306,6 +316,7 @@ def test_detector_wrapper_equals_module_predict(
             assert np.abs(scores - ref.scores.numpy()).max() < 1e-5
             assert boxes[:, 2].max() > DET_W  # in the original frame's pixels, not the net's
     assert total >= N_FRAMES  # the comparison is not vacuous
+    assert np.mean(resize_diffs) < 0.2 / 255  # most pixels are the same level
     assert len(d.detect_batch([rgb, rgb])) == 2
 
 
@@ -399,3 +410,26 @@ def test_format_from_the_suffix() -> None:
         fmt(out="x.bin")
     with pytest.raises(TwopointError, match=r"format=tflite: expected onnx or darknet"):
         fmt(out="x.onnx", format="tflite")
+
+
+@pytest.mark.parametrize(
+    "hw_in,hw_out", [((512, 640), (128, 160)), ((300, 417), (128, 160)), ((96, 120), (128, 160))]
+)
+def test_the_cars_resize_is_torchvisions_antialiased_one(hw_in, hw_out) -> None:
+    from torchvision.transforms.v2 import functional as TF
+
+    from twopoint.models.common.onnx_runtime import antialiased_resize
+
+    rng = np.random.default_rng(7)
+    # smooth content plus noise: a plain (not antialiased) bilinear resize is far off on it
+    yy, xx = np.mgrid[0 : hw_in[0], 0 : hw_in[1]]
+    base = 127 + 100 * np.sin(xx / 7.0)[..., None] * np.cos(yy / 5.0)[..., None]
+    img = np.clip(base + rng.normal(0, 20, (*hw_in, 3)), 0, 255).astype(np.uint8)
+    ref = TF.resize(torch.from_numpy(img.transpose(2, 0, 1).copy()), list(hw_out), antialias=True)
+    ref = ref.numpy().transpose(1, 2, 0).astype(int)
+    got = antialiased_resize(img, *hw_out).astype(int)
+    assert got.shape == (*hw_out, 3)
+    assert np.abs(got - ref).max() <= 1 and np.mean(got != ref) < 0.3
+    plain = cv2.resize(img, hw_out[::-1], interpolation=cv2.INTER_LINEAR).astype(int)
+    if hw_in[0] > hw_out[0]:  # shrinking: the check can fail
+        assert np.abs(plain - ref).max() > 10

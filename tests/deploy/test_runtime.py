@@ -168,8 +168,10 @@ def test_lane_mode_decodes_each_jpeg_at_the_lane_nets_size(
 ) -> None:
     """In lane-cost mode a 640x512 JPEG is decoded at 1/4 (160x128, the lane net's input: libjpeg's
     scaled inverse DCT); the net's input then differs from the full decode's area resize by under
-    half a grey level on average and 2 at the 99th percentile. Following mode (the detector reads
-    full-size pixels) and ``runtime.reduced_decode=false`` decode whole."""
+    half a grey level on average and 2 at the 99th percentile; ``runtime.reduced_decode=false``
+    decodes whole. Following mode decodes the lane net's frame the same way, and the detector's
+    box is the one it finds on the whole frame (a box found on the reduced frame would lie in
+    its 160x128 pixels)."""
     from twopoint.images import decode_image
     from twopoint.models.common.onnx_runtime import prepare
 
@@ -194,10 +196,21 @@ def test_lane_mode_decodes_each_jpeg_at_the_lane_nets_size(
     assert d.mean() < 0.5 and np.percentile(d, 99) <= 2.0 + 1e-3
     veh_f = VehicleConfig()
     veh_f.runtime.mode = "follow"
+    veh_f.runtime.detector_async = False
     det = DetectorOnnx(nets[1])
     follow = VisionRuntime(veh_f, _controller(veh_f), lane, CameraModel.autorally(), det)
-    assert follow.source.decode_reduce == 1
-    assert follow.source.decode(frames[0]).shape == (512, 640, 3)
+    src = follow.source
+    assert src.decode_reduce == 4
+    assert src.decode(frames[0]).shape == (128, 160, 3)
+    seen = 0
+    for msg in frames[::20]:  # 0.5 s apart: the detector (20 Hz, inline) runs on each
+        src.receive(TOPIC_IMAGE_COMPRESSED, stamp_ns(msg.header), msg)
+        want = det.best(np.ascontiguousarray(decode_image(msg)[..., ::-1]))
+        if want is not None:
+            seen += 1
+            assert src.seen is not None and src.seen.exposure_ns == stamp_ns(msg.header)
+            assert np.allclose(src.seen.box_xyxy_px, want[0]) and max(want[0][0::2]) > 160
+    assert seen >= 3  # the lead car is in view: the comparison is not vacuous
     follow.close()
 
 
@@ -250,12 +263,12 @@ def _oracle_detector(run: FollowRun, d: Path):  # noqa: ANN202
         blind_after: int | None = None  # frames seen after this many: nothing found
         calls = 0
 
-        def detect(self, rgb: np.ndarray) -> list:
+        def best(self, rgb: np.ndarray) -> tuple | None:
             self.calls += 1
             if self.blind_after is not None and self.calls > self.blind_after:
-                return []
+                return None
             box = by_pixels.get(hashlib.sha1(rgb.tobytes()).hexdigest())
-            return [] if box is None else [(box, 0.9)]
+            return None if box is None else (box, 0.9)
 
     return Oracle()
 
