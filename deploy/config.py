@@ -31,9 +31,9 @@ class RuntimeConfig:
     detector_rate_hz: float = 20.0  # the detector's own rate (a worker thread); <= 0: every frame
     detector_async: bool = True  # false: the detector runs inline (replays that must be repeatable)
     threads: int = 1  # onnxruntime intra-op threads per session
-    # lane-cost mode, no rectification: a JPEG is decoded at the smallest of 1/2, 1/4 of its size
-    # that is still at least the lane net's input (libjpeg's scaled inverse DCT, docs/runtime.md),
-    # then resized as in training; false: always decoded whole
+    # no rectification: the lane net's JPEG is decoded at the smallest of 1/2, 1/4 of its size
+    # that is still at least its input (libjpeg's scaled inverse DCT, docs/runtime.md), then
+    # resized as in training (following mode's detector decodes it whole); false: always whole
     reduced_decode: bool = True
     # the angles are rotated by the yaw the car turns from the frame's exposure to when the command
     # acts (the gyro and the controller's lag model), so late frames steer as if they were fresh

@@ -383,7 +383,12 @@ class VisionSource:
         """What the detector reads of a camera message whose lane frame :meth:`decode` gave: None
         when that frame is whole (the detector takes it), else a call that decodes the message
         whole (the detector's thread runs it)."""
-        if self.decode_reduce == 1 or self.detector is None or self.cfg.mode != "follow":
+        if (
+            self.decode_reduce == 1
+            or self.detector is None
+            or self.cfg.mode != "follow"
+            or not hasattr(msg, "format")  # a raw Image: decode() gave it whole
+        ):
             return None
         return lambda: np.ascontiguousarray(decode_image(msg)[..., ::-1])
 
@@ -463,7 +468,10 @@ class VisionSource:
         """The detector on a frame (uint8 RGB, or :meth:`full_frame`'s call that decodes it)."""
         assert self.detector is not None
         t0 = time.perf_counter()
-        rgb = frame() if callable(frame) else frame
+        try:
+            rgb = frame() if callable(frame) else frame
+        except TwopointError:  # the reduced decode read it, the whole one did not: no box
+            return DetectionResult(exposure_ns, None, 0.0, math.nan, 0.0)
         best = self.detector.best(rgb)
         ms = (time.perf_counter() - t0) * 1e3
         box, score, theta = None, 0.0, math.nan
