@@ -117,8 +117,28 @@ class Cluster:
             raise RuntimeError(f"{' '.join(args)}: rc={res.returncode}: {res.stderr.strip()}")
         return res.stdout
 
+    def cancel_jobs(self, timeout_s: float = 20.0) -> None:
+        """Kill every job of this cluster and wait until none is left: a job's processes outlive
+        slurmd (slurmstepd runs them), and a stale one holds what the next cluster's job of the
+        same id needs (Lightning's MASTER_PORT comes from the job id)."""
+        with contextlib.suppress(Exception):
+            jobs = self.run("squeue", "--noheader", "--format=%i", check=False).split()
+            if not jobs:
+                return
+            self.run("scancel", "--full", "--signal=KILL", *jobs, check=False)
+            self.run("scancel", *jobs, check=False)
+            t_end = time.monotonic() + timeout_s
+            while (
+                time.monotonic() < t_end
+                and self.run("squeue", "--noheader", "--format=%i", check=False).split()
+            ):
+                time.sleep(0.5)
+
     def stop(self) -> None:
-        """Stop the daemons this cluster started (slurmd, slurmctld, munged), by pid."""
+        """Stop this cluster's jobs, then the daemons it started (slurmd, slurmctld, munged), by
+        pid."""
+        if self.procs:
+            self.cancel_jobs()
         for p in reversed(self.procs):
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
