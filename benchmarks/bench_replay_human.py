@@ -110,7 +110,10 @@ def error_figures(err_deg: np.ndarray) -> dict[str, Any]:
     }
 
 
-def one_run(bundle: Path, bag: Path, track: str, work: Path, reversal_s: float) -> dict[str, Any]:
+def one_run(
+    bundle: Path, bag: Path, track: str, work: Path, reversal_s: float
+) -> tuple[dict[str, Any], np.ndarray]:
+    """The run's figures, and its frames' (near, far) |errors| (deg, (n, 2)) for pooling."""
     b = load_bundle(bundle)
     rows = b.vehicle.runtime.costmap
     _run(["replay", f"bag={bag}", f"bundle={bundle}", "mode=lanecost", f"out={work / 'replay'}",
@@ -127,11 +130,10 @@ def one_run(bundle: Path, bag: Path, track: str, work: Path, reversal_s: float) 
     figures: dict[str, Any] = {"frames": len(got), "labelled": len(want), "compared": len(both)}
     for i, name in enumerate(("near", "far")):
         figures[f"theta_{name}_deg"] = error_figures(err[:, i])
-    figures["_errors_deg"] = err
     t, steer, brake = commands(work / "replay" / "replay.bag", command_topic("tpvdcm"))
     driving = brake < 1.0
     figures["steering"] = steering_figures(t[driving], steer[driving], reversal_s)
-    return figures
+    return figures, err
 
 
 def main() -> None:
@@ -149,11 +151,12 @@ def main() -> None:
     if a.train_summary is not None:
         m = json.loads(a.train_summary.read_text())["metrics"]
         val = {k: float(m[k]) for k in m if k.startswith("val/theta_")}
-    runs = []
+    runs, errors = [], []
     for bag, track in zip(a.bag, a.track, strict=True):
         with tempfile.TemporaryDirectory(prefix="replay-human-") as tmp:
-            r = one_run(a.bundle, bag, track, Path(tmp), a.reversal_s)
+            r, err = one_run(a.bundle, bag, track, Path(tmp), a.reversal_s)
         runs.append({"bag": str(bag), "track": track, **r})
+        errors.append(err)
     print(
         "| run | frames compared | theta_near |err| median / p90 deg | theta_far |err| median / "
         "p90 deg | full lock | lock reversals | steering rate RMS 1/s |"
@@ -169,15 +172,13 @@ def main() -> None:
         )
     pooled: dict[str, Any] = {}
     if len(runs) > 1:  # every run's frames together, as the validation pools its runs
-        err = np.concatenate([r.pop("_errors_deg") for r in runs])
+        err = np.concatenate(errors)
         pooled = {f"theta_{k}_deg": error_figures(err[:, i]) for i, k in enumerate(("near", "far"))}
         n, f = pooled["theta_near_deg"], pooled["theta_far_deg"]
         print(
             f"| all runs pooled | {len(err)} | {n['median']:.2f} / {n['p90']:.2f} | "
             f"{f['median']:.2f} / {f['p90']:.2f} | | | |"
         )
-    for r in runs:
-        r.pop("_errors_deg", None)
     if val:
         print(
             f"lane net validation: theta_near median {val.get('val/theta_near_deg_median', math.nan):.2f} "

@@ -382,13 +382,8 @@ class VisionSource:
     def full_frame(self, msg: Any) -> Any:
         """What the detector reads of a camera message whose lane frame :meth:`decode` gave: None
         when that frame is whole (the detector takes it), else a call that decodes the message
-        whole (the detector's thread runs it)."""
-        if (
-            self.decode_reduce == 1
-            or self.detector is None
-            or self.cfg.mode != "follow"
-            or not hasattr(msg, "format")  # a raw Image: decode() gave it whole
-        ):
+        whole (run only when the detector runs, on its thread)."""
+        if self.decode_reduce == 1 or not hasattr(msg, "format"):  # raw Image: decoded whole
             return None
         return lambda: np.ascontiguousarray(decode_image(msg)[..., ::-1])
 

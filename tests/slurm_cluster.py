@@ -121,17 +121,18 @@ class Cluster:
         """Kill every job of this cluster and wait until none is left: a job's processes outlive
         slurmd (slurmstepd runs them), and a stale one holds what the next cluster's job of the
         same id needs (Lightning's MASTER_PORT comes from the job id)."""
+
+        def jobs() -> list[str]:
+            return self.run("squeue", "--noheader", "--format=%i", check=False).split()
+
         with contextlib.suppress(Exception):
-            jobs = self.run("squeue", "--noheader", "--format=%i", check=False).split()
-            if not jobs:
+            ids = jobs()
+            if not ids:
                 return
-            self.run("scancel", "--full", "--signal=KILL", *jobs, check=False)
-            self.run("scancel", *jobs, check=False)
+            self.run("scancel", "--full", "--signal=KILL", *ids, check=False)
+            self.run("scancel", *ids, check=False)
             t_end = time.monotonic() + timeout_s
-            while (
-                time.monotonic() < t_end
-                and self.run("squeue", "--noheader", "--format=%i", check=False).split()
-            ):
+            while time.monotonic() < t_end and jobs():
                 time.sleep(0.5)
 
     def stop(self) -> None:

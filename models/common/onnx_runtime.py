@@ -33,11 +33,11 @@ def prepare(model_name: str, rgb: np.ndarray, height: int, width: int) -> np.nda
         img = rgb
         if img.shape[:2] != (height, width):
             img = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
-        return np.ascontiguousarray(img.transpose(2, 0, 1), dtype=np.float32) / np.float32(255.0)
-    if model_name == "yolov2":
+    elif model_name == "yolov2":
         img = antialiased_resize(rgb, height, width)
-        return np.ascontiguousarray(img.transpose(2, 0, 1), dtype=np.float32) / np.float32(255.0)
-    raise TwopointError(f"model_name={model_name!r}: expected one of {', '.join(MODEL_NAMES)}")
+    else:
+        raise TwopointError(f"model_name={model_name!r}: expected one of {', '.join(MODEL_NAMES)}")
+    return np.ascontiguousarray(img.transpose(2, 0, 1), dtype=np.float32) / np.float32(255.0)
 
 
 _WEIGHTS: dict[tuple[int, int], Any] = {}
