@@ -2,7 +2,8 @@
 steering (issue 18's first acceptance line).
 
 ``python benchmarks/bench_replay_human.py --bundle <dir> --bag <run.bag> --track paper_oval
-[--bag ... --track ...] [--out benchmarks/results/replay_human.json]``
+[--labels <corpus>/data/<run>] [--bag ... --track ... [--labels ...]]
+[--out benchmarks/results/replay_human.json]``
 
 For each recorded run (a simulated human driver: the corpus's ``runs/solo_s<seed>/solo.bag``, or
 ``twopoint simulate scenario=solo world=field``):
@@ -15,7 +16,12 @@ For each recorded run (a simulated human driver: the corpus's ``runs/solo_s<seed
    and each frame's |error| (degrees): the figure the lane net's validation reports
    (``val/theta_near_deg_median``, ``val/theta_far_deg_median``, against the labels it trained
    on);
-4. the steering of the commands while driving: the fraction of ticks at full lock, reversals from
+4. with ``--labels`` (the run's autolabel directory in the corpus: the cost maps the lane net's
+   validation compares with, drawn from the localised poses and the *surveyed* centerline), the
+   replay's angles against those labels, and the labels' own against the truth: the first is the
+   validation's figure read through the runtime, the second what the survey and the localisation
+   cost before any net;
+5. the steering of the commands while driving: the fraction of ticks at full lock, reversals from
    one lock to the other within ``--reversal-s`` (an oscillation between the locks), the steering
    rate RMS (1/s).
 
@@ -110,10 +116,32 @@ def error_figures(err_deg: np.ndarray) -> dict[str, Any]:
     }
 
 
+def _errors(
+    got: dict[int, tuple[float, float]], want: dict[int, tuple[float, float]]
+) -> np.ndarray:
+    """(n, 2) |near|, |far| differences (deg) over the frames both have."""
+    both = sorted(got.keys() & want.keys())
+    return np.degrees(np.abs(np.array([got[s] for s in both]) - np.array([want[s] for s in both])))
+
+
+SUFFIX = {"truth": "", "labels": "_vs_labels", "labels_vs_truth": "_labels_vs_truth"}
+
+
+def angle_figures(errs: dict[str, np.ndarray]) -> dict[str, Any]:
+    """``theta_<near|far>_deg<suffix>`` error figures of each comparison (``SUFFIX``)."""
+    return {
+        f"theta_{name}_deg{SUFFIX[key]}": error_figures(err[:, i])
+        for key, err in errs.items()
+        for i, name in enumerate(("near", "far"))
+    }
+
+
 def one_run(
-    bundle: Path, bag: Path, track: str, work: Path, reversal_s: float
-) -> tuple[dict[str, Any], np.ndarray]:
-    """The run's figures, and its frames' (near, far) |errors| (deg, (n, 2)) for pooling."""
+    bundle: Path, bag: Path, track: str, work: Path, reversal_s: float, labels: Path | None = None
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The run's figures, and its frames' (near, far) |errors| (deg, (n, 2)) for pooling: the
+    replay against the truth, and with ``labels`` (the run's autolabel directory, the frames the
+    lane net's validation reads) the replay against the labels and the labels against the truth."""
     b = load_bundle(bundle)
     rows = b.vehicle.runtime.costmap
     _run(["replay", f"bag={bag}", f"bundle={bundle}", "mode=lanecost", f"out={work / 'replay'}",
@@ -125,15 +153,25 @@ def one_run(
           f"out={work / 'truth'}", "progress=false"])  # fmt: skip
     got = _frame_angles(work / "replay" / "replay.csv")
     want = _true_angles(work / "truth" / "costmaps", rows)
-    both = sorted(got.keys() & want.keys())
-    err = np.degrees(np.abs(np.array([got[s] for s in both]) - np.array([want[s] for s in both])))
-    figures: dict[str, Any] = {"frames": len(got), "labelled": len(want), "compared": len(both)}
-    for i, name in enumerate(("near", "far")):
-        figures[f"theta_{name}_deg"] = error_figures(err[:, i])
+    errs = {"truth": _errors(got, want)}
+    figures: dict[str, Any] = {
+        "frames": len(got),
+        "labelled": len(want),
+        "compared": len(errs["truth"]),
+    }
+    if labels is not None:
+        lab = _true_angles(labels / "costmaps", rows)
+        errs["labels"], errs["labels_vs_truth"] = _errors(got, lab), _errors(lab, want)
+    figures.update(angle_figures(errs))
     t, steer, brake = commands(work / "replay" / "replay.bag", command_topic("tpvdcm"))
     driving = brake < 1.0
     figures["steering"] = steering_figures(t[driving], steer[driving], reversal_s)
-    return figures, err
+    return figures, errs
+
+
+def _medians(fig: dict[str, Any], suffix: str) -> str:
+    n, f = fig.get(f"theta_near_deg{suffix}"), fig.get(f"theta_far_deg{suffix}")
+    return "" if n is None or f is None else f"{n['median']:.2f} / {f['median']:.2f}"
 
 
 def main() -> None:
@@ -141,43 +179,53 @@ def main() -> None:
     ap.add_argument("--bundle", type=Path, required=True)
     ap.add_argument("--bag", type=Path, action="append", required=True)
     ap.add_argument("--track", action="append", required=True, help="one per --bag")
+    ap.add_argument(
+        "--labels",
+        type=Path,
+        action="append",
+        help="one per --bag: the run's autolabel directory (the corpus's data/<run>), whose cost "
+        "maps the lane net trained or was validated on",
+    )
     ap.add_argument("--train-summary", type=Path, help="the lane net's train_summary.json")
     ap.add_argument("--reversal-s", type=float, default=1.0)
     ap.add_argument("--out", type=Path, default=RESULTS / "replay_human.json")
     a = ap.parse_args()
-    if len(a.track) != len(a.bag):
-        raise SystemExit("give one --track per --bag")
+    if len(a.track) != len(a.bag) or (a.labels is not None and len(a.labels) != len(a.bag)):
+        raise SystemExit("give one --track (and, if any, one --labels) per --bag")
     val: dict[str, float] = {}
     if a.train_summary is not None:
         m = json.loads(a.train_summary.read_text())["metrics"]
         val = {k: float(m[k]) for k in m if k.startswith("val/theta_")}
     runs, errors = [], []
-    for bag, track in zip(a.bag, a.track, strict=True):
+    for k, (bag, track) in enumerate(zip(a.bag, a.track, strict=True)):
+        labels = None if a.labels is None else a.labels[k]
         with tempfile.TemporaryDirectory(prefix="replay-human-") as tmp:
-            r, err = one_run(a.bundle, bag, track, Path(tmp), a.reversal_s)
+            r, err = one_run(a.bundle, bag, track, Path(tmp), a.reversal_s, labels)
         runs.append({"bag": str(bag), "track": track, **r})
         errors.append(err)
     print(
         "| run | frames compared | theta_near |err| median / p90 deg | theta_far |err| median / "
-        "p90 deg | full lock | lock reversals | steering rate RMS 1/s |"
+        "p90 deg | near / far median vs labels | labels vs truth | full lock | lock reversals | "
+        "steering rate RMS 1/s |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in runs:
         n, f, s = r["theta_near_deg"], r["theta_far_deg"], r["steering"]
         print(
             f"| {Path(r['bag']).parent.name} ({r['track']}) | {r['compared']} | "
             f"{n['median']:.2f} / {n['p90']:.2f} | {f['median']:.2f} / {f['p90']:.2f} | "
+            f"{_medians(r, SUFFIX['labels'])} | {_medians(r, SUFFIX['labels_vs_truth'])} | "
             f"{s['full_lock_fraction']:.3f} | {s['lock_reversals']} | "
             f"{s['steering_rate_rms_per_s']:.2f} |"
         )
     pooled: dict[str, Any] = {}
     if len(runs) > 1:  # every run's frames together, as the validation pools its runs
-        err = np.concatenate(errors)
-        pooled = {f"theta_{k}_deg": error_figures(err[:, i]) for i, k in enumerate(("near", "far"))}
+        pooled = angle_figures({key: np.concatenate([e[key] for e in errors]) for key in errors[0]})
         n, f = pooled["theta_near_deg"], pooled["theta_far_deg"]
         print(
-            f"| all runs pooled | {len(err)} | {n['median']:.2f} / {n['p90']:.2f} | "
-            f"{f['median']:.2f} / {f['p90']:.2f} | | | |"
+            f"| all runs pooled | {n['n']} | {n['median']:.2f} / {n['p90']:.2f} | "
+            f"{f['median']:.2f} / {f['p90']:.2f} | {_medians(pooled, SUFFIX['labels'])} | "
+            f"{_medians(pooled, SUFFIX['labels_vs_truth'])} | | | |"
         )
     if val:
         print(
