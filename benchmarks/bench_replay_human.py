@@ -71,7 +71,8 @@ def _frame_angles(replay_csv: Path) -> dict[int, tuple[float, float]]:
         }
 
 
-def _true_angles(costmaps: Path, rows: Any) -> dict[int, tuple[float, float]]:
+def _map_angles(costmaps: Path, rows: Any) -> dict[int, tuple[float, float]]:
+    """(near, far) angles (rad; nan where a row is unclear) of each cost-map PNG, by stamp."""
     from twopoint.models.lanecost.data import decode_costmap
 
     out = {}
@@ -152,7 +153,7 @@ def one_run(
     _run(["autolabel", f"bag={bag}", f"poses={gt}", f"centerline={centerline}",
           f"out={work / 'truth'}", "progress=false"])  # fmt: skip
     got = _frame_angles(work / "replay" / "replay.csv")
-    want = _true_angles(work / "truth" / "costmaps", rows)
+    want = _map_angles(work / "truth" / "costmaps", rows)
     errs = {"truth": _errors(got, want)}
     figures: dict[str, Any] = {
         "frames": len(got),
@@ -160,7 +161,7 @@ def one_run(
         "compared": len(errs["truth"]),
     }
     if labels is not None:
-        lab = _true_angles(labels / "costmaps", rows)
+        lab = _map_angles(labels / "costmaps", rows)
         errs["labels"], errs["labels_vs_truth"] = _errors(got, lab), _errors(lab, want)
     figures.update(angle_figures(errs))
     t, steer, brake = commands(work / "replay" / "replay.bag", command_topic("tpvdcm"))

@@ -374,9 +374,10 @@ class VisionSource:
         return max(fits, default=1)
 
     # ----- frames ----------------------------------------------------------------------------------
-    def decode(self, msg: Any) -> np.ndarray:
-        """uint8 RGB of a camera message, at the scale the nets need (:meth:`_decode_reduce`)."""
-        bgr = decode_image(msg, self.decode_reduce)
+    def decode(self, msg: Any, reduce: int | None = None) -> np.ndarray:
+        """uint8 RGB of a camera message, at the scale the nets need (:meth:`_decode_reduce`), or
+        at 1/``reduce``."""
+        bgr = decode_image(msg, self.decode_reduce if reduce is None else reduce)
         return np.ascontiguousarray(bgr[..., ::-1])
 
     def full_frame(self, msg: Any) -> Any:
@@ -385,7 +386,7 @@ class VisionSource:
         whole (run only when the detector runs, on its thread)."""
         if self.decode_reduce == 1 or not hasattr(msg, "format"):  # raw Image: decoded whole
             return None
-        return lambda: np.ascontiguousarray(decode_image(msg)[..., ::-1])
+        return lambda: self.decode(msg, 1)
 
     def receive(self, topic: str, t_ns: int, msg: Any) -> None:
         if topic != TOPIC_IMAGE_COMPRESSED:
