@@ -50,7 +50,7 @@ def by_curvature(lat: np.ndarray, k: np.ndarray) -> dict[str, float]:
     return out
 
 
-def driven_floor(true: Track, bag: Path) -> dict[str, Any]:
+def driven_line(true: Track, bag: Path) -> dict[str, Any]:
     """The person's driven line (ground truth) averaged over every lap, per 0.1 m of the true track."""
     gt = read_ground_truth(bag)
     xy = gt.world_T_base[:, :2, 3]
@@ -83,6 +83,7 @@ def main() -> int:
     work = Path(a.work or tempfile.mkdtemp(prefix="bench_survey_"))
     work.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
+    driven: dict[str, dict[str, Any]] = {}  # per track: the driven line, all laps
     t_start = time.perf_counter()
     for track in a.tracks.split(","):
         true = load_track(track)
@@ -104,7 +105,7 @@ def main() -> int:
                 ],
                 log,
             )
-        floor = driven_floor(true, bag)
+        driven[track] = driven_line(true, bag)
         for n in laps:
             csv = sim / f"centerline_{n}.csv"
             t0 = time.perf_counter()
@@ -118,7 +119,6 @@ def main() -> int:
                     "max_abs_offset_m": float(np.abs(lat).max()),
                     "signed_by_curvature_m": by_curvature(lat, k),
                     "survey_wall_s": time.perf_counter() - t0,
-                    "driven_floor": floor,
                 }
             )
             print(f"{track} laps={n}: {rows[-1]['mean_abs_offset_m']:.3f} m", flush=True)
@@ -128,7 +128,7 @@ def main() -> int:
     )
     print("|---|---|---|---|---|")
     for r in rows:
-        f = r["driven_floor"]
+        f = driven[r["track"]]
         print(
             f"| {r['track']} | {r['laps']} | {r['mean_abs_offset_m']:.3f} | "
             f"{r['max_abs_offset_m']:.3f} | {f['mean_abs_offset_m']:.3f} / "
@@ -141,6 +141,7 @@ def main() -> int:
         "world": a.world,
         "wall_s": time.perf_counter() - t_start,
         "rows": rows,
+        "driven_line": driven,
     }
     write_json(Path(a.results), doc)
     print(f"-> {a.results}")
