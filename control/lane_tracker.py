@@ -28,9 +28,13 @@ extrapolation (docs/runtime.md, "The lane track").
   (the map's trace continues from there: another stretch of track in view, a blot the net got
   wrong) are refused; with fewer than ``min_points`` left the whole frame is refused. Refused
   points and frames are counted (a frame with fewer than ``min_points`` points to begin with shows
-  no lane: counted apart, as empty). After ``reset_after`` refused frames in a row (the track itself
-  is wrong, e.g. the car was put down by hand), the next frame restarts it; a restart fits the
-  frame from a curve read off its own points.
+  no lane: counted apart, as empty). After ``reset_after`` refused frames in a row the track itself
+  may be wrong (e.g. the car was put down by hand). It restarts then onto a candidate: a second
+  track begun from the refused frames, which each refused frame corrects (one it would refuse in
+  turn begins a new candidate). Once the candidate has taken ``confirm_frames`` frames in a row,
+  the next frame it takes replaces the track with it. A run of frames that disagree with each
+  other (a view the net reads badly) restarts nothing: the track rides it out on the car's motion.
+  A restart fits the frame from a curve read off its own points.
 """
 
 from __future__ import annotations
@@ -60,6 +64,9 @@ class LaneTrackerConfig:
     process_offset_m: float = 0.01  # lateral random walk per sqrt(m) driven
     process_heading_rad: float = 0.005  # heading random walk per sqrt(m) driven
     process_curvature_per_m: float = 0.005  # curvature random walk (1/m) per sqrt(m) driven
+    # ... plus this much per 1/m of the knot's own curvature (a tight curve's curvature changes
+    # faster along it than a gentle one's; 0: the same random walk everywhere)
+    process_curvature_gain: float = 0.0
     process_curvature_ext_per_m: float = 0.1  # a knot slid in beyond the last: sigma per m
     curvature_correlation_m: float = 1.5  # along-arc correlation of the curvature's noise
     unknown_sigma_m: float = 2.0  # where the lane crosses the lateral axis, before any frame
@@ -68,7 +75,9 @@ class LaneTrackerConfig:
     iterations: int = 1  # linearisations per update (a restart takes two more)
     gate_sigma: float = 5.0  # a point this many sigmas off the predicted lane is refused
     min_points: int = 3  # fewer points accepted than this: the frame is refused
-    reset_after: int = 8  # this many frames refused in a row: the next frame restarts the track
+    reset_after: int = 20  # this many frames refused in a row (0.5 s at 40 Hz): a restart ...
+    confirm_frames: int = 4  # ... onto a candidate that took this many frames in a row (0: from
+    # the next frame itself, the rule of bundles built before 2026-12-25 with reset_after 8)
     max_sigma_m: float = 0.4  # lane points less certain than this (normal to it) are not read out
 
 
@@ -144,8 +153,11 @@ def _between_samples(
 class LaneTracker:
     """See the module docstring."""
 
-    def __init__(self, cfg: LaneTrackerConfig | None = None) -> None:
+    def __init__(self, cfg: LaneTrackerConfig | None = None, candidate: bool = False) -> None:
         self.cfg = c = cfg or LaneTrackerConfig()
+        self._is_candidate = candidate  # a restart candidate keeps no candidate of its own
+        self._candidate: LaneTracker | None = None
+        self._candidate_run = 0  # frames the candidate took in a row
         if not (0 < c.step_m <= c.knot_spacing_m < c.length_m):
             raise ValueError("lane tracker: need 0 < step_m <= knot_spacing_m < length_m")
         self.knots = np.arange(0.0, c.length_m + 1e-9, c.knot_spacing_m)
@@ -255,6 +267,8 @@ class LaneTracker:
     def predict(self, motion: tuple[float, float, float]) -> None:
         """Carry the lane from base_link's old frame into its frame after ``motion`` = (dx_m,
         dy_m, dyaw_rad), given in the old frame."""
+        if self._candidate is not None:
+            self._candidate.predict(motion)
         if not self.initialised:
             return
         dx, dy, dyaw = motion
@@ -296,7 +310,11 @@ class LaneTracker:
         Q = np.zeros((self.n, self.n))
         Q[0, 0] = cfg.process_offset_m**2 * travelled
         Q[1, 1] = cfg.process_heading_rad**2 * travelled
-        Q[2:, 2:] = cfg.process_curvature_per_m**2 * travelled * self._Kk
+        if cfg.process_curvature_gain == 0.0:
+            Q[2:, 2:] = cfg.process_curvature_per_m**2 * travelled * self._Kk
+        else:  # each knot's sigma from its (slid) curvature, the correlation kept
+            sig_k = cfg.process_curvature_per_m + cfg.process_curvature_gain * np.abs(self.z[2:])
+            Q[2:, 2:] = travelled * (sig_k[:, None] * self._Kk * sig_k[None, :])
         beyond = np.maximum(self.knots + s_cut - self.knots[-1], 0.0)
         ext = np.minimum(
             (cfg.process_curvature_ext_per_m * beyond) ** 2, cfg.unknown_curvature_per_m**2
@@ -349,7 +367,15 @@ class LaneTracker:
             and np.all(np.isfinite(self.P))
             and np.all(np.diag(self.P) > 0.0)
         )
-        restart = not self.initialised or self.refused_in_row >= cfg.reset_after or not healthy
+        restart = not self.initialised or not healthy
+        if cfg.confirm_frames == 0 and self.refused_in_row >= cfg.reset_after:
+            restart = True  # the rule before 2026-12-25: the next frame restarts it, itself
+        fed = False  # the candidate has had this frame
+        if not restart and self.refused_in_row >= cfg.reset_after and not self._is_candidate:
+            up = self._feed_candidate(meas)
+            fed = True
+            if self._candidate_run > cfg.confirm_frames:
+                return self._adopt_candidate(up)
         if restart:
             z0, P0 = np.zeros(self.n), self._prior()
             zi = self._initial_guess(pts)
@@ -373,6 +399,8 @@ class LaneTracker:
             out = np.flatnonzero(bad)
             n_ok = int(out[0]) if out.size else len(pts)
             if n_ok < cfg.min_points:
+                if not fed and not self._is_candidate:
+                    self._feed_candidate(meas)
                 return self._refuse(len(pts))
             iterations = cfg.iterations
         pts_ok, sig_ok = pts[:n_ok], sig[:n_ok]
@@ -389,6 +417,7 @@ class LaneTracker:
             self.resets += int(self.initialised)
         self.initialised = True
         self.refused_in_row = 0
+        self._candidate, self._candidate_run = None, 0
         refused = len(pts) - n_ok
         self.refused_points += refused
         return LaneUpdate(n_ok, refused, False, restart)
@@ -440,6 +469,30 @@ class LaneTracker:
         self.resets += 1
         self.frames -= 1  # counted again by the restart
         return self.update(meas)
+
+    def _feed_candidate(self, meas: LaneMeasurement) -> LaneUpdate:
+        """Give a refused frame to the restart candidate (begun from it when there is none, or
+        when the candidate refuses it too); counts the frames it took in a row."""
+        c = self._candidate
+        up = c.update(meas) if c is not None else None
+        if c is None or up is None or up.gated or not c.initialised:
+            c = self._candidate = LaneTracker(self.cfg, candidate=True)
+            up = c.update(meas)
+            self._candidate_run = 0
+        if c.initialised and not up.gated:
+            self._candidate_run += 1
+        return up
+
+    def _adopt_candidate(self, up: LaneUpdate) -> LaneUpdate:
+        """Replace the track with its confirmed restart candidate (counted as a reset)."""
+        c = self._candidate
+        assert c is not None
+        self.z, self.P = c.z.copy(), c.P.copy()
+        self._path = None
+        self.resets += 1
+        self.refused_in_row = 0
+        self._candidate, self._candidate_run = None, 0
+        return LaneUpdate(up.accepted, 0, False, True)
 
     def _refuse(self, n_points: int) -> LaneUpdate:
         self.gated_frames += 1

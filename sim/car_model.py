@@ -156,6 +156,8 @@ class CarMesh:
 
 def clip_near(poly: np.ndarray, near: float) -> np.ndarray:
     """Sutherland-Hodgman clip of a polygon (N, 3, optical frame) to z >= near."""
+    if len(poly) and float(poly[:, 2].min()) >= near:  # wholly in front: a copy, as clipped
+        return np.array(poly, dtype=float)
     out = []
     n = len(poly)
     for i in range(n):

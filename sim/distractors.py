@@ -397,6 +397,11 @@ class DistractorScene:
         self.solids = [self._solid(o, lighting) for o in self.objects]
         self.centres = np.array([s.centre for s in self.solids]).reshape(-1, 3)
         self.radii = np.array([s.radius for s in self.solids], float)
+        # the same as Python lists, read face by face every frame
+        self._part_faces = [[pf.tolist() for pf in s.part_faces] for s in self.solids]
+        self.n_verts = [s.n_verts.tolist() for s in self.solids]
+        self._z_span = [s.z_span.tolist() for s in self.solids]
+        self._part_mid = [s.part_mid.tolist() for s in self.solids]
 
     @staticmethod
     def _solid(obj: Distractor, lt: Lighting) -> _Solid:
@@ -461,8 +466,18 @@ class DistractorScene:
         """Object ``i``'s parts in painter's order for a camera at ``cam_w`` (world): the parts
         vertically farther from the camera's height first (a head before the torso seen from
         below, a cone's base plate before the cone seen from above), then far to near."""
+        cx, cy, cz = (float(v) for v in cam_w)
+        keys = []  # (-gap, -distance) per part, in plain floats (a handful of parts)
+        for (z0, z1), (mx, my, mz) in zip(self._z_span[i], self._part_mid[i], strict=True):
+            dx, dy, dz = mx - cx, my - cy, mz - cz
+            gap = max(z0 - cz, 0.0) + max(cz - z1, 0.0)
+            keys.append((-gap, -math.sqrt(dx * dx + dy * dy + dz * dz)))
+        return sorted(range(len(keys)), key=keys.__getitem__)
+
+    def front_faces(self, i: int, cam_w: np.ndarray) -> list[int]:
+        """Object ``i``'s faces that face a camera at ``cam_w`` (world), in painter's order
+        (:meth:`draw_order` of their parts, each part's faces in their own order)."""
         s = self.solids[i]
-        z = float(cam_w[2])
-        gap = np.maximum(s.z_span[:, 0] - z, 0.0) + np.maximum(z - s.z_span[:, 1], 0.0)
-        dist = np.linalg.norm(s.part_mid - cam_w, axis=1)
-        return [int(k) for k in np.lexsort((-dist, -gap))]
+        front = (np.einsum("fj,fj->f", s.normals, s.first - cam_w) < 0.0).tolist()
+        pf = self._part_faces[i]
+        return [f for p in self.draw_order(i, cam_w) for f in pf[p] if front[f]]

@@ -531,13 +531,15 @@ class CameraRenderer:
     def _draw_shadow_poly(self, out: np.ndarray, quad_cam: np.ndarray, fast: bool = False) -> None:
         """Darken the ground inside the polygon ``quad_cam`` (optical frame, on the ground),
         soft edge (``fast``: in uint8, the distractors' many shadows; the cars' stay in float)."""
-        poly = clip_near(quad_cam, NEAR_M)
-        if len(poly) < 3:
-            return
+        poly = quad_cam
+        if float(quad_cam[:, 2].min()) < NEAR_M:
+            poly = clip_near(quad_cam, NEAR_M)
+            if len(poly) < 3:
+                return
         pts = self._project(poly)
-        x0, y0 = np.maximum(pts.min(axis=0) // 16 - 4, 0)
-        x1, y1 = pts.max(axis=0) // 16 + 5
-        x1, y1 = min(x1, out.shape[1]), min(y1, out.shape[0])
+        (u0, v0), (u1, v1) = pts.min(axis=0).tolist(), pts.max(axis=0).tolist()
+        x0, y0 = max(u0 // 16 - 4, 0), max(v0 // 16 - 4, 0)
+        x1, y1 = min(u1 // 16 + 5, out.shape[1]), min(v1 // 16 + 5, out.shape[0])
         if x1 <= x0 or y1 <= y0:
             return
         strength = 0.35 + 0.3 * (1.0 - self.lighting.ambient)
@@ -550,7 +552,7 @@ class CameraRenderer:
                 m8 = cv2.GaussianBlur(m8, (0, 0), 1.5)
             roi = out[y0:y1, x0:x1]
             dark = cv2.multiply(roi, cv2.cvtColor(m8, cv2.COLOR_GRAY2BGR), scale=strength / 255.0)
-            out[y0:y1, x0:x1] = cv2.subtract(roi, dark)
+            cv2.subtract(roi, dark, dst=roi)
             return
         mask = np.zeros((y1 - y0, x1 - x0), np.float32)
         cv2.fillConvexPoly(mask, pts - np.array([x0 * 16, y0 * 16], np.int32), 1.0, cv2.LINE_AA, 4)
@@ -680,26 +682,20 @@ class CameraRenderer:
         assert scene is not None
         s = scene.solids[i]
         R, t = c_T_w[:3, :3], c_T_w[:3, 3]
-        cam_w = -R.T @ t
-        facing = np.einsum("fj,fj->f", s.normals, s.first - cam_w) < 0.0
+        faces = scene.front_faces(i, -R.T @ t)
         pv = s.verts @ R.T + t  # (V, 3) optical frame
-        in_front = bool(pv[:, 2].min() >= NEAR_M)
-        uv = self._project(pv)[s.face_idx] if in_front else None  # (F, MAX_VERTS, 2)
         bgr = (s.bgr if gain is None else np.clip(s.bgr * gain, 0.0, 255.0)).tolist()
-        front = facing.tolist()
-        n_verts = s.n_verts.tolist()
-        for p in scene.draw_order(i, cam_w):
-            for f in s.part_faces[p].tolist():
-                if not front[f]:
-                    continue
-                if uv is not None:
-                    pts = uv[f, : n_verts[f]]
-                else:
-                    poly = clip_near(pv[s.face_idx[f, : n_verts[f]]], NEAR_M)
-                    if len(poly) < 3:
-                        continue
-                    pts = self._project(poly)
-                cv2.fillConvexPoly(out, pts, bgr[f], cv2.LINE_AA, 4)
+        n_verts = scene.n_verts[i]
+        fill, aa = cv2.fillConvexPoly, cv2.LINE_AA
+        if float(pv[:, 2].min()) >= NEAR_M:  # wholly in front: every face projected at once
+            uv = self._project(pv)[s.face_idx]  # (F, MAX_VERTS, 2)
+            for f in faces:
+                fill(out, uv[f, : n_verts[f]], bgr[f], aa, 4)
+            return
+        for f in faces:
+            poly = clip_near(pv[s.face_idx[f, : n_verts[f]]], NEAR_M)
+            if len(poly) >= 3:
+                fill(out, self._project(poly), bgr[f], aa, 4)
 
 
 def _on_plane(world_T_base: np.ndarray) -> np.ndarray:

@@ -117,6 +117,33 @@ def test_lane_track_follows_a_hairpin_past_its_apex() -> None:
     assert np.median(reach_deg) > 90.0, np.median(reach_deg)
 
 
+def test_curvature_process_noise_grows_with_the_lane_s_own_curvature() -> None:
+    """``process_curvature_gain``: a tight curve's curvature is let wander faster than a straight
+    lane's. Fed the same noise-free frames, a tracker with the gain holds the curvature of a 3.4 m
+    circle (either way round) less tightly than one without it."""
+    from twopoint.control.lane_tracker import LaneTrackerConfig
+
+    cfg = CostMapFeatureConfig()
+
+    def knot_sigma(radius_m: float, gain: float, mirror: bool = False) -> np.ndarray:
+        field = _circle(radius_m, 3000)
+        tracker = LaneTracker(LaneTrackerConfig(process_curvature_gain=gain))
+        flip = np.diag([1.0, -1.0, 1.0, 1.0])  # the mirror image: the same curve turning right
+        for i in range(30):
+            pose = planar_matrix(*_pose(i, radius_m=radius_m))
+            meas = lane_points(field.cost(flip @ pose @ flip if mirror else pose), cfg)
+            if i:
+                d = relative_pose(_pose(i - 1, radius_m=radius_m), _pose(i, radius_m=radius_m))
+                tracker.predict((d[0], -d[1], -d[2]) if mirror else d)
+            assert not tracker.update(meas).gated
+        return np.sqrt(np.diag(tracker.P)[2:])
+
+    for mirror in (False, True):
+        plain, gained = knot_sigma(3.4, 0.0, mirror), knot_sigma(3.4, 0.05, mirror)
+        # the knot at the car most (the frames pin the ones they see far ahead), none less
+        assert gained[0] > 1.4 * plain[0] and np.all(gained[:4] > plain[:4]), (plain, gained)
+
+
 def test_a_frame_showing_another_stretch_of_track_is_gated(circle_field: CenterlineField) -> None:
     """A frame whose lane is another stretch of track (the map as seen from 2.2 m to the right:
     the lane the trace starts on lies 2.2 m to the left, as the far side of tight_peanut's waist
@@ -161,6 +188,48 @@ def test_lane_track_restarts_after_frames_refused_in_a_row(circle_field: Centerl
     up = tracker.update(moved)
     assert up.reset and not up.gated and tracker.resets == 1
     assert _angles(tracker.path())[0] == pytest.approx(_angles(moved.path_m)[0], abs=0.01)
+
+
+def test_lane_track_rides_out_frames_that_disagree_with_each_other(
+    circle_field: CenterlineField,
+) -> None:
+    """Frames the net reads badly for a while (here: twice ``reset_after`` of them, alternately
+    the lane 2.2 m to the left and 1.7 m to the right of where it is) are refused, but they do
+    not restart the track: no candidate takes two of them in a row. The track rides them out on
+    the car's motion and takes the next true frame; each wrong frame on its own would have turned
+    the near angle by tens of degrees. The rule before (``confirm_frames=0``: the frame after
+    ``reset_after`` refusals restarts the track from itself) restarts onto a wrong one."""
+    from twopoint.control.lane_tracker import LaneTrackerConfig
+
+    cfg = CostMapFeatureConfig()
+    tracker = LaneTracker()
+    old_rule = LaneTracker(LaneTrackerConfig(confirm_frames=0))
+
+    def frame(i: int, offset_m: float = 0.3) -> object:
+        return lane_points(circle_field.cost(planar_matrix(*_pose(i, offset_m=offset_m))), cfg)
+
+    for i in range(30):
+        for t in (tracker, old_rule):
+            if i:
+                t.predict(relative_pose(_pose(i - 1), _pose(i)))
+            assert not t.update(frame(i)).gated
+    n = 2 * tracker.cfg.reset_after
+    for i in range(30, 30 + n):
+        wrong = frame(i, 0.3 + 2.2) if i % 2 else frame(i, 0.3 - 1.7)
+        assert lookahead_angle(wrong.path_m, 1.0).valid
+        for t in (tracker, old_rule):
+            t.predict(relative_pose(_pose(i - 1), _pose(i)))
+        up = tracker.update(wrong)
+        assert up.gated and not up.reset, i
+        old_rule.update(wrong)
+    assert tracker.resets == 0 and tracker.gated_frames == n
+    assert old_rule.resets >= 1
+    i = 30 + n
+    tracker.predict(relative_pose(_pose(i - 1), _pose(i)))
+    true_near = _angles(frame(i).path_m)[0]
+    up = tracker.update(frame(i))
+    assert not up.gated and not up.reset
+    assert abs(math.degrees(_angles(tracker.path())[0] - true_near)) < 1.0
 
 
 def test_odometry_integrates_an_arc() -> None:
