@@ -155,7 +155,9 @@ class LaneTracker:
 
     def __init__(self, cfg: LaneTrackerConfig | None = None, candidate: bool = False) -> None:
         self.cfg = c = cfg or LaneTrackerConfig()
-        self._is_candidate = candidate  # a restart candidate keeps no candidate of its own
+        # restart candidates are kept by the track itself (not by a candidate, nor under the old
+        # rule, confirm_frames=0, which restarts from the frame itself)
+        self._keeps_candidate = not candidate and c.confirm_frames > 0
         self._candidate: LaneTracker | None = None
         self._candidate_run = 0  # frames the candidate took in a row
         if not (0 < c.step_m <= c.knot_spacing_m < c.length_m):
@@ -371,7 +373,7 @@ class LaneTracker:
         if cfg.confirm_frames == 0 and self.refused_in_row >= cfg.reset_after:
             restart = True  # the rule before 2026-12-25: the next frame restarts it, itself
         fed = False  # the candidate has had this frame
-        if not restart and self.refused_in_row >= cfg.reset_after and not self._is_candidate:
+        if not restart and self.refused_in_row >= cfg.reset_after and self._keeps_candidate:
             up = self._feed_candidate(meas)
             fed = True
             if self._candidate_run > cfg.confirm_frames:
@@ -399,7 +401,7 @@ class LaneTracker:
             out = np.flatnonzero(bad)
             n_ok = int(out[0]) if out.size else len(pts)
             if n_ok < cfg.min_points:
-                if not fed and not self._is_candidate:
+                if not fed and self._keeps_candidate:
                     self._feed_candidate(meas)
                 return self._refuse(len(pts))
             iterations = cfg.iterations

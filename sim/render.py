@@ -531,11 +531,9 @@ class CameraRenderer:
     def _draw_shadow_poly(self, out: np.ndarray, quad_cam: np.ndarray, fast: bool = False) -> None:
         """Darken the ground inside the polygon ``quad_cam`` (optical frame, on the ground),
         soft edge (``fast``: in uint8, the distractors' many shadows; the cars' stay in float)."""
-        poly = quad_cam
-        if float(quad_cam[:, 2].min()) < NEAR_M:
-            poly = clip_near(quad_cam, NEAR_M)
-            if len(poly) < 3:
-                return
+        poly = clip_near(quad_cam, NEAR_M)
+        if len(poly) < 3:
+            return
         pts = self._project(poly)
         (u0, v0), (u1, v1) = pts.min(axis=0).tolist(), pts.max(axis=0).tolist()
         x0, y0 = max(u0 // 16 - 4, 0), max(v0 // 16 - 4, 0)

@@ -125,8 +125,10 @@ def test_curvature_process_noise_grows_with_the_lane_s_own_curvature() -> None:
 
     cfg = CostMapFeatureConfig()
 
-    def knot_sigma(radius_m: float, gain: float, mirror: bool = False) -> np.ndarray:
-        field = _circle(radius_m, 3000)
+    radius_m = 3.4
+    field = _circle(radius_m, 3000)
+
+    def knot_sigma(gain: float, mirror: bool) -> np.ndarray:
         tracker = LaneTracker(LaneTrackerConfig(process_curvature_gain=gain))
         flip = np.diag([1.0, -1.0, 1.0, 1.0])  # the mirror image: the same curve turning right
         for i in range(30):
@@ -139,7 +141,7 @@ def test_curvature_process_noise_grows_with_the_lane_s_own_curvature() -> None:
         return np.sqrt(np.diag(tracker.P)[2:])
 
     for mirror in (False, True):
-        plain, gained = knot_sigma(3.4, 0.0, mirror), knot_sigma(3.4, 0.05, mirror)
+        plain, gained = knot_sigma(0.0, mirror), knot_sigma(0.05, mirror)
         # the knot at the car most (the frames pin the ones they see far ahead), none less
         assert gained[0] > 1.4 * plain[0] and np.all(gained[:4] > plain[:4]), (plain, gained)
 
