@@ -173,3 +173,31 @@ def row_minimum_columns(cost: np.ndarray, rows: np.ndarray | None = None) -> np.
     cols = np.argmin(c, axis=1)
     has = np.min(c, axis=1) < 1.0
     return np.where(has, cols, -1)
+
+
+def lane_shift_px(
+    cost_a: np.ndarray,
+    cost_b: np.ndarray,
+    width_a_m: float,
+    width_b_m: float,
+    band_px: float = 3.0,
+    floor_px: float = 0.5,
+) -> float:
+    """How far (px) the centerline of map ``a`` lies from that of map ``b``, across the lane.
+
+    ``sqrt(cost) * w / 2`` is each map's distance to its own centerline, and the two distance
+    fields differ by at most the lines' displacement, by exactly its across-lane part on the
+    side away from both lines: the maximum of ``|d_a - d_b|`` over the pixels between
+    ``floor_px`` and ``band_px`` from the nearer line (both costs under 1; nearer than
+    ``floor_px`` a 16-bit label rounds the distance by up to 0.06 px). Unlike a row's minimum, it is defined where
+    the lane runs along the rows. A slide along the lane does not count (the label is the same).
+    0 where neither map has a line in view. ``w`` is the track width, one per map.
+    """
+    a, b = np.asarray(cost_a, dtype=np.float64), np.asarray(cost_b, dtype=np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"cost maps of shapes {a.shape} and {b.shape}")
+    d_a = np.sqrt(a) * (0.5 * width_a_m * PX_PER_M)
+    d_b = np.sqrt(b) * (0.5 * width_b_m * PX_PER_M)
+    d_near = np.minimum(d_a, d_b)
+    near = (d_near >= floor_px) & (d_near <= band_px) & (a < 1.0) & (b < 1.0)
+    return float(np.max(np.abs(d_a - d_b)[near])) if near.any() else 0.0

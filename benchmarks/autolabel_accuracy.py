@@ -6,7 +6,8 @@ cars' bags in batch mode and surveys the centerline (``twopoint localize``, ``tw
 then labels the run four ways with ``twopoint autolabel``:
 - from the estimated poses (what a lab gets) and from the ground-truth poses (same surveyed
   centerline, same true calibration), compared with ``autolabel compare``: cost-map row minima
-  within 1 px on rows 0-60 from the bottom, box IoU, boxes in one labelling only;
+  within 1 px on rows 0-60 from the bottom, the lane's shift across itself there (defined
+  where the lane runs along the rows, unlike a row's minimum), box IoU, boxes in one labelling only;
 - from the ground truth with an extrinsics file 1 degree off in pitch, and 2 cm off in the
   mount's height: what such calibration errors cost in box IoU;
 and reports the distance of the surveyed centerline from the true one. Table + JSON
@@ -167,13 +168,18 @@ def main() -> None:
     }
     if a.car_id:
         print(f"car {a.car_id}, {a.track}: estimated poses, calibrated / nominal camera vs truth")
-        print(f"{'seed':>4} {'rows<=1px %':>11} {'IoU cal':>8} {'min':>6} {'IoU nominal':>11}")
+        print(
+            f"{'seed':>4} {'rows<=1px %':>11} {'shift<=1px %':>12} {'IoU cal':>8} {'min':>6} "
+            f"{'IoU nominal':>11}"
+        )
         for s, r in rows.items():
             e = r.get("estimated_vs_ground_truth")
             n = r["nominal_camera_vs_ground_truth"]
-            cm = (e or n)["costmap"]["fraction_within_tolerance"]
+            cm = (e or n)["costmap"]
             print(
-                f"{s:>4} {100 * cm:>11.2f} {e['boxes']['mean_iou'] if e else float('nan'):>8.4f} "
+                f"{s:>4} {100 * cm['fraction_within_tolerance']:>11.2f} "
+                f"{100 * cm['lane_shift_fraction_within_tolerance']:>12.2f} "
+                f"{e['boxes']['mean_iou'] if e else float('nan'):>8.4f} "
                 f"{e['boxes']['min_iou'] if e else float('nan'):>6.3f} "
                 f"{n['boxes']['mean_iou']:>11.4f}"
             )
@@ -191,13 +197,14 @@ def main() -> None:
         print(f"-> {a.results}")
         return
     print(
-        f"{'seed':>4} {'rows<=1px %':>11} {'mean px':>7} {'IoU est':>8} {'min':>6} {'one only':>8} "
+        f"{'seed':>4} {'rows<=1px %':>11} {'shift<=1px %':>12} {'mean px':>7} {'IoU est':>8} {'min':>6} {'one only':>8} "
         f"{'IoU +1deg':>9} {'IoU +2cm':>8} {'survey mean m':>13}"
     )
     for s, r in rows.items():
         e = r["estimated_vs_ground_truth"]
         print(
             f"{s:>4} {100 * e['costmap']['fraction_within_tolerance']:>11.2f} "
+            f"{100 * e['costmap']['lane_shift_fraction_within_tolerance']:>12.2f} "
             f"{e['costmap']['row_min_col_diff_mean_px']:>7.3f} {e['boxes']['mean_iou']:>8.4f} "
             f"{e['boxes']['min_iou']:>6.3f} {e['boxes']['frames_with_one_only_away_from_border']:>8} "
             f"{r['pitch_plus_1deg']['mean_iou']:>9.4f} {r['mount_z_plus_2cm']['mean_iou']:>8.4f} "

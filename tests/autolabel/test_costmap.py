@@ -15,6 +15,7 @@ from twopoint.autolabel.costmap import (
     CenterlineField,
     decode_png16,
     encode_png16,
+    lane_shift_px,
     row_minimum_columns,
 )
 from twopoint.track import Track
@@ -115,3 +116,25 @@ def test_png16_round_trip_and_scale(circle: Track, tmp_path) -> None:
     assert img.dtype == np.uint16 and img.shape == (ROWS, COLS)
     np.testing.assert_array_equal(img, np.rint(cost * 65535).astype(np.uint16))
     assert np.max(np.abs(decode_png16(data) - cost)) <= 0.5 / 65535 + 1e-7
+
+
+def test_lane_shift_is_defined_where_row_minima_are_not() -> None:
+    """A 3.4 m curve (tight_peanut's) that runs across the map's rows 3.4 m ahead. Moved 2 cm
+    forward, the line moves 0.3 px across itself where it runs across the rows and 0 where it
+    runs up the map: some row's minimum jumps by more than 1 px, the lane shift is 0.3 px. Moved
+    10 cm sideways, it is 1.5 px (where the line runs up the map)."""
+    radius = 3.4
+    a = np.linspace(0.0, 2 * math.pi, 2000, endpoint=False)
+    tight = Track(radius * np.column_stack([np.cos(a), np.sin(a)]), WIDTH_M, name="tight")
+    field = CenterlineField(tight, res_m=0.02)
+    rows = np.arange(ROWS - 1, ROWS - 62, -1)  # rows 0-60 from the bottom, as compared
+    here = decode_png16(encode_png16(field.cost(pose(radius, 0.0, math.pi / 2))))[rows]
+    # the car 2 cm further along its heading (+y in the world here), 10 cm to its left (-x)
+    ahead = decode_png16(encode_png16(field.cost(pose(radius, 0.02, math.pi / 2))))[rows]
+    left = decode_png16(encode_png16(field.cost(pose(radius - 0.10, 0.0, math.pi / 2))))[rows]
+    jump = np.abs(row_minimum_columns(here) - row_minimum_columns(ahead))
+    assert jump.max() > 1  # the row minima's figure calls a 2 cm along-track error a miss
+    assert lane_shift_px(here, ahead, WIDTH_M, WIDTH_M) == pytest.approx(0.30, abs=0.04)
+    assert lane_shift_px(here, left, WIDTH_M, WIDTH_M) == pytest.approx(1.50, abs=0.04)
+    assert lane_shift_px(left, here, WIDTH_M, WIDTH_M) == pytest.approx(1.50, abs=0.04)
+    assert lane_shift_px(here, here, WIDTH_M, WIDTH_M) == 0.0

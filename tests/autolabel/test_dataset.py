@@ -109,6 +109,9 @@ def test_estimated_poses_give_the_ground_truth_labels(
     assert res["frames_compared"] > 700
     assert res["costmap"]["fraction_within_tolerance"] >= 0.90
     assert res["costmap"]["row_min_col_diff_mean_px"] < 0.6
+    # across the lane (1-2 cm of pose error): 0.27 px median, 0.58 px at worst when measured
+    assert res["costmap"]["lane_shift_fraction_within_tolerance"] >= 0.99
+    assert res["costmap"]["lane_shift_px"]["median"] < 0.5
     assert res["boxes"]["mean_iou"] >= 0.80
     assert res["boxes"]["frames_with_one_only_away_from_border"] == 0
 
