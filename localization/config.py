@@ -39,6 +39,12 @@ class ImuConfig:
     # null: not given; estimated from the bag (roll, pitch from gravity at rest, yaw about the
     # vertical from motion: twopoint.localization.mounting) and reported in the JSON
     base_rpy_imu_rad: list[float] | None = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # subtract the Euler acceleration dw/dt x base_p_imu from each accelerometer sample (dw/dt
+    # from the gyro's change over the sample). GTSAM's body_P_sensor takes out only the
+    # centripetal term; the Euler one left in biased the field world's batch yaw by +0.1-0.4 deg
+    # and its pitch by +0.1-0.2 deg (docs/localization.md, "The IMU's lever arm"); false: as
+    # before 2026-12-25
+    euler_lever_correction: bool = True
     gravity_mps2: float = 9.80665
     gyro_scale: float = 1.0  # readings are multiplied by these (scale-factor calibration)
     accel_scale: float = 1.0

@@ -55,6 +55,12 @@ class GraphModel:
             )
         self.base_R_imu = rpy_matrix(imu.base_rpy_imu_rad)
         self.base_p_imu = np.asarray(imu.base_p_imu_m, dtype=float)
+        # the IMU's lever arm in its own axes, for the Euler term (None: not corrected)
+        self.lever_imu: np.ndarray | None = (
+            self.base_R_imu.T @ self.base_p_imu
+            if imu.euler_lever_correction and np.any(self.base_p_imu != 0.0)
+            else None
+        )
         self.lever = np.asarray(self.sensors.gps.base_p_antenna_m, dtype=float)
         self.contact_model = ContactModel.from_config(self.sensors.wheel)
         w = self.sensors.wheel

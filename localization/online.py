@@ -570,6 +570,12 @@ class OnlineEstimator:
         prev = self._last_imu
         gyro = 0.5 * (prev.gyro + s.gyro)
         acc = 0.5 * (prev.accel + s.accel)
+        if self.model.lever_imu is not None and s.t_ns > prev.t_ns:
+            # the Euler term dw/dt x p, which GTSAM's body_P_sensor leaves in (it takes out
+            # only the centripetal one): the gyro's change over the sample, so that over a
+            # state interval it sums to the change of w (docs/localization.md)
+            alpha = (s.gyro - prev.gyro) / ((s.t_ns - prev.t_ns) * NS)
+            acc = acc - cross3(alpha, self.model.lever_imu)
         t = prev.t_ns
         while True:
             t_next = self.model.state_time(self.k + 1)

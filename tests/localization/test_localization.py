@@ -323,3 +323,31 @@ def test_real_bag_last_minute_without_gps_is_reported(real_all_gps) -> None:  # 
     )
     assert real_all_gps.origin_lla == res.origin_lla
     assert final_m <= 6.0, final_m
+
+
+def _mean_attitude_error_deg(res, bag: Path, after_s: float = 5.0) -> tuple[float, float]:  # type: ignore[no-untyped-def]
+    """Mean signed (yaw, pitch) error of the estimate against the ground truth, deg, after the
+    first ``after_s`` (the truth at the nearest of its 200 Hz stamps)."""
+    tg, Tg = _gt(bag)
+    tr = res.trajectory
+    t = tr.t_ns * 1e-9
+    keep = t > t[0] + after_s
+    i = np.clip(np.searchsorted(tg, t[keep]), 0, len(tg) - 1)
+    d = np.einsum("nji,njk->nik", Tg[i, :3, :3], tr.world_T_base[keep, :3, :3])  # gt^T est
+    yaw = np.degrees(np.arctan2(d[:, 1, 0], d[:, 0, 0]))
+    pitch = np.degrees(np.arcsin(np.clip(-d[:, 2, 0], -1.0, 1.0)))
+    return float(yaw.mean()), float(pitch.mean())
+
+
+def test_the_imu_lever_arm_leaves_no_attitude_bias(sim_bag) -> None:  # type: ignore[no-untyped-def]
+    """The AutoRally's IMU sits 3.9 cm behind base_link. GTSAM's body_P_sensor takes the
+    centripetal term out of its readings but not the Euler one (dw/dt x p); left in, it turned
+    the batch heading by +0.13 deg and the pitch by +0.10 deg on this ideal-world tight_peanut
+    run (30 s), whose IMU readings are exact about that lever (docs/localization.md, "The IMU's lever arm")."""
+    bag = sim_bag("solo", 30.0, 5, camera__enabled=False, track="tight_peanut")
+    yaw, pitch = _mean_attitude_error_deg(_run(bag, "batch"), bag)
+    assert abs(yaw) < 0.04 and abs(pitch) < 0.04, (yaw, pitch)
+    yaw_off, pitch_off = _mean_attitude_error_deg(
+        _run(bag, "batch", "sensors.imu.euler_lever_correction=false"), bag
+    )
+    assert yaw_off > 0.08 and pitch_off > 0.05, (yaw_off, pitch_off)  # the test can fail
