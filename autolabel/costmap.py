@@ -189,9 +189,10 @@ def lane_shift_px(
     fields differ by at most the lines' displacement, by exactly its across-lane part on the
     side away from both lines: the maximum of ``|d_a - d_b|`` over the pixels between
     ``floor_px`` and ``band_px`` from the nearer line (both costs under 1; nearer than
-    ``floor_px`` a 16-bit label rounds the distance by up to 0.06 px). Unlike a row's minimum, it is defined where
-    the lane runs along the rows. A slide along the lane does not count (the label is the same).
-    0 where neither map has a line in view. ``w`` is the track width, one per map.
+    ``floor_px`` a 16-bit label rounds the distance by up to 0.06 px). Unlike a row's minimum,
+    it is defined where the lane runs along the rows. A slide along the lane does not count
+    (the label is the same). 0 where neither map has a line in view. ``w`` is the track width,
+    one per map.
     """
     a, b = np.asarray(cost_a, dtype=np.float64), np.asarray(cost_b, dtype=np.float64)
     if a.shape != b.shape:

@@ -197,8 +197,8 @@ def main() -> None:
         print(f"-> {a.results}")
         return
     print(
-        f"{'seed':>4} {'rows<=1px %':>11} {'shift<=1px %':>12} {'mean px':>7} {'IoU est':>8} {'min':>6} {'one only':>8} "
-        f"{'IoU +1deg':>9} {'IoU +2cm':>8} {'survey mean m':>13}"
+        f"{'seed':>4} {'rows<=1px %':>11} {'shift<=1px %':>12} {'mean px':>7} {'IoU est':>8} "
+        f"{'min':>6} {'one only':>8} {'IoU +1deg':>9} {'IoU +2cm':>8} {'survey mean m':>13}"
     )
     for s, r in rows.items():
         e = r["estimated_vs_ground_truth"]
