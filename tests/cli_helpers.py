@@ -23,6 +23,18 @@ import pytest
 # libraries that start no threads and read no per-run environment at import are preloaded (not
 # gtsam, whose TBB pool does not survive a fork, nor twopoint's own modules).
 # TWOPOINT_TEST_FRESH_PROCESS=1 runs every command as a new interpreter instead.
+# The smallest lane-cost training a test can run: a 4-channel, depth-3 net on one thread, without
+# the sanity check, progress bar or model summary (tests add their steps and batch sizes).
+LANECOST_TINY = [
+    "model.net.channels=4",
+    "model.net.depth=3",
+    "data.batch_size=4",
+    "threads=1",
+    "trainer.num_sanity_val_steps=0",
+    "+trainer.enable_progress_bar=false",
+    "+trainer.enable_model_summary=false",
+    "~callbacks.progress_bar",
+]
 PRELOAD = ["torch", "torchvision", "lightning", "onnx", "scipy.signal", "matplotlib", "hydra"]
 _context: Any = None
 

@@ -31,8 +31,8 @@ from twopoint.models.common.checkpoints import (
 )
 from twopoint.models.common.preempt import (
     CheckpointOnSigterm,
+    SignalsAtStepBoundary,
     TrainingInterrupted,
-    deferred_sigterm,
 )
 
 
@@ -107,7 +107,8 @@ def _channels_last_inputs(_: torch.nn.Module, args: tuple[Any, ...]) -> tuple[An
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit ``cfg.model`` on ``cfg.data`` (resuming ``cfg.ckpt_path``); the summary, also written
     to ``<paths.output_dir>/train_summary.json``. On SIGTERM: ``<out>/checkpoints/last.ckpt``
-    saved and :class:`TrainingInterrupted` raised (``twopoint.models.common.preempt``)."""
+    saved and :class:`TrainingInterrupted` raised; on a SLURM cluster the requeue signal saves an
+    ``hpc_ckpt`` and requeues the job (``twopoint.models.common.preempt``)."""
     out = Path(cfg.paths.output_dir)
     set_threads(cfg)
     if cfg.get("seed") is not None:
@@ -119,7 +120,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         check_compatible(load_checkpoint(cfg.ckpt_path), model, cfg.ckpt_path)
     datamodule.setup("fit")  # a data mistake is reported before the Trainer starts (idempotent)
     on_term = CheckpointOnSigterm(out / "checkpoints" / "last.ckpt")
-    callbacks = [*build_all(cfg.get("callbacks"), "callbacks"), on_term]
+    on_signal = SignalsAtStepBoundary()
+    callbacks = [*build_all(cfg.get("callbacks"), "callbacks"), on_term, on_signal]
     loggers = build_all(cfg.get("logger"), "logger")
     trainer: L.Trainer = build(
         trainer_cfg,
@@ -130,7 +132,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     )
     t0 = time.perf_counter()
     try:
-        with deferred_sigterm():
+        with on_signal.armed(trainer):
             trainer.fit(
                 model, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"), weights_only=True
             )

@@ -11,18 +11,9 @@ import time
 from pathlib import Path
 
 import torch
+from cli_helpers import LANECOST_TINY
 
-TINY = [
-    "model.net.channels=4",
-    "model.net.depth=3",
-    "data.batch_size=4",
-    "data.eval_batch_size=8",
-    "threads=1",
-    "trainer.num_sanity_val_steps=0",
-    "+trainer.enable_progress_bar=false",
-    "+trainer.enable_model_summary=false",
-    "~callbacks.progress_bar",
-]
+TINY = [*LANECOST_TINY, "data.eval_batch_size=8"]
 
 
 def test_sigterm_saves_a_checkpoint_and_exits_143(lanecost_runs: Path, tmp_path: Path) -> None:

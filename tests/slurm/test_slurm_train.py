@@ -1,12 +1,13 @@
 """Training through a real SLURM: ``trainer=slurm_cpu`` submits a 2-task DDP job (gloo) whose
-losses and step count equal a local 2-process run's, and a job sent SIGUSR1 mid-run checkpoints,
-is requeued, resumes and ends at the same step count."""
+losses and step count equal a local 2-process run's, and a 2-task job sent SIGUSR1 mid-run
+checkpoints, is requeued, resumes and ends at the same step count."""
 
 from __future__ import annotations
 
 import csv
 import importlib.util
 import json
+import re
 import subprocess
 import sys
 import time
@@ -14,20 +15,10 @@ from pathlib import Path
 
 import pytest
 import slurm_cluster
-from cli_helpers import twopoint
+import torch
+from cli_helpers import LANECOST_TINY, twopoint
 
-TINY = [
-    "model.net.channels=4",
-    "model.net.depth=3",
-    "data.batch_size=4",
-    "data.eval_batch_size=3",
-    "threads=1",
-    "trainer.log_every_n_steps=1",
-    "trainer.num_sanity_val_steps=0",
-    "+trainer.enable_progress_bar=false",
-    "+trainer.enable_model_summary=false",
-    "~callbacks.progress_bar",
-]
+TINY = [*LANECOST_TINY, "data.eval_batch_size=3", "trainer.log_every_n_steps=1"]
 
 
 def _write_run():
@@ -103,6 +94,25 @@ def test_ddp_job_through_sbatch_equals_local_gloo_run(
     assert not any("sync_dist=True" in (job / n).read_text() for n in logs)
 
 
+def step_of(log: str) -> int:
+    """The step the requeue signal was handled at, from rank 0's log."""
+    (m,) = re.findall(r"SIGUSR1 at step (\d+):", log)
+    return int(m)
+
+
+def _not_requeued(slurm: slurm_cluster.Cluster, out: Path, job: str, seen: list[str]) -> str:
+    """Why the job was not requeued, as far as its states, its log and slurmctld's log tell."""
+    log = out / ".submitit" / job / f"{job}_0_log.err"
+    tail = log.read_text().splitlines()[-15:] if log.exists() else [f"{log} missing"]
+    ctld = (slurm.root / "slurmctld.log").read_text(errors="replace").splitlines()
+    about = [ln for ln in ctld if f"JobId={job}" in ln or "equeue" in ln][-10:]
+    return "\n".join(
+        ["the job was not requeued; squeue states seen: " + " -> ".join(seen)]
+        + ["job log: " + ln for ln in tail]
+        + ["slurmctld: " + ln for ln in about]
+    )
+
+
 def test_sigusr1_checkpoints_requeues_and_resumes(
     slurm: slurm_cluster.Cluster, lane_runs: Path, tmp_path: Path
 ) -> None:
@@ -115,7 +125,7 @@ def test_sigusr1_checkpoints_requeues_and_resumes(
             "train",
             "-m",
             "trainer=slurm_cpu",
-            "trainer.devices=1",
+            "trainer.devices=2",
             f"hydra.launcher.partition={slurm_cluster.PARTITION}",
             f"data.dirs=[{lane_runs}]",
             f"out={out}",
@@ -135,9 +145,10 @@ def test_sigusr1_checkpoints_requeues_and_resumes(
             time.sleep(0.1)
         (job,) = slurm.run("squeue", "--noheader", "--format=%i").split()
         slurm.run("scancel", "--signal=USR1", job)  # what a preempting scheduler sends
-        t0 = time.monotonic()
-        while "PENDING" not in slurm.run("squeue", "--noheader", "--format=%T", "-j", job):
-            assert time.monotonic() - t0 < 120, "the job was not requeued"
+        t0, seen = time.monotonic(), []
+        while "PENDING" not in (state := slurm.run("squeue", "-h", "-o", "%T", "-j", job)):
+            seen += [state.strip()] if not seen or seen[-1] != state.strip() else []
+            assert time.monotonic() - t0 < 120, _not_requeued(slurm, out, job, seen)
             time.sleep(0.2)
         # a requeued job waits out SLURM's requeue delay (2 minutes): let it start now
         slurm.run("scontrol", "update", f"JobId={job}", "StartTime=now")
@@ -148,7 +159,11 @@ def test_sigusr1_checkpoints_requeues_and_resumes(
     assert launcher.returncode == 0, err
     assert (out / "0" / "hpc_ckpt_1.ckpt").is_file()  # Lightning's preemption checkpoint
     summary = json.loads((out / "0" / "train_summary.json").read_text())
-    assert summary["global_step"] == 120
+    assert summary["global_step"] == 120 and summary["world_size"] == 2
     log = (out / ".submitit" / job / f"{job}_0_log.err").read_text()
+    assert f"SIGUSR1 at step {step_of(log)}: saved {out / '0' / 'hpc_ckpt_1.ckpt'}" in log
+    assert f"Requeued SLURM job {job}" in log
+    hpc = torch.load(out / "0" / "hpc_ckpt_1.ckpt", map_location="cpu", weights_only=True)
+    assert hpc["global_step"] == step_of(log)
     assert "Restored all states from the checkpoint" in log and "hpc_ckpt_1.ckpt" in log
     assert "stopped by SIGTERM at step" in log  # the requeue's SIGTERM checkpointed too
