@@ -54,3 +54,32 @@ def test_sigterm_saves_a_checkpoint_and_exits_143(lanecost_runs: Path, tmp_path:
     assert again.returncode == 0, again.stderr
     summary = json.loads((tmp_path / "resumed" / "train_summary.json").read_text())
     assert summary["global_step"] == 120
+
+
+def test_sigterm_to_a_local_ddp_parent_stops_both_ranks_at_one_step(
+    lanecost_runs: Path, tmp_path: Path
+) -> None:
+    """A 2-process gloo run (``trainer=ddp``): SIGTERM to the parent alone reaches the rank it
+    started, both stop at the same step, and the checkpoint is that step's."""
+    out = tmp_path / "ddp"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "twopoint.cli", "train", f"data.dirs=[{lanecost_runs}]"]
+        + [f"out={out}", "trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2"]
+        + ["trainer.max_steps=200", "trainer.val_check_interval=10", *TINY],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    t0 = time.monotonic()
+    while not (out / "checkpoints" / "last.ckpt").exists():
+        assert proc.poll() is None and time.monotonic() - t0 < 300, proc.communicate()
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err and "EnforceNotMet" not in err  # gloo: a collective mismatch
+    (line,) = [ln for ln in err.splitlines() if ln.startswith("twopoint train:")]
+    step = torch.load(out / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+    assert f"stopped by SIGTERM at step {step['global_step']};" in line
+    assert f"SIGTERM at step {step['global_step']}: stopping" in err
+    assert not (out / "train_summary.json").exists()
