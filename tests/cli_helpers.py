@@ -14,15 +14,6 @@ from typing import Any
 
 import pytest
 
-# What every `twopoint` command imports before it reads its first argument: torch and Lightning
-# alone take 7-8 s per process on the 2-core machine, about a third of the suite's time when each
-# of its ~150 commands paid for them (benchmarks/suite_durations.py, BENCHMARKS.md). A forkserver
-# imports them once per worker; each command is a fresh fork of it that runs ``twopoint.cli``'s
-# ``main`` with the test's argv, cwd and environment, its own fds 1 and 2 (C libraries' output
-# included), and exits with main's status (a signal's -N, as subprocess reports it). Only
-# libraries that start no threads and read no per-run environment at import are preloaded (not
-# gtsam, whose TBB pool does not survive a fork, nor twopoint's own modules).
-# TWOPOINT_TEST_FRESH_PROCESS=1 runs every command as a new interpreter instead.
 # The smallest lane-cost training a test can run: a 4-channel, depth-3 net on one thread, without
 # the sanity check, progress bar or model summary (tests add their steps and batch sizes).
 LANECOST_TINY = [
@@ -35,6 +26,16 @@ LANECOST_TINY = [
     "+trainer.enable_model_summary=false",
     "~callbacks.progress_bar",
 ]
+
+# What every `twopoint` command imports before it reads its first argument: torch and Lightning
+# alone take 7-8 s per process on the 2-core machine, about a third of the suite's time when each
+# of its ~150 commands paid for them (benchmarks/suite_durations.py, BENCHMARKS.md). A forkserver
+# imports them once per worker; each command is a fresh fork of it that runs ``twopoint.cli``'s
+# ``main`` with the test's argv, cwd and environment, its own fds 1 and 2 (C libraries' output
+# included), and exits with main's status (a signal's -N, as subprocess reports it). Only
+# libraries that start no threads and read no per-run environment at import are preloaded (not
+# gtsam, whose TBB pool does not survive a fork, nor twopoint's own modules).
+# TWOPOINT_TEST_FRESH_PROCESS=1 runs every command as a new interpreter instead.
 PRELOAD = ["torch", "torchvision", "lightning", "onnx", "scipy.signal", "matplotlib", "hydra"]
 _context: Any = None
 

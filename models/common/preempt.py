@@ -109,7 +109,6 @@ class SignalsAtStepBoundary(L.Callback):
         self.term = False
         self.requeue = False
         self.requeue_signum: int | None = None  # while armed on a SLURM cluster
-        self.saved: list[Path] = []  # the hpc checkpoints this run wrote
         self._trainer: L.Trainer | None = None  # while armed
 
     @contextlib.contextmanager
@@ -171,7 +170,6 @@ class SignalsAtStepBoundary(L.Callback):
             logger.save()
         path = next_hpc_path(Path(trainer.default_root_dir))
         trainer.save_checkpoint(path)  # every rank takes part; rank 0 writes
-        self.saved.append(path)
         name = signal.Signals(self.requeue_signum).name
         rank_zero_info(f"{name} at step {trainer.global_step}: saved {path}")
         if trainer.is_global_zero:

@@ -161,9 +161,10 @@ def test_sigusr1_checkpoints_requeues_and_resumes(
     summary = json.loads((out / "0" / "train_summary.json").read_text())
     assert summary["global_step"] == 120 and summary["world_size"] == 2
     log = (out / ".submitit" / job / f"{job}_0_log.err").read_text()
-    assert f"SIGUSR1 at step {step_of(log)}: saved {out / '0' / 'hpc_ckpt_1.ckpt'}" in log
+    step = step_of(log)
+    assert f"SIGUSR1 at step {step}: saved {out / '0' / 'hpc_ckpt_1.ckpt'}" in log
     assert f"Requeued SLURM job {job}" in log
     hpc = torch.load(out / "0" / "hpc_ckpt_1.ckpt", map_location="cpu", weights_only=True)
-    assert hpc["global_step"] == step_of(log)
+    assert hpc["global_step"] == step
     assert "Restored all states from the checkpoint" in log and "hpc_ckpt_1.ckpt" in log
     assert "stopped by SIGTERM at step" in log  # the requeue's SIGTERM checkpointed too
